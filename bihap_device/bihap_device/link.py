@@ -1,0 +1,214 @@
+"""Byte link to the device over ``serial.serial_for_url`` (rclpy-free).
+
+One code path for every transport pyserial opens: a serial port (``/dev/ttyUSB0``), the
+emulator's pty (its path or a symlink to it), ``socket://HOST:PORT`` (Wi-Fi TCP; Nagle is
+switched off after connecting) and ``loop://``.
+
+A reader thread owns the port: it (re)opens it with exponential backoff, reads whatever
+arrives and hands it to ``on_bytes``; any I/O error, EOF or :meth:`SerialLink.drop`
+closes the port and the thread reconnects. The link never raises into its user.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import serial
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass
+class LinkStats:
+    """Counters of a :class:`SerialLink`.
+
+    connects: successful opens. disconnects: losses after a successful open.
+    open_failures: failed open attempts. bytes_rx / bytes_tx: payload bytes.
+    write_failures: writes that failed or were refused because the link was down.
+    """
+
+    connects: int = 0
+    disconnects: int = 0
+    open_failures: int = 0
+    bytes_rx: int = 0
+    bytes_tx: int = 0
+    write_failures: int = 0
+
+
+def _disable_nagle(port: serial.SerialBase) -> None:
+    sock = getattr(port, "_socket", None)  # pyserial's socket:// handler keeps it here
+    if isinstance(sock, socket.socket):
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+
+class SerialLink:
+    """Self-healing byte link.
+
+    Args:
+        url: anything ``serial.serial_for_url`` opens; a filesystem path is resolved
+            (symlinks followed) at every attempt, so a restarted emulator's new pty is found.
+        on_bytes: called from the reader thread with each chunk received.
+        on_state: called from the reader thread with True after connecting, False after a loss.
+        on_connect: returns bytes to send right after each (re)connection (e.g. a Config).
+        baudrate: for real serial ports (ignored by pty/socket/loop).
+        backoff_initial / backoff_max: reconnect delay, doubling from initial up to max, s.
+        read_timeout: how long one read blocks, s (bounds stop() latency).
+    """
+
+    def __init__(self, url: str, *, on_bytes: Callable[[bytes], None],
+                 on_state: Callable[[bool], None] | None = None,
+                 on_connect: Callable[[], bytes] | None = None, baudrate: int = 921600,
+                 backoff_initial: float = 0.05, backoff_max: float = 1.0,
+                 read_timeout: float = 0.02) -> None:
+        if backoff_initial <= 0 or backoff_max < backoff_initial or read_timeout <= 0:
+            raise ValueError("need 0 < backoff_initial <= backoff_max and read_timeout > 0")
+        self.url = url
+        self.baudrate = baudrate
+        self.backoff_initial = backoff_initial
+        self.backoff_max = backoff_max
+        self.read_timeout = read_timeout
+        self._on_bytes = on_bytes
+        self._on_state = on_state
+        self._on_connect = on_connect
+        self.stats = LinkStats()
+        self.last_error: str = ""
+        self._port: serial.SerialBase | None = None
+        self._write_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._drop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # ------------------------------------------------------------------ public
+
+    @property
+    def connected(self) -> bool:
+        """True while the port is open."""
+        return self._port is not None
+
+    def start(self) -> None:
+        """Start the reader thread (idempotent)."""
+        if self._thread is None or not self._thread.is_alive():
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name="bihap-link", daemon=True)
+            self._thread.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop the thread and close the port."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+        self._close()
+
+    def drop(self) -> None:
+        """Declare the link lost (e.g. the device went silent): close and reconnect."""
+        self._drop.set()
+
+    def write(self, data: bytes) -> bool:
+        """Send ``data``; False (counted) when the link is down or the write failed."""
+        with self._write_lock:
+            port = self._port
+            if port is None:
+                self.stats.write_failures += 1
+                return False
+            try:
+                port.write(data)
+            except (serial.SerialException, OSError, ValueError) as exc:
+                self.stats.write_failures += 1
+                self.last_error = f"write: {exc}"
+                self._drop.set()
+                return False
+            self.stats.bytes_tx += len(data)
+            return True
+
+    # ------------------------------------------------------------------ thread
+
+    def _resolve(self) -> str:
+        if "://" in self.url:
+            return self.url
+        return os.path.realpath(self.url)
+
+    def _open(self) -> serial.SerialBase:
+        port = serial.serial_for_url(self._resolve(), baudrate=self.baudrate,
+                                     timeout=self.read_timeout, write_timeout=0.5)
+        if self.url.startswith("socket://"):
+            _disable_nagle(port)
+        try:
+            port.reset_input_buffer()  # stale bytes from before this connection
+        except (serial.SerialException, OSError):
+            pass
+        return port
+
+    def _close(self) -> None:
+        with self._write_lock:
+            port, self._port = self._port, None
+        if port is not None:
+            try:
+                port.close()
+            except (serial.SerialException, OSError):
+                pass
+
+    def _run(self) -> None:
+        delay = self.backoff_initial
+        while not self._stop.is_set():
+            try:
+                port = self._open()
+            except (serial.SerialException, OSError, ValueError) as exc:
+                self.stats.open_failures += 1
+                self.last_error = f"open {self.url}: {exc}"
+                self._stop.wait(delay)
+                delay = min(delay * 2.0, self.backoff_max)
+                continue
+            delay = self.backoff_initial
+            self._drop.clear()
+            with self._write_lock:
+                self._port = port
+            self.stats.connects += 1
+            if self._on_connect is not None:
+                hello = self._safe(self._on_connect)
+                if hello:
+                    self.write(hello)
+            if self._on_state is not None:
+                self._safe(self._on_state, True)
+            self._read_until_lost(port)
+            self._close()
+            self.stats.disconnects += 1
+            if self._on_state is not None:
+                self._safe(self._on_state, False)
+            if not self._stop.is_set():
+                self._stop.wait(self.backoff_initial)
+
+    def _read_until_lost(self, port: serial.SerialBase) -> None:
+        while not (self._stop.is_set() or self._drop.is_set()):
+            try:
+                waiting = port.in_waiting
+                data = port.read(max(1, min(waiting, 65536)))
+            except (serial.SerialException, OSError, TypeError, ValueError) as exc:
+                self.last_error = f"read: {exc}"
+                return
+            if data:
+                self.stats.bytes_rx += len(data)
+                self._safe(self._on_bytes, data)
+
+    def _safe(self, fn: Callable, *args):
+        try:
+            return fn(*args)
+        except Exception:  # a consumer bug must not kill the link thread
+            _log.exception("link callback failed")
+            return None
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float, poll: float = 0.005) -> bool:
+    """Poll ``predicate`` until it is true or ``timeout`` s pass; returns its last value."""
+    deadline = time.monotonic() + timeout
+    while True:
+        if predicate():
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(poll)

@@ -1,0 +1,30 @@
+"""Packaging of bihap_device (ament_python): executables go to lib/bihap_device/."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'bihap_device'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='Bi-Hap maintainers',
+    maintainer_email='bihap@example.org',
+    description='Haptic cube device: binary wire protocol (COBS + CRC-16), serial/TCP transports, device bridge node (IMU, end-effect target, torque/vibration commands) and a device emulator with flywheel physics.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'device_bridge = bihap_device.bridge_node:main',
+            'device_emulator = bihap_device.emulator_node:main',
+        ],
+    },
+)

@@ -1,0 +1,633 @@
+"""rosbag2 (metadata version 9, MCAP storage) writing and reading, without rclpy.
+
+Writing goes through ``rosbags`` (``Writer(path, version=9,
+storage_plugin=StoragePlugin.MCAP)``) with the real interface definitions
+(:mod:`bihap_eval.bag_types`), the publishers' QoS profiles and the receive
+timestamps the caller gives.
+
+Crash safety. rosbags' MCAP writer keeps the current chunk in memory and only
+writes it when it exceeds 1 MiB or at close; the summary (indexes, statistics)
+and ``metadata.yaml`` are only written at close. :class:`BagWriter` therefore
+closes the pending chunk and flushes the file every ``flush_period`` seconds
+(default 0.5 s): after SIGKILL everything older than that is in complete chunk
+records on disk (in the OS page cache; pass ``fsync=True`` to survive power
+loss too). Such a bag has no summary, no footer and no ``metadata.yaml``;
+:func:`read_bag` reads it anyway (a linear scan that stops at the torn tail),
+and :func:`reindex` turns it back into a complete bag.
+
+A bag that exists is never overwritten: :class:`BagWriter` raises
+:class:`BagExistsError`.
+
+Timestamps are integer nanoseconds (the bag's receive time, ``log_time`` in MCAP).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import shutil
+import struct
+import threading
+import time
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import yaml
+from mcap.exceptions import McapError
+from mcap.records import Channel as McapChannel
+from mcap.records import Message as McapMessage
+from mcap.records import Schema as McapSchema
+from mcap.stream_reader import StreamReader
+from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.metadata import parse_qos
+from rosbags.rosbag2.storage_mcap import McapWriter
+
+from .bag_types import MessageDefinitionError, MessageTypes
+
+__all__ = [
+    'BagError',
+    'BagExistsError',
+    'BagMessage',
+    'BagReader',
+    'BagWriter',
+    'DecodedMessage',
+    'INFINITE_NS',
+    'TopicSummary',
+    'find_mcap',
+    'make_qos',
+    'read_bag',
+    'read_bag_decoded',
+    'reindex',
+]
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+#: rmw's "infinite" duration (RMW_DURATION_INFINITE), what rosbag2 writes for unset deadlines.
+INFINITE_NS: int = 2**63 - 1
+
+
+class BagError(Exception):
+    """A bag cannot be written or read."""
+
+
+class BagExistsError(BagError, FileExistsError):
+    """The output path exists already; bags are never overwritten."""
+
+
+class BagMessage(NamedTuple):
+    """One serialized message of a bag.
+
+    Attributes:
+        topic: topic name.
+        msgtype: ``pkg/msg/Name``.
+        timestamp: receive time (ns).
+        data: CDR bytes as on the wire (with the 4-byte encapsulation header).
+    """
+
+    topic: str
+    msgtype: str
+    timestamp: int
+    data: bytes
+
+
+class DecodedMessage(NamedTuple):
+    """One decoded message: as :class:`BagMessage` with ``msg`` a rosbags dataclass."""
+
+    topic: str
+    msgtype: str
+    timestamp: int
+    msg: Any
+
+
+@dataclass
+class TopicSummary:
+    """What a bag holds on one topic.
+
+    Attributes:
+        topic: topic name.
+        msgtype: message type.
+        count: number of messages.
+        qos: offered QoS profiles recorded for the topic.
+        msgdef: the schema text stored in the bag.
+    """
+
+    topic: str
+    msgtype: str
+    count: int = 0
+    qos: list[Qos] = field(default_factory=list)
+    msgdef: str = ''
+
+
+def _qos_time(ns: int) -> QosTime:
+    ns = int(ns)
+    if ns >= INFINITE_NS or ns < 0:
+        ns = INFINITE_NS
+    return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+def make_qos(
+    *,
+    reliability: str = 'reliable',
+    durability: str = 'volatile',
+    history: str = 'unknown',
+    depth: int = 0,
+    deadline_ns: int = INFINITE_NS,
+    lifespan_ns: int = INFINITE_NS,
+    liveliness: str = 'automatic',
+    liveliness_lease_duration_ns: int = INFINITE_NS,
+    avoid_ros_namespace_conventions: bool = False,
+) -> Qos:
+    """A QoS profile as rosbag2 v9 records it (``offered_qos_profiles`` entry).
+
+    Policy names are the rmw ones in lower case (``reliable``, ``best_effort``,
+    ``volatile``, ``transient_local``, ``keep_last``, ``unknown`` ...). Durations
+    are nanoseconds; ``INFINITE_NS`` (or more) is written as rmw's infinite duration
+    (9223372036 s 854775807 ns), as ``ros2 bag record`` does. A publisher's endpoint
+    info reports history ``unknown`` and depth 0, which is what rosbag2 stores too.
+
+    Raises:
+        ValueError: an unknown policy name.
+    """
+    try:
+        return Qos(
+            history=QosHistory[history.upper()],
+            depth=int(depth),
+            reliability=QosReliability[reliability.upper()],
+            durability=QosDurability[durability.upper()],
+            deadline=_qos_time(deadline_ns),
+            lifespan=_qos_time(lifespan_ns),
+            liveliness=QosLiveliness[liveliness.upper()],
+            liveliness_lease_duration=_qos_time(liveliness_lease_duration_ns),
+            avoid_ros_namespace_conventions=bool(avoid_ros_namespace_conventions),
+        )
+    except KeyError as err:
+        raise ValueError(f'unknown QoS policy value {err}') from None
+
+
+# ============================================================================ writing
+
+
+class BagWriter:
+    """Writes one rosbag2 v9 MCAP bag; crash-tolerant, never overwrites.
+
+    Use as a context manager or call :meth:`close`. Thread-safe.
+
+    Args:
+        path: the bag directory to create (must not exist).
+        types: message definitions; default a fresh :class:`MessageTypes`.
+        flush_period: at most this long (s) between a write and the chunk holding
+            it reaching the file; 0 flushes after every write (slow); ``math.inf``
+            leaves it to rosbags (1 MiB chunks) and :meth:`close`.
+        fsync: also ``os.fsync`` at each flush (survives power loss, slower).
+        custom_data: strings for ``metadata.yaml`` ``custom_data``.
+        clock: monotonic clock (s) used for the flush schedule (for tests).
+
+    Raises:
+        BagExistsError: ``path`` exists.
+        BagError: the bag cannot be created.
+    """
+
+    def __init__(
+        self,
+        path: Path | str,
+        *,
+        types: MessageTypes | None = None,
+        flush_period: float = 0.5,
+        fsync: bool = False,
+        custom_data: dict[str, str] | None = None,
+        clock: Any = time.monotonic,
+    ) -> None:
+        self.path = Path(path)
+        if not flush_period >= 0.0:  # also rejects NaN; inf = only at 1 MiB chunks and close
+            raise ValueError(f'flush_period must be >= 0, got {flush_period}')
+        if os.path.lexists(self.path):
+            raise BagExistsError(f'{self.path} exists already; a bag is never overwritten, choose a new output path')
+        self.types = types if types is not None else MessageTypes()
+        self.flush_period = float(flush_period)
+        self.fsync = bool(fsync)
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        for key, value in (custom_data or {}).items():
+            self._writer.set_custom_data(str(key), str(value))
+        try:
+            self._writer.open()
+        except WriterError as err:
+            if os.path.lexists(self.path):
+                raise BagExistsError(f'{self.path} exists already; a bag is never overwritten') from err
+            raise BagError(str(err)) from err
+        except OSError as err:
+            raise BagError(f'cannot create bag {self.path}: {err}') from err
+        storage = self._writer.storage
+        if not (isinstance(storage, McapWriter) and hasattr(storage, 'close_chunk') and hasattr(storage, 'chunk')):
+            self._writer.abort()
+            raise BagError('unsupported rosbags version: its MCAP writer lacks close_chunk/chunk (pin rosbags 0.11.x)')
+        self._storage: McapWriter = storage
+        self._conns: dict[str, Any] = {}
+        self._last_flush = self._clock()
+        self._closed = False
+        self.message_count = 0
+        self.bytes_written = 0
+        self.flush_count = 0
+
+    @property
+    def mcap_path(self) -> Path:
+        """The ``.mcap`` file inside the bag directory."""
+        return self._storage.path
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """Topic -> message type of the topics added so far."""
+        return {t: c.msgtype for t, c in self._conns.items()}
+
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic so far."""
+        with self._lock:
+            return {t: self._writer.counts[c.id] for t, c in self._conns.items()}
+
+    def add_topic(
+        self,
+        topic: str,
+        msgtype: str,
+        offered_qos: Sequence[Qos] = (),
+        *,
+        msgdef: str | None = None,
+        rihs01: str | None = None,
+    ) -> None:
+        """Register a topic before writing to it (idempotent for the same type).
+
+        Args:
+            topic: topic name.
+            msgtype: ``pkg/msg/Name``.
+            offered_qos: the publishers' QoS profiles (:func:`make_qos`).
+            msgdef, rihs01: schema text and hash to store instead of the ones
+                looked up in :attr:`types` (used when copying bags).
+
+        Raises:
+            BagError: the topic was added with another type, or the bag is closed.
+            MessageDefinitionError: no definition for ``msgtype``.
+        """
+        with self._lock:
+            self._check_open()
+            have = self._conns.get(topic)
+            if have is not None:
+                if have.msgtype != msgtype:
+                    raise BagError(f'topic {topic} is recorded as {have.msgtype}, not {msgtype}')
+                return
+            if msgdef is None or rihs01 is None:
+                info = self.types.info(msgtype)
+                msgdef = info.msgdef if msgdef is None else msgdef
+                rihs01 = info.rihs01 if rihs01 is None else rihs01
+            self._conns[topic] = self._writer.add_connection(
+                topic, msgtype, msgdef=msgdef, rihs01=rihs01, offered_qos_profiles=list(offered_qos)
+            )
+
+    def write(self, topic: str, timestamp: int, data: bytes | memoryview) -> None:
+        """Write one serialized (CDR) message received at ``timestamp`` (ns).
+
+        Raises:
+            BagError: unknown topic, bad timestamp, or closed bag.
+        """
+        with self._lock:
+            self._check_open()
+            conn = self._conns.get(topic)
+            if conn is None:
+                raise BagError(f'topic {topic} was not added')
+            ts = int(timestamp)
+            if not 0 <= ts < 2**63:
+                raise BagError(f'timestamp out of range: {timestamp}')
+            self._writer.write(conn, ts, data)
+            self.message_count += 1
+            self.bytes_written += len(data)
+            if self._clock() - self._last_flush >= self.flush_period:
+                self._flush_locked()
+
+    def flush(self, *, force: bool = True) -> bool:
+        """Put the pending chunk on disk now (``force``) or when the flush period is due.
+
+        Returns:
+            True when a chunk was written.
+        """
+        with self._lock:
+            if self._closed:
+                return False
+            if not force and self._clock() - self._last_flush < self.flush_period:
+                return False
+            return self._flush_locked()
+
+    def _flush_locked(self) -> bool:
+        self._last_flush = self._clock()
+        if not self._storage.chunk.msgs:  # nothing but schema/channel records pending
+            return False
+        self._storage.close_chunk()
+        self._storage.bio.flush()
+        if self.fsync:
+            os.fsync(self._storage.bio.fileno())
+        self.flush_count += 1
+        return True
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BagError(f'bag {self.path} is closed')
+
+    def close(self) -> None:
+        """Finalise: write the MCAP summary and footer, then ``metadata.yaml``."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._writer.close()
+
+    def abort(self) -> None:
+        """Close the file without summary or metadata (as a crash would leave it)."""
+        with self._lock:
+            if not self._closed:
+                self._closed = True
+                self._writer.abort()
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# ============================================================================ reading
+
+
+def find_mcap(path: Path | str) -> Path:
+    """The MCAP file of a bag: ``path`` itself, or the single ``*.mcap`` in the directory.
+
+    Raises:
+        BagError: missing, or several files with no ``metadata.yaml`` to choose.
+    """
+    p = Path(path)
+    if p.is_file():
+        return p
+    if not p.is_dir():
+        raise BagError(f'no bag at {p}')
+    meta = p / 'metadata.yaml'
+    if meta.is_file():
+        try:
+            info = yaml.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
+            files = [p / f for f in info.get('relative_file_paths', [])]
+            files = [f for f in files if f.is_file()]
+            if len(files) == 1:
+                return files[0]
+        except (yaml.YAMLError, KeyError, TypeError):
+            pass
+    found = sorted(p.glob('*.mcap'))
+    if len(found) == 1:
+        return found[0]
+    if not found:
+        raise BagError(f'no .mcap file in {p}')
+    raise BagError(f'several .mcap files in {p} and no metadata.yaml naming one: {[f.name for f in found]}')
+
+
+def _has_footer(mcap: Path) -> bool:
+    try:
+        size = mcap.stat().st_size
+        if size < 2 * len(MCAP_MAGIC) + 37:
+            return False
+        with mcap.open('rb') as f:
+            f.seek(-len(MCAP_MAGIC), io.SEEK_END)
+            return f.read() == MCAP_MAGIC
+    except OSError:
+        return False
+
+
+def _qos_from_channel_metadata(metadata: dict[str, str]) -> list[Qos]:
+    text = metadata.get('offered_qos_profiles', '')
+    if not text:
+        return []
+    try:
+        return parse_qos(text)
+    except Exception:  # a foreign or malformed profile list is not fatal for reading
+        return []
+
+
+#: what the mcap stream reader raises on a torn last record
+_TORN = (McapError, EOFError, ValueError, IndexError, OverflowError, MemoryError, struct.error)
+
+
+class BagReader:
+    """Reads a bag directory (or an ``.mcap`` file), complete or crash-truncated.
+
+    A complete bag (``metadata.yaml`` and an MCAP footer) is read through rosbags'
+    indexed reader, in timestamp order. Otherwise the file is scanned linearly with
+    the ``mcap`` stream reader; messages come in file order (for bags written by
+    :class:`BagWriter`, the receive order) and a torn last record ends the scan:
+    :attr:`truncated` says whether that happened.
+    """
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        self.mcap = find_mcap(self.path)
+        bagdir = self.mcap.parent
+        self.indexed = (
+            self.path.is_dir() and (bagdir / 'metadata.yaml').is_file() and _has_footer(self.mcap)
+        )
+        self.truncated = False
+
+    # -------------------------------------------------------------- scanning
+    def _scan(self, want_topics: set[str] | None, with_data: bool = True) -> Iterator[tuple[McapChannel, McapSchema | None, McapMessage]]:
+        schemas: dict[int, McapSchema] = {}
+        channels: dict[int, McapChannel] = {}
+        self.truncated = False
+        with self.mcap.open('rb') as f:
+            records = StreamReader(f, skip_magic=False).records
+            while True:
+                try:
+                    rec = next(records)
+                except StopIteration:
+                    return
+                except _TORN as err:
+                    # a torn record at the end of a crashed recording
+                    self.truncated = True
+                    self.truncation_error = str(err) or type(err).__name__
+                    return
+                if isinstance(rec, McapSchema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, McapChannel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, McapMessage):
+                    ch = channels.get(rec.channel_id)
+                    if ch is None:
+                        continue
+                    if want_topics is not None and ch.topic not in want_topics:
+                        continue
+                    yield ch, schemas.get(ch.schema_id), rec
+
+    def topics(self) -> dict[str, TopicSummary]:
+        """Per-topic summary: type, message count, QoS, schema text."""
+        out: dict[str, TopicSummary] = {}
+        if self.indexed:
+            with Reader(self.mcap.parent) as reader:
+                for conn in reader.connections:
+                    s = out.setdefault(
+                        conn.topic,
+                        TopicSummary(conn.topic, conn.msgtype, 0, list(conn.ext.offered_qos_profiles), conn.msgdef.data),
+                    )
+                    s.count += conn.msgcount
+            return out
+        schemas: dict[int, McapSchema] = {}
+        by_channel: dict[int, TopicSummary] = {}
+        self.truncated = False
+        with self.mcap.open('rb') as f:
+            records = StreamReader(f).records
+            while True:
+                try:
+                    rec = next(records)
+                except StopIteration:
+                    break
+                except _TORN as err:
+                    self.truncated = True
+                    self.truncation_error = str(err) or type(err).__name__
+                    break
+                if isinstance(rec, McapMessage):
+                    s = by_channel.get(rec.channel_id)
+                    if s is not None:
+                        s.count += 1
+                elif isinstance(rec, McapSchema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, McapChannel):
+                    schema = schemas.get(rec.schema_id)
+                    s = out.get(rec.topic)
+                    if s is None:
+                        s = out[rec.topic] = TopicSummary(
+                            rec.topic,
+                            schema.name if schema else '',
+                            0,
+                            _qos_from_channel_metadata(rec.metadata),
+                            schema.data.decode('utf-8') if schema else '',
+                        )
+                    by_channel[rec.id] = s
+        return out
+
+    def messages(
+        self,
+        topics: Iterable[str] | None = None,
+        *,
+        start: int | None = None,
+        stop: int | None = None,
+    ) -> Iterator[BagMessage]:
+        """Serialized messages, optionally only on ``topics`` and with start <= t < stop (ns)."""
+        want = set(topics) if topics is not None else None
+        if self.indexed:
+            with Reader(self.mcap.parent) as reader:
+                conns = [c for c in reader.connections if want is None or c.topic in want]
+                if not conns:
+                    return
+                for conn, ts, data in reader.messages(connections=conns, start=start, stop=stop):
+                    yield BagMessage(conn.topic, conn.msgtype, ts, data)
+            return
+        for ch, schema, rec in self._scan(want):
+            ts = rec.log_time
+            if (start is not None and ts < start) or (stop is not None and ts >= stop):
+                continue
+            yield BagMessage(ch.topic, schema.name if schema else '', ts, rec.data)
+
+
+def read_bag(
+    path: Path | str,
+    topics: Iterable[str] | None = None,
+    *,
+    start: int | None = None,
+    stop: int | None = None,
+) -> Iterator[BagMessage]:
+    """Iterate (topic, msgtype, timestamp_ns, cdr_bytes) of a bag, complete or truncated."""
+    yield from BagReader(path).messages(topics, start=start, stop=stop)
+
+
+def read_bag_decoded(
+    path: Path | str,
+    topics: Iterable[str] | None = None,
+    *,
+    types: MessageTypes | None = None,
+) -> Iterator[DecodedMessage]:
+    """Iterate decoded messages (rosbags dataclasses) of a bag.
+
+    Types unknown to ``types`` (default: rosbags' Jazzy typestore) are taken from
+    the schemas stored in the bag, so bags of other interface packages decode too.
+    """
+    reader = BagReader(path)
+    mt = types if types is not None else MessageTypes(search_roots=[], source_roots=[])
+    for summary in reader.topics().values():
+        if summary.msgtype and summary.msgtype not in mt.typestore.fielddefs and summary.msgdef:
+            mt.register_definition(summary.msgtype, summary.msgdef)
+    deser = mt.typestore.deserialize_cdr
+    for m in reader.messages(topics):
+        yield DecodedMessage(m.topic, m.msgtype, m.timestamp, deser(m.data, m.msgtype))
+
+
+# ============================================================================ recovery
+
+
+def reindex(path: Path | str, *, keep_original: bool = False) -> Path:
+    """Make a crash-truncated bag complete again: MCAP summary + ``metadata.yaml``.
+
+    Every complete message of the bag's MCAP file is copied (same topics, types,
+    schema texts, QoS profiles, timestamps, payloads) into a new, finalised MCAP
+    file that replaces the damaged one; ``metadata.yaml`` gets the counts.
+
+    Args:
+        path: the bag directory.
+        keep_original: keep the damaged file as ``<name>.mcap.truncated``.
+
+    Returns:
+        The path of the new ``.mcap`` file.
+
+    Raises:
+        BagError: not a bag directory, or the bag is complete already.
+    """
+    bag = Path(path)
+    if not bag.is_dir():
+        raise BagError(f'{bag} is not a bag directory')
+    old = find_mcap(bag)
+    reader = BagReader(bag)
+    if reader.indexed:
+        raise BagError(f'{bag} is complete already (metadata.yaml and MCAP footer present)')
+    summaries = reader.topics()
+    tmp_root = bag.parent / f'.{bag.name}.reindex-{os.getpid()}'
+    if os.path.lexists(tmp_root):
+        raise BagError(f'{tmp_root} is in the way; remove it')
+    tmp_root.mkdir()
+    try:
+        types = MessageTypes(search_roots=[], source_roots=[])
+        writer = BagWriter(tmp_root / bag.name, types=types, flush_period=math.inf)
+        try:
+            writer._writer.set_custom_data('bihap.reindexed_from', old.name)  # noqa: SLF001
+            for s in summaries.values():
+                if not s.msgtype:
+                    continue
+                try:
+                    rihs01 = _rihs01_for(types, s.msgtype, s.msgdef)
+                except MessageDefinitionError:
+                    rihs01 = ''
+                writer.add_topic(s.topic, s.msgtype, s.qos, msgdef=s.msgdef, rihs01=rihs01 or 'RIHS01_' + '0' * 64)
+            for m in BagReader(bag).messages():
+                if m.topic in writer.topics:
+                    writer.write(m.topic, m.timestamp, m.data)
+        except BaseException:
+            writer.abort()
+            raise
+        writer.close()
+        new_mcap = tmp_root / bag.name / f'{bag.name}.mcap'
+        target = bag / new_mcap.name
+        if keep_original:
+            old.rename(old.with_name(old.name + '.truncated'))
+        elif old != target:
+            old.unlink()
+        os.replace(new_mcap, target)
+        os.replace(tmp_root / bag.name / 'metadata.yaml', bag / 'metadata.yaml')
+        return target
+    finally:
+        shutil.rmtree(tmp_root, ignore_errors=True)
+
+
+def _rihs01_for(types: MessageTypes, msgtype: str, msgdef: str) -> str:
+    types.register_definition(msgtype, msgdef)
+    return types.typestore.hash_rihs01(msgtype)

@@ -1,0 +1,5 @@
+# Actuator command, bihap_policy -> bihap_sim, answering one HandObservation.
+
+std_msgs/Header header            # stamp: time the command was computed (s)
+uint64 step                       # the HandObservation.step this command answers
+float64[20] action                # normalised actuator targets in [-1, 1] (Gymnasium-Robotics ctrl mapping)

@@ -1,0 +1,1 @@
+"""Bi-Hap policy: DDPG + HER training (PyTorch, CPU), checkpoints and the policy node."""

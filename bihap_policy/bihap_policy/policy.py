@@ -1,0 +1,77 @@
+"""Inference-only policy: actor weights + input normaliser, loaded from a checkpoint file."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from bihap_policy.features import INPUT_SIZE, InputPipeline
+from bihap_policy.networks import Actor
+
+#: The shipped, trained policy (see its metadata.json).
+SHIPPED_POLICY = Path(__file__).resolve().parent / "data" / "rotate_z" / "policy.pt"
+
+
+class PolicyLoadError(RuntimeError):
+    """A checkpoint file is missing, unreadable or not a Bi-Hap policy."""
+
+
+@dataclass
+class Policy:
+    """Deterministic actor for raw (obs 61, goal 7) inputs.
+
+    Attributes:
+        actor: the actor network (eval mode).
+        inputs: the normaliser pipeline the trainer used.
+        metadata: what the checkpoint says about itself (env id, steps, evaluation...).
+    """
+
+    actor: Actor
+    inputs: InputPipeline
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_payload(cls, payload: dict, hidden: tuple[int, ...], metadata: dict | None = None) -> "Policy":
+        """Build from :meth:`DDPGAgent.actor_payload` output."""
+        actor = Actor(INPUT_SIZE, 20, hidden)
+        actor.load_state_dict({k: torch.as_tensor(v) for k, v in payload["actor"].items()})
+        actor.eval()
+        inputs = InputPipeline()
+        inputs.load_state_dict(payload["inputs"])
+        return cls(actor, inputs, dict(metadata or {}))
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> "Policy":
+        """Load a policy file (``policy.pt``) or a training checkpoint (``*.pt`` with 'agent')."""
+        path = Path(path) if path is not None else SHIPPED_POLICY
+        if not path.is_file():
+            raise PolicyLoadError(f"no policy checkpoint at {path}")
+        try:
+            d = torch.load(path, map_location="cpu", weights_only=False)
+        except Exception as exc:  # noqa: BLE001 - any unreadable file is a load error
+            raise PolicyLoadError(f"cannot read policy checkpoint {path}: {exc}") from exc
+        if not isinstance(d, dict) or "config" not in d:
+            raise PolicyLoadError(f"{path} is not a Bi-Hap policy checkpoint")
+        hidden = tuple(d["config"]["hidden"])
+        if "agent" in d:  # a full training checkpoint
+            agent = d["agent"]
+            payload = {"actor": {k: v.numpy() for k, v in agent["actor"].items()}, "inputs": agent["inputs"]}
+            meta = {"source": "training-checkpoint", **d.get("counters", {})}
+        else:
+            payload = d["payload"]
+            meta = d.get("metadata", {})
+        meta_file = path.with_name("metadata.json")
+        if meta_file.is_file():
+            meta = {**meta, **json.loads(meta_file.read_text())}
+        meta.setdefault("config", d["config"])
+        return cls.from_payload(payload, hidden, meta)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """Actions in [-1, 1]: (20,) for one input or (N, 20) for a batch (float64)."""
+        x = torch.as_tensor(self.inputs(obs, goal))
+        return self.actor(x).numpy().astype(np.float64)

@@ -1,0 +1,82 @@
+"""Trainer smoke tests: a tiny budget trains, checkpoints and resumes with continuing counters."""
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from bihap_policy.config import TrainConfig
+from bihap_policy.features import INPUT_SIZE, InputPipeline, canonical_goal
+from bihap_policy.her import Episode, HerReplayBuffer
+from bihap_policy.policy import Policy, PolicyLoadError
+from bihap_policy.train import main as train_main
+
+TINY = ["n_envs=1", "episode_steps=20", "warmup_episodes=2", "eval_every_episodes=4", "eval_episodes=1",
+        "batch_size=32", "hidden=[32,32,32]", "buffer_episodes=50", "checkpoint_minutes=100"]
+
+
+def test_train_then_resume_continues_counters(tmp_path) -> None:
+    run = tmp_path / "run"
+    assert train_main(["--run-dir", str(run), "--total-steps", "200", "--quiet", "--set", *TINY]) == 0
+    first = torch.load(run / "last.pt", weights_only=False)
+    assert first["counters"]["env_steps"] >= 200
+    assert first["counters"]["updates"] > 0
+    assert first["config"]["hidden"] == [32, 32, 32]
+    assert train_main(["--run-dir", str(run), "--total-steps", "400", "--quiet"]) == 0
+    second = torch.load(run / "last.pt", weights_only=False)
+    assert second["counters"]["env_steps"] >= 400
+    assert second["counters"]["updates"] > first["counters"]["updates"]
+    assert second["counters"]["resumes"] == first["counters"]["resumes"] + 1
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
+    steps = [int(r["env_steps"]) for r in rows]
+    assert steps == sorted(steps) and len(rows) >= 2
+    # the checkpoint loads as an inference policy
+    pol = Policy.load(run / "last.pt")
+    a = pol.act(np.zeros(61), np.r_[np.zeros(3), 1.0, 0, 0, 0])
+    assert a.shape == (20,) and np.all(np.abs(a) <= 1.0)
+
+
+def test_her_relabelling_uses_future_achieved_goals() -> None:
+    T = 5
+    calls = []
+
+    def reward(ag, g):
+        calls.append(1)
+        return -(np.abs(ag - g).sum(-1) > 1e-9).astype(float)
+
+    buf = HerReplayBuffer(4, T, 61, 7, 20, replay_k=10_000, reward_fn=reward)  # always relabel
+    ag = np.arange((T + 1) * 7, dtype=float).reshape(T + 1, 7)
+    buf.add(Episode(np.zeros((T + 1, 61)), ag, np.full((T, 7), -1.0), np.zeros((T, 20))))
+    b = buf.sample(256, np.random.default_rng(0))
+    rows = {tuple(r) for r in b.g}
+    assert rows <= {tuple(ag[t].astype(np.float32)) for t in range(1, T + 1)}
+    assert (b.r == 0).any()  # relabelled with the next achieved goal: success
+    assert calls
+
+
+def test_input_pipeline_canonicalises_quaternions() -> None:
+    p = InputPipeline()
+    obs = np.zeros(61)
+    obs[57:61] = [1.0, 0, 0, 0]
+    g = np.r_[np.zeros(3), -1.0, 0, 0, 0]
+    assert canonical_goal(g)[3] == 1.0
+    x1 = p(obs, g)
+    x2 = p(obs, -g)
+    assert x1.shape == (INPUT_SIZE,) and np.array_equal(x1, x2)
+
+
+def test_config_rejects_unknown_fields() -> None:
+    with pytest.raises(ValueError):
+        TrainConfig().override(["no_such_field=1"])
+    assert TrainConfig().override(["batch_size=64"]).batch_size == 64
+
+
+def test_missing_policy_file_is_clear(tmp_path) -> None:
+    with pytest.raises(PolicyLoadError, match="no policy checkpoint"):
+        Policy.load(tmp_path / "nope.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(PolicyLoadError):
+        Policy.load(bad)

@@ -1,0 +1,231 @@
+"""rclpy-free core of the simulation: the Shadow hand + block of Gymnasium-Robotics.
+
+:class:`HandSim` owns the MuJoCo model of ``HandManipulateBlockRotateZ-v1`` (20 substeps of
+2 ms, control step dt = 0.04 s), stepping, the 61-value observation in the Gymnasium-Robotics
+layout, the goal orientation (set from outside: EF_t), drop detection, seeding and reset.
+Both the Gymnasium environment (:mod:`bihap_sim.env`) and the ROS node (:mod:`bihap_sim.sim_node`)
+use it, so training and deployment step the very same code.
+
+Observation layout (61 values, float64), as Gymnasium-Robotics builds it::
+
+    [0:24]  hand joint positions (rad)          [24:48] hand joint velocities (rad/s)
+    [48:51] object linear velocity (m/s)        [51:54] object angular velocity (rad/s)
+    [54:57] object position (m)                 [57:61] object quaternion (w, x, y, z)
+
+Goal (7): goal position (m, = the object's position: ignored by the task) + goal quaternion
+(w, x, y, z). The policy's 68 inputs are observation + goal.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from bihap_sim.rotations import quat_from_yaw, unwrap_to, yaw_from_quat
+
+#: Control period (s): 20 MuJoCo substeps of 2 ms.
+CONTROL_DT = 0.04
+N_SUBSTEPS = 20
+N_ACTIONS = 20
+N_JOINTS = 24
+OBS_SIZE = 61
+GOAL_SIZE = 7
+#: The cube counts as dropped when its centre falls below this height (m); the
+#: Gymnasium-Robotics reset accepts a state only above 0.04 m.
+DROP_HEIGHT = 0.04
+#: Seconds of zero action MuJoCo runs after a reset to let the cube settle (10 steps).
+_SETTLE_STEPS = 10
+
+
+@dataclass
+class SimState:
+    """One atomic observation of the simulation.
+
+    Attributes:
+        step: control steps since the last reset.
+        time: simulation time since the last reset (s).
+        observation: the 61-value observation (see module docstring).
+        goal: the 7-value goal (position m, quaternion w, x, y, z).
+        object_yaw: unwrapped cube yaw (rad).
+        goal_yaw: unwrapped goal yaw (rad).
+        dropped: the cube fell off the palm.
+    """
+
+    step: int
+    time: float
+    observation: np.ndarray
+    goal: np.ndarray
+    object_yaw: float
+    goal_yaw: float
+    dropped: bool
+
+    @property
+    def achieved_goal(self) -> np.ndarray:
+        """The object pose as a goal (position 3 + quaternion w, x, y, z)."""
+        return self.observation[54:61]
+
+
+def _make_block_env(render_mode: str | None, width: int, height: int):
+    """Build the Gymnasium-Robotics block env exactly as ``HandManipulateBlockRotateZ-v1`` does."""
+    if render_mode is not None and "MUJOCO_GL" not in os.environ:
+        os.environ["MUJOCO_GL"] = "osmesa"
+        os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+    from gymnasium_robotics.envs.shadow_dexterous_hand.manipulate_block import MujocoHandBlockEnv
+
+    return MujocoHandBlockEnv(
+        target_position="ignore",
+        target_rotation="z",
+        reward_type="sparse",
+        render_mode=render_mode,
+        width=width,
+        height=height,
+    )
+
+
+class HandSim:
+    """The hand + cube simulation with an externally set goal yaw.
+
+    Args:
+        render_mode: ``None`` or ``"rgb_array"`` for offscreen frames (needs a GL backend).
+        width, height: frame size (pixels) when rendering.
+    """
+
+    def __init__(self, render_mode: str | None = None, width: int = 480, height: int = 480) -> None:
+        self._env = _make_block_env(render_mode, width, height)
+        self._mj = self._env._mujoco
+        self._model = self._env.model
+        self._data = self._env.data
+        names = self._env._model_names
+        self.joint_names: list[str] = [n for n in names.joint_names if n.startswith("robot")]
+        self._qpos_adr = np.array([self._model.jnt_qposadr[names.joint_name2id[n]] for n in self.joint_names])
+        self._qvel_adr = np.array([self._model.jnt_dofadr[names.joint_name2id[n]] for n in self.joint_names])
+        obj = names.joint_name2id["object:joint"]
+        self._obj_qpos = int(self._model.jnt_qposadr[obj])
+        self._obj_qvel = int(self._model.jnt_dofadr[obj])
+        self._center_site = names.site_name2id["object:center"]
+        ctrlrange = self._model.actuator_ctrlrange
+        self._act_centre = (ctrlrange[:, 1] + ctrlrange[:, 0]) / 2.0
+        self._act_half = (ctrlrange[:, 1] - ctrlrange[:, 0]) / 2.0
+        self._rng = np.random.default_rng()
+        self._step = 0
+        self._goal_yaw = 0.0
+        self._object_yaw = 0.0
+        self._goal = np.zeros(GOAL_SIZE)
+        self.reset(seed=0)
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, seed: int | None = None, initial_yaw: float | None = None,
+              goal_yaw: float | None = None) -> SimState:
+        """Reset hand and cube; returns the first state.
+
+        Args:
+            seed: seeds the RNG for the initial cube yaw and position noise (same seed, same state).
+            initial_yaw: initial cube yaw (rad); ``None`` draws it uniformly in [-pi, pi).
+            goal_yaw: initial goal yaw (rad); ``None`` keeps the goal at the initial cube yaw.
+        """
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        for _attempt in range(100):
+            yaw = float(self._rng.uniform(-np.pi, np.pi)) if initial_yaw is None else float(initial_yaw)
+            if self._reset_sim(yaw):
+                break
+        else:  # pragma: no cover - MuJoCo settles the block in practice
+            raise RuntimeError("could not place the cube on the palm in 100 attempts")
+        self._step = 0
+        self._object_yaw = float(yaw_from_quat(self._data.qpos[self._obj_qpos + 3:self._obj_qpos + 7]))
+        self.set_goal_yaw(self._object_yaw if goal_yaw is None else goal_yaw)
+        return self.state()
+
+    def _reset_sim(self, yaw: float) -> bool:
+        """Mirror of Gymnasium-Robotics' ``_reset_sim`` for target_rotation='z', with a given yaw."""
+        env, m, d = self._env, self._model, self._data
+        d.time = env.initial_time
+        d.qpos[:] = np.copy(env.initial_qpos)
+        d.qvel[:] = np.copy(env.initial_qvel)
+        if m.na != 0:
+            d.act[:] = None
+        self._mj.mj_forward(m, d)
+        pos = d.qpos[self._obj_qpos:self._obj_qpos + 3].copy()
+        quat = d.qpos[self._obj_qpos + 3:self._obj_qpos + 7].copy()
+        from gymnasium_robotics.utils import rotations
+
+        quat = rotations.quat_mul(quat, quat_from_yaw(yaw))
+        pos = pos + self._rng.normal(size=3, scale=0.005)
+        quat /= np.linalg.norm(quat)
+        d.qpos[self._obj_qpos:self._obj_qpos + 3] = pos
+        d.qpos[self._obj_qpos + 3:self._obj_qpos + 7] = quat
+        zero = np.zeros(N_ACTIONS)
+        for _ in range(_SETTLE_STEPS):
+            self._apply_action(zero)
+            try:
+                self._mj.mj_step(m, d, nstep=N_SUBSTEPS)
+            except Exception:  # pragma: no cover - numerical blow-up: retry
+                return False
+        self._mj.mj_forward(m, d)
+        return bool(d.site_xpos[self._center_site][2] > DROP_HEIGHT)
+
+    # ------------------------------------------------------------------ goal
+    def set_goal_yaw(self, yaw: float) -> None:
+        """Set the goal orientation to ``yaw`` rad about z (EF_t). Raises on non-finite input."""
+        yaw = float(yaw)
+        if not math.isfinite(yaw):
+            raise ValueError(f"goal yaw must be finite, got {yaw}")
+        self._goal_yaw = yaw
+        wrapped = math.remainder(yaw, 2.0 * math.pi)
+        self._goal[:3] = self._data.qpos[self._obj_qpos:self._obj_qpos + 3]
+        self._goal[3:] = quat_from_yaw(wrapped)
+        self._env.goal = self._goal.copy()
+
+    # ------------------------------------------------------------------ step
+    def _apply_action(self, action: np.ndarray) -> None:
+        """Absolute actuator targets: ctrl = centre + action * half-range (Gymnasium-Robotics)."""
+        np.clip(self._act_centre + action * self._act_half, self._model.actuator_ctrlrange[:, 0],
+                self._model.actuator_ctrlrange[:, 1], out=self._data.ctrl)
+
+    def step(self, action: np.ndarray) -> SimState:
+        """Apply ``action`` (20 values in [-1, 1], clipped) for one control step (0.04 s)."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (N_ACTIONS,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be {N_ACTIONS} finite values, got shape {a.shape}")
+        self._apply_action(np.clip(a, -1.0, 1.0))
+        self._mj.mj_step(self._model, self._data, nstep=N_SUBSTEPS)
+        self._step += 1
+        quat = self._data.qpos[self._obj_qpos + 3:self._obj_qpos + 7]
+        self._object_yaw = unwrap_to(self._object_yaw, float(yaw_from_quat(quat)))
+        # the goal position follows the object (position is ignored by the task)
+        self._goal[:3] = self._data.qpos[self._obj_qpos:self._obj_qpos + 3]
+        return self.state()
+
+    # ------------------------------------------------------------------ state
+    def observation(self) -> np.ndarray:
+        """The 61-value observation (see module docstring), a fresh float64 array."""
+        d = self._data
+        return np.concatenate([
+            d.qpos[self._qpos_adr], d.qvel[self._qvel_adr],
+            d.qvel[self._obj_qvel:self._obj_qvel + 6], d.qpos[self._obj_qpos:self._obj_qpos + 7],
+        ])
+
+    def dropped(self) -> bool:
+        """True when the cube centre is below :data:`DROP_HEIGHT` (m)."""
+        return bool(self._data.site_xpos[self._center_site][2] < DROP_HEIGHT)
+
+    def state(self) -> SimState:
+        """Snapshot of the current state."""
+        return SimState(self._step, self._step * CONTROL_DT, self.observation(), self._goal.copy(),
+                        self._object_yaw, self._goal_yaw, self.dropped())
+
+    @property
+    def step_index(self) -> int:
+        """Control steps since the last reset."""
+        return self._step
+
+    def render(self) -> np.ndarray:
+        """An RGB frame (H, W, 3) of hand, cube and goal marker; needs ``render_mode='rgb_array'``."""
+        self._env._render_callback()
+        return self._env.mujoco_renderer.render("rgb_array")
+
+    def close(self) -> None:
+        """Release MuJoCo and renderer resources."""
+        self._env.close()

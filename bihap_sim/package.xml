@@ -1,0 +1,30 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>bihap_sim</name>
+  <version>0.1.0</version>
+  <description>
+    MuJoCo simulation of the Shadow Dexterous Hand rotating a cube about z (Gymnasium-Robotics HandManipulateBlockRotateZ model), as a ROS 2 node with realtime and lockstep timing.
+  </description>
+  <maintainer email="bihap@example.org">Bi-Hap maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <depend>rclpy</depend>
+  <depend>std_msgs</depend>
+  <depend>geometry_msgs</depend>
+  <depend>sensor_msgs</depend>
+  <depend>rosgraph_msgs</depend>
+  <depend>diagnostic_msgs</depend>
+  <depend>std_srvs</depend>
+  <depend>bihap_msgs</depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <!-- From pip (no rosdep key, or a version the distro does not ship):
+       mujoco<3.12, gymnasium-robotics==1.4.2
+       (see requirements.in and the README "Full ROS 2 installs" section) -->
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
