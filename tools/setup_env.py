@@ -394,7 +394,10 @@ def print_help() -> int:
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    module.print_help()
+    try:
+        module.print_help()
+    except BrokenPipeError:  # e.g. ./bihap --help | head
+        pass
     return 0
 
 
@@ -449,7 +452,10 @@ def main(argv: list[str]) -> int:
                 shell = os.environ.get("SHELL") or "/bin/bash"
                 if Path(shell).name == "bash":
                     rc = STATE / "shellrc"
-                    rc.write_text('[ -f ~/.bashrc ] && . ~/.bashrc\nPS1="(bihap) $PS1"\n')
+                    # ~/.bashrc may put other Pythons first (pyenv, conda): the venv goes first again
+                    rc.write_text('[ -f ~/.bashrc ] && . ~/.bashrc\n'
+                                  f'export PATH={shlex.quote(str(VENV / "bin"))}:"$PATH"\n'
+                                  'PS1="(bihap) $PS1"\n')
                     exec_in_env([shell, "--rcfile", rc, "-i", *rest])
                 exec_in_env([shell, *rest])
             exec_in_env([venv_python(), "-m", "bihap_eval.cli", *args])

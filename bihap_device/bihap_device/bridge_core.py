@@ -74,6 +74,35 @@ class BridgeConfig:
         self.device_config.validate()
 
 
+class ClockMapper:
+    """Maps device time stamps (us) to the host's monotonic clock (s).
+
+    offset = host receive time - device time; its lower envelope (the least-delayed
+    frames) is tracked, allowed to creep up by ``drift`` s/s to follow clock drift, and
+    reset when the device clock jumps (reboot).
+    """
+
+    def __init__(self, drift: float = 1e-3) -> None:
+        self.drift = drift
+        self._offset: float | None = None
+        self._last_rx = 0.0
+
+    def update(self, stamp_us: int, rx_time: float) -> float:
+        """Fold in one frame; returns its device stamp on the host clock, s."""
+        dev = stamp_us * 1e-6
+        sample = rx_time - dev
+        if self._offset is None or abs(sample - self._offset) > 1.0:
+            self._offset = sample
+        else:
+            self._offset = min(sample, self._offset + self.drift * max(0.0, rx_time - self._last_rx))
+        self._last_rx = rx_time
+        return dev + self._offset
+
+    def reset(self) -> None:
+        """Forget the offset."""
+        self._offset = None
+
+
 @dataclass
 class BridgeStats:
     """Bridge counters (cumulative over reconnections)."""
@@ -95,8 +124,10 @@ class BridgeCore:
 
     Hooks (called from the link thread): ``on_imu(estimate, sample, host_time)``,
     ``on_torque(sample, host_time)``, ``on_motor_state(msg, host_time)``,
-    ``on_status(msg, host_time)``, ``on_link(connected: bool)``. ``clock`` is the host's
-    monotonic time source (s).
+    ``on_status(msg, host_time)``, ``on_link(connected: bool)``. ``host_time`` is the
+    frame's device stamp mapped onto ``clock`` (the host's monotonic time, s) by a
+    :class:`ClockMapper`, so samples keep their device spacing however the bytes were
+    chunked.
     """
 
     def __init__(self, config: BridgeConfig, *, clock: Callable[[], float] = time.monotonic,
@@ -111,6 +142,7 @@ class BridgeCore:
         self.on_imu, self.on_torque = on_imu, on_torque
         self.on_motor_state, self.on_status, self.on_link = on_motor_state, on_status, on_link
         self.decoder = p.StreamDecoder(accept=p.DEVICE_TO_HOST)
+        self.clock_mapper = ClockMapper()
         self.estimator = OrientationEstimator(calibration_time=config.calibration_time)
         self.limiter = CommandLimiter(config.torque_limit, config.torque_rate_limit,
                                       config.max_vibration_frequency)
@@ -173,7 +205,7 @@ class BridgeCore:
                 return False
             self._target = target
             self._target_time = self.clock()
-            self._forward(self._target_time)
+            self._forward(self._target_time, force=True)
             return True
 
     def recentre(self) -> None:
@@ -193,12 +225,13 @@ class BridgeCore:
         frame = p.encode(self._sequencer.stamp(msg, self.clock() * 1e6))
         return self.link.write(frame)
 
-    def _forward(self, now: float) -> None:
+    def _forward(self, now: float, force: bool = False) -> None:
+        """Send the slewed command if it changed (or ``force``); pings keep the device fed otherwise."""
         target = self._target
         if target is None or now - self._target_time > self.config.command_timeout:
             target = LimitedCommand(0.0, 0.0, 0.0)
         cmd = self.limiter.slew(target, now)
-        if cmd != self.last_command or now - self._target_time <= 0.0:
+        if force or cmd != self.last_command:
             if self._send(p.TorqueCommand(torque=cmd.torque, vibration_amplitude=cmd.vibration_amplitude,
                                           vibration_frequency=cmd.vibration_frequency)):
                 self.stats.commands_sent += 1
@@ -223,9 +256,10 @@ class BridgeCore:
         with self._lock:
             was = self._connected
             self._connected = up
-            if not up:
+            if not up:  # the device zeroes itself (watchdog); resume from zero, never a stale torque
                 self._target = None
                 self.limiter.reset()
+                self.last_command = LimitedCommand(0.0, 0.0, 0.0)
                 if was:
                     self.stats.link_losses += 1
         if self.on_link is not None and up != was:
@@ -240,26 +274,28 @@ class BridgeCore:
             if self._last_device_stamp is not None and msg.stamp_us + 1_000_000 < self._last_device_stamp:
                 self.stats.device_restarts += 1  # device clock went back: it rebooted
                 self.estimator.reset()
+                self.clock_mapper.reset()
             self._last_device_stamp = msg.stamp_us
+            t_host = self.clock_mapper.update(msg.stamp_us, now)
             if isinstance(msg, p.ImuSample):
                 est = self.estimator.update(msg)
                 if est is not None:
                     self.stats.imu_samples += 1
                     self.last_estimate = est
                     if self.on_imu is not None:
-                        self.on_imu(est, msg, now)
+                        self.on_imu(est, msg, t_host)
             elif isinstance(msg, p.TorqueSensorSample):
                 self.stats.torque_samples += 1
                 if self.on_torque is not None:
-                    self.on_torque(msg, now)
+                    self.on_torque(msg, t_host)
             elif isinstance(msg, p.MotorState):
                 self.motor_state = msg
                 if self.on_motor_state is not None:
-                    self.on_motor_state(msg, now)
+                    self.on_motor_state(msg, t_host)
             elif isinstance(msg, p.Status):
                 self.status = msg
                 if self.on_status is not None:
-                    self.on_status(msg, now)
+                    self.on_status(msg, t_host)
             elif isinstance(msg, p.Pong):
                 sent = self._ping_sent.pop(msg.nonce, None)
                 self.stats.pongs += 1

@@ -201,7 +201,9 @@ class DeviceEmulator:
 
     def _status(self) -> p.Status:
         vb = self.motor.battery_voltage(self.firmware.voltage)
-        return self.firmware.status(vb, rx_corrupt=self.decoder.stats.dropped)
+        msg = self.firmware.status(vb, rx_corrupt=self.decoder.stats.dropped)
+        self.firmware.clear_latched()
+        return msg
 
     def _emit(self, msg: p.Message) -> None:
         msg = self._sequencer.stamp(msg, self.stamp_us)

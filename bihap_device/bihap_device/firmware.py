@@ -142,6 +142,7 @@ class Firmware:
     last_host_time: float | None = None
     watchdog_tripped: bool = False
     watchdog_trips: int = 0
+    watchdog_trip_time: float | None = None  # device time of the last trip (s)
     commands_received: int = 0
     rx_rejected: int = 0
     # loop state
@@ -229,6 +230,7 @@ class Firmware:
                 now - self.last_host_time > self.constants.watchdog_timeout:
             self.watchdog_tripped = True
             self.watchdog_trips += 1
+            self.watchdog_trip_time = now
         if self.watchdog_tripped or self.last_host_time is None:
             self.torque_request = 0.0
             self.vibration_amplitude = 0.0
@@ -280,13 +282,16 @@ class Firmware:
         return bits
 
     def status(self, battery_voltage: float | None = None, rx_corrupt: int = 0) -> p.Status:
-        """A Status message (unstamped); clears the latched fault bits."""
+        """A Status message (unstamped). Latched fault bits stay until :meth:`clear_latched`."""
         vb = self.model.supply_voltage if battery_voltage is None else battery_voltage
         msg = p.Status(battery_voltage=vb, faults=self.faults(vb), watchdog_trips=self.watchdog_trips,
                        commands_received=self.commands_received, rx_corrupt=rx_corrupt,
                        rx_rejected=self.rx_rejected, mode=self.config.mode)
-        self.faults_latched = 0
         return msg
+
+    def clear_latched(self) -> None:
+        """Forget latched fault bits (after they were reported in a Status)."""
+        self.faults_latched = 0
 
     def motor_state(self) -> p.MotorState:
         """A MotorState message (unstamped)."""

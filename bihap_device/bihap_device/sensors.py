@@ -4,8 +4,8 @@ All parameters are assumptions, named here and in the package README:
 
 * Encoder: 14-bit magnetic encoder (AS5048A class) on the motor shaft; SimpleFOC's
   velocity is the angle difference over the loop period, then ``LPF_velocity``.
-* IMU (GY-95T class, 200 Hz): gyro white noise 0.05 deg/s rms... see :class:`ImuParams`;
-  a constant per-unit gyro bias plus a slow random walk; accelerometer = gravity
+* IMU (GY-95T class, 200 Hz, values in :class:`ImuParams`): gyro white noise, a constant
+  per-unit gyro bias plus a slow random walk; accelerometer = gravity
   reaction rotated into the body frame + white noise; optional on-board fused
   quaternion (the GY-95T fuses on-board), quantised to int16/10000 like the module's
   UART output, with a slow yaw random walk.

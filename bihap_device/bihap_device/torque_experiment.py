@@ -188,8 +188,8 @@ def run_device_torque(modes: Iterable[int] = (p.MODE_VELOCITY_PID, p.MODE_FEEDFO
             for test in range(tests):
                 s = seed * 1000 + test
                 trial = run_trial(kind, amplitude, omega, mode, seed=s, duration_s=duration_s,
-                                  settle_periods=settle_periods, command_rate_hz=command_rate_hz, link_delay_s=link_delay_s,
-                                  options=options)
+                                  settle_periods=settle_periods, command_rate_hz=command_rate_hz,
+                                  link_delay_s=link_delay_s, options=options)
                 if kind == "sine":
                     ref = PAPER_TABLE_IV.get((amplitude, omega))
                     paper = None if ref is None else {"rmse": ref[0], "latency": ref[1]}
@@ -247,9 +247,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.tests < 1 or args.duration <= 0 or args.command_rate <= 0 or args.link_delay < 0 \
             or args.settle_periods < 0:
         ap.error("tests >= 1, duration > 0, settle-periods >= 0, command-rate > 0, link-delay >= 0 required")
-    rows = run_device_torque(modes, args.tests, args.seed, duration_s=args.duration,
-                             settle_periods=args.settle_periods,
-                             command_rate_hz=args.command_rate, link_delay_s=args.link_delay)
+    try:
+        rows = run_device_torque(modes, args.tests, args.seed, duration_s=args.duration,
+                                 settle_periods=args.settle_periods,
+                                 command_rate_hz=args.command_rate, link_delay_s=args.link_delay)
+    except ValueError as exc:
+        print(f"device-torque: {exc}", file=sys.stderr)
+        return 2
     for r in rows:
         print(json.dumps(r))
     if args.summary:

@@ -4,6 +4,8 @@
   ``rosidl_runtime_py.utilities.get_message`` does; that package is not among the
   ROS wheels here, so it is re-done with importlib).
 - QoS conversion between rclpy endpoint info and the bag's ``offered_qos_profiles``.
+- :class:`StopSignals` / :func:`spin_until_signal`: SIGINT/SIGTERM handled on the
+  main thread between executor iterations.
 - :func:`compile_patterns`: topic selection by patterns (``*`` within one name
   segment, ``**`` across segments, ``?`` one character).
 """
@@ -12,16 +14,27 @@ from __future__ import annotations
 
 import importlib
 import re
+import signal
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-from rclpy.duration import Duration
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosReliability
 
 from .bagio import INFINITE_NS, make_qos
 
-__all__ = ['compile_patterns', 'get_message', 'qos_from_endpoint', 'subscription_qos', 'publisher_qos']
+__all__ = [
+    'StopSignals',
+    'compile_patterns',
+    'get_message',
+    'publisher_qos',
+    'qos_from_endpoint',
+    'spin_until_signal',
+    'subscription_qos',
+]
 
 
 def get_message(msgtype: str) -> type:
@@ -44,9 +57,6 @@ def get_message(msgtype: str) -> type:
         cls = getattr(module, name)
     except AttributeError:
         raise LookupError(f'{pkg}.{sub} has no {name}') from None
-    if not hasattr(cls, '_TYPE_SUPPORT') and not hasattr(type(cls), '_TYPE_SUPPORT'):
-        # a rosidl class: its metaclass carries the type support after import
-        pass
     return cls
 
 
@@ -81,7 +91,7 @@ def compile_patterns(patterns: Iterable[str]) -> re.Pattern[str]:
     for p in pats:
         if not (p.startswith('/') or p.startswith('*')):
             raise ValueError(f'topic pattern must be absolute (start with /): {p!r}')
-    return re.compile('|'.join(f'(?:{_pattern_regex(p)})' for p in pats) + r'\Z')
+    return re.compile('(?:' + '|'.join(f'(?:{_pattern_regex(p)})' for p in pats) + r')\Z')
 
 
 def _dur_ns(d: Any) -> int:
@@ -135,8 +145,9 @@ def subscription_qos(offered: Sequence[QoSProfile], depth: int) -> QoSProfile:
 def publisher_qos(recorded: Sequence[Qos], depth: int) -> QoSProfile:
     """A player's publisher QoS from the bag's recorded profiles (first one wins).
 
-    Reliability and durability are copied; history is keep-last ``depth``; a bag
-    without profiles gets reliable / volatile.
+    Reliability and durability are copied (deadline, lifespan and liveliness are
+    left at their defaults); history is keep-last ``depth``; a bag without
+    profiles gets reliable / volatile.
     """
     reliability = ReliabilityPolicy.RELIABLE
     durability = DurabilityPolicy.VOLATILE
@@ -146,8 +157,58 @@ def publisher_qos(recorded: Sequence[Qos], depth: int) -> QoSProfile:
             reliability = ReliabilityPolicy.BEST_EFFORT
         if q.durability == QosDurability.TRANSIENT_LOCAL:
             durability = DurabilityPolicy.TRANSIENT_LOCAL
-    profile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability, durability=durability)
-    if recorded and recorded[0].deadline.sec < 9223372036:
-        q = recorded[0]
-        profile.deadline = Duration(seconds=q.deadline.sec, nanoseconds=q.deadline.nsec)
-    return profile
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability, durability=durability)
+
+
+class StopSignals:
+    """SIGINT/SIGTERM as a flag, checked between executor iterations.
+
+    rclpy's own signal handling shuts the context down from its signal thread
+    while the executor may still be taking messages; with raw subscriptions under
+    load that crashed the process here (a segfault in the middle of finalising the
+    bag). With ``SignalHandlerOptions.NO`` and this flag, the node finalises on the
+    main thread after the current ``spin_once`` returns (<= 0.1 s).
+    """
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def install(self) -> StopSignals:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, _frame: object) -> None:
+        if self.received is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt  # a second Ctrl-C: give up waiting
+        self.received = signum
+
+    def restore(self) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+
+def spin_until_signal(node: Node, stop: StopSignals, *, until: Any = None, executor_kind: str = 'single') -> None:
+    """Spin ``node`` until SIGINT/SIGTERM (``stop``), ``until()`` is true, or the context ends.
+
+    ``executor_kind``: 'single' (``SingleThreadedExecutor``) or 'events'
+    (``rclpy.experimental.EventsExecutor``, cheaper per callback; its ``spin()``
+    hangs in the rclpy 7.1.6 wheels, so both are driven by ``spin_once``).
+    """
+    if executor_kind == 'events':
+        from rclpy.experimental import EventsExecutor  # noqa: PLC0415
+
+        executor: Any = EventsExecutor(context=node.context)
+    else:
+        executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while stop.received is None and rclpy.ok(context=node.context) and not (until and until()):
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=1.0)

@@ -12,7 +12,8 @@ closes the pending chunk and flushes the file every ``flush_period`` seconds
 (default 0.5 s): after SIGKILL everything older than that is in complete chunk
 records on disk (in the OS page cache; pass ``fsync=True`` to survive power
 loss too). Such a bag has no summary, no footer and no ``metadata.yaml``;
-:func:`read_bag` reads it anyway (a linear scan that stops at the torn tail),
+:func:`read_bag` reads it anyway (a linear scan that stops at the torn tail; the
+``mcap`` package's ``StreamReader`` reads the same records up to there),
 and :func:`reindex` turns it back into a complete bag.
 
 A bag that exists is never overwritten: :class:`BagWriter` raises
@@ -36,11 +37,6 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import yaml
-from mcap.exceptions import McapError
-from mcap.records import Channel as McapChannel
-from mcap.records import Message as McapMessage
-from mcap.records import Schema as McapSchema
-from mcap.stream_reader import StreamReader
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.metadata import parse_qos
@@ -226,6 +222,7 @@ class BagWriter:
             self._writer.abort()
             raise BagError('unsupported rosbags version: its MCAP writer lacks close_chunk/chunk (pin rosbags 0.11.x)')
         self._storage: McapWriter = storage
+        storage.bio.flush()  # magic + header on disk at once: a valid (empty) MCAP from the start
         self._conns: dict[str, Any] = {}
         self._last_flush = self._clock()
         self._closed = False
@@ -339,6 +336,11 @@ class BagWriter:
             if self._closed:
                 return
             self._closed = True
+            if not self._storage.chunk.msgs:
+                # a last chunk of only schema/channel records (a topic added after the last
+                # flush that got no message): give it the 0/0 time range MCAP writers use,
+                # not rosbags' "no message yet" sentinels (2**63-1 > 0)
+                self._storage.chunk.message_start_time = 0
             self._writer.close()
 
     def abort(self) -> None:
@@ -409,18 +411,176 @@ def _qos_from_channel_metadata(metadata: dict[str, str]) -> list[Qos]:
         return []
 
 
-#: what the mcap stream reader raises on a torn last record
-_TORN = (McapError, EOFError, ValueError, IndexError, OverflowError, MemoryError, struct.error)
+_REC = struct.Struct('<BQ')  # record opcode, length
+_MSG = struct.Struct('<HIQQ')  # channel id, sequence, log time, publish time
+_U16 = struct.Struct('<H').unpack_from
+_U32 = struct.Struct('<I').unpack_from
+_U64 = struct.Struct('<Q').unpack_from
+_CHUNK = struct.Struct('<QQQI')  # start, end, uncompressed size, crc
+_OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_DATA_END = 0x02, 0x03, 0x04, 0x05, 0x06, 0x0F
+
+
+class _Torn(Exception):
+    """The file ends inside a record (a crash while writing)."""
+
+
+def _string(buf: memoryview | bytes, off: int) -> tuple[str, int]:
+    n = _U32(buf, off)[0]
+    end = off + 4 + n
+    if end > len(buf):
+        raise _Torn('string past the record end')
+    return bytes(buf[off + 4 : end]).decode('utf-8'), end
+
+
+def _decompress(data: bytes, compression: str, size: int) -> bytes:
+    if compression == '':
+        return data
+    if compression == 'zstd':
+        import zstandard  # noqa: PLC0415
+
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if compression == 'lz4':
+        import lz4.frame  # noqa: PLC0415
+
+        return lz4.frame.decompress(data)
+    raise BagError(f'unsupported MCAP chunk compression {compression!r}')
+
+
+@dataclass
+class _Schema:
+    name: str
+    encoding: str
+    data: str
+
+
+@dataclass
+class _Channel:
+    topic: str
+    schema_id: int
+    metadata: dict[str, str]
+    count: int = 0
+
+
+class _McapScan:
+    """A linear pass over an MCAP file that needs no summary or footer.
+
+    Yields ``(channel_id, log_time_ns, data)`` for messages on wanted topics, in
+    file order, counting every message per channel. A record cut short (the
+    file's end during a crash) ends the pass and sets ``truncated``. Parsing is
+    done with ``struct`` on whole chunk buffers: several times faster than the
+    generic readers, which matters for offline evaluation of large bags.
+    """
+
+    def __init__(self, path: Path, want_topics: set[str] | None, *, with_data: bool = True) -> None:
+        self.path = path
+        self.want_topics = want_topics
+        self.with_data = with_data
+        self.schemas: dict[int, _Schema] = {}
+        self.channels: dict[int, _Channel] = {}
+        self.truncated = False
+        self.truncation_error = ''
+        self._wanted: set[int] = set()
+
+    def _record(self, op: int, buf: memoryview, off: int, end: int) -> None:
+        """Schema and channel records (messages are handled inline)."""
+        if op == _OP_SCHEMA:
+            sid = _U16(buf, off)[0]
+            name, o = _string(buf, off + 2)
+            enc, o = _string(buf, o)
+            n = _U32(buf, o)[0]
+            if o + 4 + n > end:
+                raise _Torn('schema data past the record end')
+            self.schemas[sid] = _Schema(name, enc, bytes(buf[o + 4 : o + 4 + n]).decode('utf-8'))
+        elif op == _OP_CHANNEL:
+            cid, sid = _U16(buf, off)[0], _U16(buf, off + 2)[0]
+            topic, o = _string(buf, off + 4)
+            _, o = _string(buf, o)  # message encoding
+            mlen = _U32(buf, o)[0]
+            o += 4
+            mend = o + mlen
+            meta: dict[str, str] = {}
+            while o < mend:
+                k, o = _string(buf, o)
+                v, o = _string(buf, o)
+                meta[k] = v
+            if cid not in self.channels:
+                self.channels[cid] = _Channel(topic, sid, meta)
+            if self.want_topics is None or topic in self.want_topics:
+                self._wanted.add(cid)
+
+    def _records(self, buf: memoryview) -> Iterator[tuple[int, int, bytes]]:
+        """Records inside one chunk's (decompressed) buffer."""
+        o = 0
+        n = len(buf)
+        channels = self.channels
+        wanted = self._wanted
+        with_data = self.with_data
+        while o < n:
+            if o + 9 > n:
+                raise _Torn('record header past the chunk end')
+            op, length = _REC.unpack_from(buf, o)
+            body = o + 9
+            end = body + length
+            if end > n:
+                raise _Torn('record past the chunk end')
+            if op == _OP_MESSAGE:
+                cid, _, log_time, _ = _MSG.unpack_from(buf, body)
+                ch = channels.get(cid)
+                if ch is not None:
+                    ch.count += 1
+                    if cid in wanted:
+                        yield cid, log_time, bytes(buf[body + 22 : end]) if with_data else b''
+            else:
+                self._record(op, buf, body, end)
+            o = end
+
+    def __iter__(self) -> Iterator[tuple[int, int, bytes]]:
+        try:
+            size = self.path.stat().st_size
+            with self.path.open('rb') as f:
+                magic = f.read(8)
+                if len(magic) < 8 and MCAP_MAGIC.startswith(magic):
+                    raise _Torn('the file ends inside the MCAP magic (nothing written yet)')
+                if magic != MCAP_MAGIC:
+                    raise BagError(f'{self.path} is not an MCAP file (bad magic)')
+                while True:
+                    hdr = f.read(9)
+                    if len(hdr) < 9:
+                        raise _Torn('no footer (the file ends without its summary)')
+                    op, length = _REC.unpack(hdr)
+                    if length > size:
+                        raise _Torn(f'record length {length} beyond the file size')
+                    if op in (_OP_FOOTER, _OP_DATA_END):
+                        return
+                    body = f.read(length)
+                    if len(body) < length:
+                        raise _Torn('the last record is cut short')
+                    buf = memoryview(body)
+                    if op == _OP_CHUNK:
+                        _, _, usize, _ = _CHUNK.unpack_from(buf, 0)
+                        comp, o = _string(buf, 28)
+                        rlen = _U64(buf, o)[0]
+                        if o + 8 + rlen > length:
+                            raise _Torn('chunk records past the chunk end')
+                        data = bytes(buf[o + 8 : o + 8 + rlen]) if comp else buf[o + 8 : o + 8 + rlen]
+                        yield from self._records(memoryview(_decompress(data, comp, usize)) if comp else data)
+                    elif op == _OP_MESSAGE:
+                        yield from self._records(memoryview(hdr + body))
+                    else:
+                        self._record(op, buf, 0, length)
+        except (_Torn, struct.error, UnicodeDecodeError) as err:
+            self.truncated = True
+            self.truncation_error = str(err)
 
 
 class BagReader:
     """Reads a bag directory (or an ``.mcap`` file), complete or crash-truncated.
 
-    A complete bag (``metadata.yaml`` and an MCAP footer) is read through rosbags'
-    indexed reader, in timestamp order. Otherwise the file is scanned linearly with
-    the ``mcap`` stream reader; messages come in file order (for bags written by
-    :class:`BagWriter`, the receive order) and a torn last record ends the scan:
-    :attr:`truncated` says whether that happened.
+    A complete bag (``metadata.yaml`` and an MCAP footer) is read in timestamp
+    order through rosbags' indexed reader. Otherwise, or with ``ordered=False``,
+    the file is scanned linearly (:class:`_McapScan`, faster): messages come in
+    file order (for bags written by :class:`BagWriter`, the receive order) and a
+    torn last record ends the scan; :attr:`truncated` says whether that happened.
     """
 
     def __init__(self, path: Path | str) -> None:
@@ -431,35 +591,11 @@ class BagReader:
             self.path.is_dir() and (bagdir / 'metadata.yaml').is_file() and _has_footer(self.mcap)
         )
         self.truncated = False
+        self.truncation_error = ''
 
-    # -------------------------------------------------------------- scanning
-    def _scan(self, want_topics: set[str] | None, with_data: bool = True) -> Iterator[tuple[McapChannel, McapSchema | None, McapMessage]]:
-        schemas: dict[int, McapSchema] = {}
-        channels: dict[int, McapChannel] = {}
-        self.truncated = False
-        with self.mcap.open('rb') as f:
-            records = StreamReader(f, skip_magic=False).records
-            while True:
-                try:
-                    rec = next(records)
-                except StopIteration:
-                    return
-                except _TORN as err:
-                    # a torn record at the end of a crashed recording
-                    self.truncated = True
-                    self.truncation_error = str(err) or type(err).__name__
-                    return
-                if isinstance(rec, McapSchema):
-                    schemas[rec.id] = rec
-                elif isinstance(rec, McapChannel):
-                    channels[rec.id] = rec
-                elif isinstance(rec, McapMessage):
-                    ch = channels.get(rec.channel_id)
-                    if ch is None:
-                        continue
-                    if want_topics is not None and ch.topic not in want_topics:
-                        continue
-                    yield ch, schemas.get(ch.schema_id), rec
+    def _finish(self, scan: _McapScan) -> None:
+        self.truncated = scan.truncated
+        self.truncation_error = scan.truncation_error
 
     def topics(self) -> dict[str, TopicSummary]:
         """Per-topic summary: type, message count, QoS, schema text."""
@@ -473,38 +609,22 @@ class BagReader:
                     )
                     s.count += conn.msgcount
             return out
-        schemas: dict[int, McapSchema] = {}
-        by_channel: dict[int, TopicSummary] = {}
-        self.truncated = False
-        with self.mcap.open('rb') as f:
-            records = StreamReader(f).records
-            while True:
-                try:
-                    rec = next(records)
-                except StopIteration:
-                    break
-                except _TORN as err:
-                    self.truncated = True
-                    self.truncation_error = str(err) or type(err).__name__
-                    break
-                if isinstance(rec, McapMessage):
-                    s = by_channel.get(rec.channel_id)
-                    if s is not None:
-                        s.count += 1
-                elif isinstance(rec, McapSchema):
-                    schemas[rec.id] = rec
-                elif isinstance(rec, McapChannel):
-                    schema = schemas.get(rec.schema_id)
-                    s = out.get(rec.topic)
-                    if s is None:
-                        s = out[rec.topic] = TopicSummary(
-                            rec.topic,
-                            schema.name if schema else '',
-                            0,
-                            _qos_from_channel_metadata(rec.metadata),
-                            schema.data.decode('utf-8') if schema else '',
-                        )
-                    by_channel[rec.id] = s
+        scan = _McapScan(self.mcap, set(), with_data=False)
+        for _ in scan:
+            pass
+        self._finish(scan)
+        for ch in scan.channels.values():
+            schema = scan.schemas.get(ch.schema_id)
+            s = out.get(ch.topic)
+            if s is None:
+                s = out[ch.topic] = TopicSummary(
+                    ch.topic,
+                    schema.name if schema else '',
+                    0,
+                    _qos_from_channel_metadata(ch.metadata),
+                    schema.data if schema else '',
+                )
+            s.count += ch.count
         return out
 
     def messages(
@@ -513,10 +633,15 @@ class BagReader:
         *,
         start: int | None = None,
         stop: int | None = None,
+        ordered: bool = True,
     ) -> Iterator[BagMessage]:
-        """Serialized messages, optionally only on ``topics`` and with start <= t < stop (ns)."""
+        """Serialized messages, optionally only on ``topics`` and with start <= t < stop (ns).
+
+        ``ordered=False`` reads a complete bag in file order too (faster; what the
+        offline signal extraction uses, which sorts by time itself).
+        """
         want = set(topics) if topics is not None else None
-        if self.indexed:
+        if self.indexed and ordered:
             with Reader(self.mcap.parent) as reader:
                 conns = [c for c in reader.connections if want is None or c.topic in want]
                 if not conns:
@@ -524,11 +649,18 @@ class BagReader:
                 for conn, ts, data in reader.messages(connections=conns, start=start, stop=stop):
                     yield BagMessage(conn.topic, conn.msgtype, ts, data)
             return
-        for ch, schema, rec in self._scan(want):
-            ts = rec.log_time
+        scan = _McapScan(self.mcap, want)
+        names: dict[int, tuple[str, str]] = {}
+        for cid, ts, data in scan:
             if (start is not None and ts < start) or (stop is not None and ts >= stop):
                 continue
-            yield BagMessage(ch.topic, schema.name if schema else '', ts, rec.data)
+            name = names.get(cid)
+            if name is None:
+                ch = scan.channels[cid]
+                schema = scan.schemas.get(ch.schema_id)
+                name = names[cid] = (ch.topic, schema.name if schema else '')
+            yield BagMessage(name[0], name[1], ts, data)
+        self._finish(scan)
 
 
 def read_bag(
@@ -537,9 +669,14 @@ def read_bag(
     *,
     start: int | None = None,
     stop: int | None = None,
+    ordered: bool = True,
 ) -> Iterator[BagMessage]:
-    """Iterate (topic, msgtype, timestamp_ns, cdr_bytes) of a bag, complete or truncated."""
-    yield from BagReader(path).messages(topics, start=start, stop=stop)
+    """Iterate (topic, msgtype, timestamp_ns, cdr_bytes) of a bag, complete or truncated.
+
+    ``start``/``stop`` select start <= timestamp < stop (ns); ``ordered=False``
+    gives file order (faster; see :meth:`BagReader.messages`).
+    """
+    yield from BagReader(path).messages(topics, start=start, stop=stop, ordered=ordered)
 
 
 def read_bag_decoded(

@@ -240,4 +240,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run the imported module's main, so that its classes (CliError) are the ones the
+    # subcommand functions (loaded as bihap_eval.cli) raise
+    from bihap_eval.cli import main as _main
+
+    sys.exit(_main())

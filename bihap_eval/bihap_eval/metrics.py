@@ -116,24 +116,42 @@ class PhaseLag:
     gain: float
 
 
-def _sine_fit(t: NDArray[np.float64], x: NDArray[np.float64], f: float) -> tuple[float, float, float]:
-    """Least-squares fit x ~ a cos(2 pi f t) + b sin(2 pi f t) + c + d t.
+def _sine_fit(
+    t: NDArray[np.float64], x: NDArray[np.float64], f: float, t_ref: float
+) -> tuple[float, float, float]:
+    """Least-squares fit x ~ a cos(w (t - t_ref)) + b sin(w (t - t_ref)) + c + d (t - t_ref).
 
-    Returns (a, b, residual sum of squares).
+    Solved by the 4x4 normal equations (fast for long records). Returns
+    (a, b, residual sum of squares).
     """
-    tc = t - t.mean()
-    w = 2.0 * math.pi * f
-    basis = np.column_stack((np.cos(w * t), np.sin(w * t), np.ones_like(t), tc))
-    coef, *_ = np.linalg.lstsq(basis, x, rcond=None)
-    resid = x - basis @ coef
-    return float(coef[0]), float(coef[1]), float(resid @ resid)
+    tc = t - t_ref
+    wt = (2.0 * math.pi * f) * tc
+    basis = np.empty((t.size, 4))
+    np.cos(wt, out=basis[:, 0])
+    np.sin(wt, out=basis[:, 1])
+    basis[:, 2] = 1.0
+    span = float(tc[-1] - tc[0]) or 1.0
+    basis[:, 3] = tc / span  # scaled for conditioning
+    gram = basis.T @ basis
+    rhs = basis.T @ x
+    try:
+        coef = np.linalg.solve(gram, rhs)
+    except np.linalg.LinAlgError:
+        coef = np.linalg.lstsq(basis, x, rcond=None)[0]
+    r = x - basis @ coef  # explicit residual: no cancellation near a perfect fit
+    return float(coef[0]), float(coef[1]), float(r @ r)
+
+
+#: the frequency search runs on at most this many (uniformly resampled) points
+_MAX_SEARCH_POINTS = 1 << 16
 
 
 def dominant_frequency(t: ArrayLike, x: ArrayLike) -> float:
     """Dominant frequency of ``x(t)`` (cycles per unit of ``t``, Hz for seconds).
 
-    Hann-windowed, 8x zero-padded FFT of the linearly detrended signal (resampled
-    onto a uniform grid when ``t`` is not uniform), then refined, within one FFT
+    The signal is resampled onto a uniform grid (its median sample interval, or
+    coarser so that the grid has at most 65536 points), linearly detrended,
+    Hann-windowed and zero-padded; the FFT peak is then refined, within one FFT
     bin, to the frequency whose least-squares sinusoid fit leaves the smallest
     residual (the nonlinear least-squares frequency estimate).
 
@@ -145,25 +163,28 @@ def dominant_frequency(t: ArrayLike, x: ArrayLike) -> float:
     if xx.size < 8:
         raise ValueError('need at least 8 samples for a frequency estimate')
     dt = float(np.median(np.diff(tt)))
-    grid = np.arange(tt[0], tt[-1] + 0.5 * dt, dt)
-    xu = np.interp(grid, tt, xx)
-    n = xu.size
+    span = float(tt[-1] - tt[0])
+    dt = max(dt, span / (_MAX_SEARCH_POINTS - 1))
+    grid = tt[0] + dt * np.arange(int(span / dt) + 1)
+    xg = np.interp(grid, tt, xx)
+    n = xg.size
     idx = np.arange(n)
-    xu = xu - np.polyval(np.polyfit(idx, xu, 1), idx)
+    xu = xg - np.polyval(np.polyfit(idx, xg, 1), idx)
     if np.ptp(xu) <= 1e-12 * max(1.0, float(np.max(np.abs(xx)))):
         raise ValueError('signal has no oscillation (constant or a pure ramp)')
-    pad = 8
-    spec = np.abs(np.fft.rfft(xu * np.hanning(n), n=pad * n))
-    freqs = np.fft.rfftfreq(pad * n, d=dt)
+    nfft = 8 * n
+    spec = np.abs(np.fft.rfft(xu * np.hanning(n), n=nfft))
+    freqs = np.fft.rfftfreq(nfft, d=dt)
     spec[0] = 0.0
     k = int(np.argmax(spec))
     f0 = float(freqs[k])
     bin_width = 1.0 / (n * dt)
     lo = max(f0 - bin_width, 0.25 * bin_width)
     hi = f0 + bin_width
+    t_ref = float(grid[0])
 
     def residual(f: float) -> float:
-        return _sine_fit(tt, xx, f)[2]
+        return _sine_fit(grid, xg, f, t_ref)[2]
 
     res = minimize_scalar(residual, bounds=(lo, hi), method='bounded', options={'xatol': bin_width * 1e-7})
     f_best = float(res.x)
@@ -176,26 +197,35 @@ def phase_lag(
     desired: ArrayLike,
     *,
     frequency: float | None = None,
+    t_desired: ArrayLike | None = None,
 ) -> PhaseLag:
     """Phase lag of measured behind desired at the desired signal's dominant frequency.
 
     Args:
-        t: sample times (strictly increasing; need not be uniform).
-        measured: measured signal, same length.
-        desired: desired (reference) signal, same length.
+        t: sample times of ``measured`` (strictly increasing; need not be uniform).
+        measured: measured signal.
+        desired: desired (reference) signal: on ``t``, or on ``t_desired``.
         frequency: evaluate at this frequency (1 / unit of ``t``) instead of the
             dominant one.
+        t_desired: the desired signal's own sample times, when it was sampled apart
+            from the measured one (e.g. a 100 Hz command against a 500 Hz sensor):
+            each phase then comes from its own samples, with no resampling delay.
 
     Returns:
         :class:`PhaseLag`; ``latency`` is in the unit of ``t``, wrapped to [-T/2, T/2).
     """
-    m, d = _pair(measured, desired)
-    tt = _time(t, m.size)
-    f = dominant_frequency(tt, d) if frequency is None else float(frequency)
+    m = _as_1d('measured', measured)
+    tm = _time(t, m.size)
+    d = _as_1d('desired', desired)
+    td = tm if t_desired is None else _time(t_desired, d.size)
+    if d.size != td.size or m.size == 0 or d.size == 0:
+        raise ValueError(f'measured and desired differ in length: {m.size} != {d.size}')
+    f = dominant_frequency(td, d) if frequency is None else float(frequency)
     if not (f > 0.0 and math.isfinite(f)):
         raise ValueError(f'frequency must be positive and finite, got {f}')
-    ad, bd, _ = _sine_fit(tt, d, f)
-    am, bm, _ = _sine_fit(tt, m, f)
+    t_ref = float(min(tm[0], td[0]))  # one time origin for both phases
+    ad, bd, _ = _sine_fit(td, d, f, t_ref)
+    am, bm, _ = _sine_fit(tm, m, f, t_ref)
     amp_d = math.hypot(ad, bd)
     if amp_d == 0.0:
         raise ValueError('desired signal has no component at the analysis frequency')

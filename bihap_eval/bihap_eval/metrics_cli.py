@@ -5,10 +5,12 @@ yaw, commanded vs measured torque) and computes every metric each supports:
 
 - always: RMSE (Eq. 7), sample count, duration;
 - a continuously varying desired signal (a sine): latency at its dominant
-  frequency (Eq. 8), that frequency and the amplitude ratio (gain);
+  frequency (Eq. 8; each signal's phase from its own samples), that frequency and
+  the amplitude ratio (gain);
 - a piecewise-constant desired signal (square wave, steps): overshoot (Eq. 9,
   p_d = the commanded amplitude), per-step overshoot, 0 -> 90 % rise time, the
-  number of steps; with three or more steps (a square wave) also the latency;
+  number of steps; with three or more steps (a square wave) also the latency
+  (of the held desired signal: the steps as the device/policy receives them);
 - yaw pairs: fit count (Eq. 10, |e| <= 1.6 deg) and targets completed (held 1.6 s).
 
 Units: rad or N·m for RMSE, s for latency and rise time, % for overshoots, Hz for
@@ -71,7 +73,11 @@ def analyse_pair(
     res['kind'] = kind
     if kind == 'continuous' or (kind == 'step' and len(steps) >= 3):
         try:
-            lag = mt.phase_lag(t, m, d)
+            if kind == 'continuous' and pair.t_desired_own.size >= 8:
+                # phases from each signal's own samples: no zero-order-hold delay
+                lag = mt.phase_lag(t, m, pair.desired_own, t_desired=pair.t_desired_own)
+            else:
+                lag = mt.phase_lag(t, m, d)
             res.update(latency_s=_f(lag.latency), frequency_hz=_f(lag.frequency), gain=_f(lag.gain))
         except ValueError as err:
             res['latency_error'] = str(err)
@@ -160,7 +166,7 @@ def _print_human(res: dict[str, Any], file: Any) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``./bihap metrics``."""
-    ap = argparse.ArgumentParser(prog='bihap metrics', description=__doc__.split('\n\n')[0])
+    ap = argparse.ArgumentParser(prog='bihap metrics', description="the paper's metrics (RMSE, latency, overshoot, rise time, fit count), offline from a recorded bag")
     ap.add_argument('bag', type=Path, help='bag directory (or .mcap file); crash-truncated bags work too')
     ap.add_argument('--json', action='store_true', help='print JSON instead of a table')
     ap.add_argument('--time-base', choices=('header', 'receive'), default='header',

@@ -209,7 +209,7 @@ def extract_signals(path: Path | str | Iterable[BagMessage], *, names: Iterable[
     reader: BagReader | None = None
     if isinstance(path, (str, Path)):
         reader = BagReader(path)
-        messages: Iterable[BagMessage] = reader.messages(by_topic)
+        messages: Iterable[BagMessage] = reader.messages(by_topic, ordered=False)
     else:
         messages = (m for m in path if m.topic in by_topic)
     cols: dict[str, tuple[list[float], list[float], list[float]]] = {n: ([], [], []) for n in want}
@@ -291,6 +291,9 @@ class TrackingPair:
         measured: measured signal.
         unit: signal unit.
         angular: the signals are angles (rad).
+        t_desired_own, desired_own: the desired signal on its own sample times
+            (same branch as ``desired``), for phase estimates without the
+            zero-order-hold delay.
     """
 
     name: str
@@ -302,6 +305,8 @@ class TrackingPair:
     measured: NDArray[np.float64]
     unit: str
     angular: bool
+    t_desired_own: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    desired_own: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
     @property
     def error(self) -> NDArray[np.float64]:
@@ -329,11 +334,17 @@ def _pair(name: str, desired: Series, measured: Series, time_base: str, angular:
     if np.count_nonzero(ok) < 2:
         return None
     t, d, m = tm[ok], d[ok], vm[ok]
+    shift = 0.0
     if angular:
         # the same branch of the unwrapped angles: shift the desired by whole turns
-        k = np.round(np.mean(m - d) / (2.0 * math.pi))
-        d = d + 2.0 * math.pi * k
-    return TrackingPair(name, desired.topic, measured.topic, base, t, d, m, desired.unit, angular)
+        shift = 2.0 * math.pi * float(np.round(np.mean(m - d) / (2.0 * math.pi)))
+        d = d + shift
+    keep_d = np.ones(td.size, dtype=bool)
+    keep_d[:-1] = np.diff(td) > 0
+    return TrackingPair(
+        name, desired.topic, measured.topic, base, t, d, m, desired.unit, angular,
+        t_desired_own=td[keep_d], desired_own=vd[keep_d] + shift,
+    )  # fmt: skip
 
 
 def tracking_pairs(signals: BagSignals, *, time_base: str = 'header') -> dict[str, TrackingPair]:

@@ -176,3 +176,23 @@ def test_yaw_helpers() -> None:
         signals.zoh_resample(np.array([1.0, 2.0]), np.array([10.0, 20.0]), np.array([0.5, 1.0, 1.5, 2.5])),
         [np.nan, 10.0, 10.0, 20.0],
     )
+
+
+def test_torque_sine_latency_uses_own_sample_times(tmp_path: Path, types: MessageTypes) -> None:
+    """100 Hz command, 500 Hz sensor delayed by 12.6 ms: the latency comes out as 12.6 ms,
+    not 12.6 ms minus the ~5 ms a zero-order hold of the command would hide."""
+    ts = types.typestore
+    bag = tmp_path / 'torque_sine'
+    delay, omega, amp = 0.0126, 8.0, 0.015
+    with bagio.BagWriter(bag, types=types) as w:
+        w.add_topic('/bihap/feedback/command', 'bihap_msgs/msg/FeedbackCommand')
+        w.add_topic('/bihap/device/torque_sensor', 'geometry_msgs/msg/WrenchStamped')
+        for k in range(3000):
+            t = 20.0 + k * 0.002
+            if k % 5 == 0:
+                w.write('/bihap/feedback/command', int(t * 1e9), _feedback(ts, t, amp * math.sin(omega * t)))
+            w.write('/bihap/device/torque_sensor', int(t * 1e9) + 10, _wrench(ts, t, amp * math.sin(omega * (t - delay))))
+    tq = metrics_cli.analyse_bag(bag)['pairs']['torque']
+    assert tq['kind'] == 'continuous'
+    assert tq['latency_s'] == pytest.approx(delay, abs=2e-4)
+    assert tq['gain'] == pytest.approx(1.0, abs=0.01)

@@ -26,6 +26,37 @@ def types() -> MessageTypes:
     return MessageTypes()
 
 
+_NUMPY = {'bool': np.bool_, 'byte': np.uint8, 'char': np.uint8, 'octet': np.uint8, 'float32': np.float32,
+          'float64': np.float64, 'int8': np.int8, 'uint8': np.uint8, 'int16': np.int16, 'uint16': np.uint16,
+          'int32': np.int32, 'uint32': np.uint32, 'int64': np.int64, 'uint64': np.uint64}  # fmt: skip
+
+
+def _default(ts, desc):  # noqa: ANN001, ANN202
+    kind, arg = desc
+    if kind.name == 'BASE':
+        name = arg[0]
+        return '' if name in ('string', 'wstring') else (False if name == 'bool' else 0)
+    if kind.name == 'NAME':
+        return build(ts, arg)
+    inner, n = arg
+    if kind.name == 'ARRAY':
+        if inner[0].name == 'BASE' and inner[1][0] in _NUMPY:
+            return np.zeros(n, dtype=_NUMPY[inner[1][0]])
+        return [_default(ts, inner) for _ in range(n)]
+    if inner[0].name == 'BASE' and inner[1][0] in _NUMPY:
+        return np.zeros(0, dtype=_NUMPY[inner[1][0]])
+    return []
+
+
+def build(ts, msgtype: str, **values):  # noqa: ANN001, ANN003, ANN201
+    """A message of ``msgtype`` with default field values except ``values`` (robust to new fields)."""
+    _, fields = ts.fielddefs[msgtype]
+    kwargs = {name: values[name] if name in values else _default(ts, desc) for name, desc in fields}
+    unknown = set(values) - set(kwargs)
+    assert not unknown, f'{msgtype} has no fields {unknown}'
+    return ts.types[msgtype](**kwargs)
+
+
 def _messages(types: MessageTypes, n: int = 50) -> list[tuple[str, str, int, bytes]]:
     """A mixed set of serialized messages: (topic, msgtype, timestamp_ns, cdr)."""
     ts = types.typestore
@@ -60,21 +91,14 @@ def _messages(types: MessageTypes, n: int = 50) -> list[tuple[str, str, int, byt
             vibration_frequency=200.0,
             task_state=ts.types['bihap_msgs/msg/TaskState'](state=3),
         )
-        obs = ts.types['bihap_msgs/msg/HandObservation'](
+        obs = build(
+            ts,
+            'bihap_msgs/msg/HandObservation',
             header=H(stamp=stamp, frame_id='world'),
             step=i,
-            episode=0,
-            joint_names=[f'j{k}' for k in range(24)],
             joint_position=np.arange(24, dtype=np.float64) * 0.01 * i,
-            joint_velocity=np.zeros(24),
-            object_position=np.array([1.0, 0.87, 0.17]),
             object_orientation=np.array([0.0, 0.0, 0.0, 1.0]),
-            object_linear_velocity=np.zeros(3),
-            object_angular_velocity=np.zeros(3),
-            goal_position=np.zeros(3),
-            goal_orientation=np.array([0.0, 0.0, 0.0, 1.0]),
             object_yaw=float(yaw),
-            object_dropped=False,
         )
         base = t0 + i * 40_000_000
         for k, (topic, msg) in enumerate(
@@ -244,11 +268,13 @@ _CHILD = textwrap.dedent(
     w = bagio.BagWriter({bag!r}, types=types, flush_period=0.05)
     w.add_topic('/clock', 'rosgraph_msgs/msg/Clock')
     i = 0
+    flushes = 0
     while True:
         data = bytes(ts.serialize_cdr(Clock(clock=T(sec=i, nanosec=0)), 'rosgraph_msgs/msg/Clock'))
-        w.write('/clock', 1_000_000_000 + i, data)
+        w.write('/clock', 1_000_000_000 + i, data)  # flushes itself when the period is due
         i += 1
-        if w.flush(force=False):
+        if w.flush_count != flushes:  # everything written so far is in the file now
+            flushes = w.flush_count
             print(i, flush=True)
         time.sleep(0.0002)
     """
@@ -281,6 +307,19 @@ def test_sigkill_leaves_a_readable_bag_and_reindex_completes_it(tmp_path: Path) 
     got = list(reader.messages())
     assert len(got) >= flushed
     assert [m.timestamp for m in got] == [1_000_000_000 + i for i in range(len(got))]
+    # the mcap package's stream reader reads the same messages up to the torn tail
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    n_mcap = 0
+    with reader.mcap.open('rb') as f:
+        try:
+            for rec in StreamReader(f).records:
+                n_mcap += isinstance(rec, Message)
+        except EndOfFile:
+            pass
+    assert n_mcap == len(got)
 
     new = bagio.reindex(bag)
     assert new == bag / 'crash.mcap'

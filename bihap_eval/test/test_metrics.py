@@ -72,6 +72,20 @@ def test_latency_of_delayed_sine_with_non_integer_periods(
     assert mt.latency(t, m, d) == lag.latency
 
 
+def test_latency_with_separate_sample_times() -> None:
+    """A 100 Hz command against a 500 Hz sensor: own sample times give the true lag;
+    zero-order-holding the command onto the sensor times would add ~half a command period."""
+    omega, delay = 8.0, 0.0126
+    t_cmd = np.arange(0.0, 9.1, 0.01)
+    t_sen = np.arange(0.0013, 9.1, 0.002)
+    cmd = 0.015 * np.sin(omega * t_cmd)
+    sen = 0.015 * np.sin(omega * (t_sen - delay))
+    lag = mt.phase_lag(t_sen, sen, cmd, t_desired=t_cmd)
+    assert lag.latency == pytest.approx(delay, abs=1e-5)
+    held = cmd[np.searchsorted(t_cmd, t_sen, side='right') - 1]
+    assert mt.latency(t_sen, sen, held) == pytest.approx(delay - 0.005, abs=0.0015)
+
+
 def test_latency_is_negative_when_measured_leads() -> None:
     t = np.arange(0.0, 30.0, 0.01)
     d = np.sin(2.0 * t)

@@ -35,6 +35,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.logging import get_logger
 from rclpy.node import Node
@@ -372,26 +373,26 @@ class FeedbackNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point of ``ros2 run bihap_feedback feedback_node``."""
+    """Entry point of ``ros2 run bihap_feedback feedback_node``.
+
+    Exit codes: 0 after SIGINT / external shutdown, 2 for invalid parameters at start-up.
+    """
     rclpy.init(args=args)
     node: FeedbackNode | None = None
-    code = 0
     try:
-        node = FeedbackNode()
+        try:
+            node = FeedbackNode()
+        except (ValueError, ParameterException) as exc:  # bad value, range or type
+            get_logger("feedback_node").error(f"invalid parameters: {exc}")
+            return 2
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:  # invalid parameters at start-up
-        if node is None:
-            get_logger("feedback_node").error(f"invalid parameters: {exc}")
-            code = 2
-        else:
-            raise
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    return code
+    return 0
 
 
 if __name__ == "__main__":

@@ -45,14 +45,19 @@ class ParamSpec:
             lo = "(" if self.low_open else "["
             hi = ")" if self.high_open else "]"
             raise ValueError(
-                f"{self.name}: {value:g} {self.unit} is outside {lo}{self.low:g}, {self.high:g}{hi}"
+                f"{self.name}: {value:g} {self.unit} is outside {lo}{_num(self.low)}, "
+                f"{_num(self.high)}{hi}"
             )
 
     def range_text(self) -> str:
         """The range in interval notation, e.g. ``(0, 0.1]``."""
         lo = "(" if self.low_open else "["
         hi = ")" if self.high_open else "]"
-        return f"{lo}{self.low:g}, {self.high:g}{hi}"
+        return f"{lo}{_num(self.low)}, {_num(self.high)}{hi}"
+
+
+def _num(x: float) -> str:
+    return "pi" if x == math.pi else f"{x:g}"
 
 
 def _p(
@@ -90,16 +95,15 @@ class FeedbackParams:
     # --- impedance law and thresholds at the reference workload (paper values) ---
     stiffness: float = _p(
         2.5, "N·m/rad", 0.0, 100.0,
-        "K_e of tau = K_e e + B_e de/dt at the reference workload (paper: 2.5)")
+        "K_e of the law K_e e + B_e de/dt at the reference workload (paper: 2.5); the law is "
+        "in the paper's units, torque_scale maps it to device torque")
     damping: float = _p(
         1.0, "N·m·s/rad", 0.0, 100.0,
         "B_e at the reference workload (paper: 1)")
     theta_s: float = _p(
-        0.028, "rad", 0.0, math.pi, "success threshold at the reference workload (paper: 0.028)",
-        low_open=True)
+        0.028, "rad", 1e-4, math.pi, "success threshold at the reference workload (paper: 0.028)")
     theta_n: float = _p(
-        0.056, "rad", 0.0, math.pi, "near-target threshold at the reference workload (paper: 0.056)",
-        low_open=True)
+        0.056, "rad", 1e-4, math.pi, "near-target threshold at the reference workload (paper: 0.056)")
     hysteresis: float = _p(
         0.15, "1", 0.0, 0.5,
         "leaving a band outward needs |e| >= threshold*(1+hysteresis); also widens the rate "
@@ -200,7 +204,8 @@ class FeedbackParams:
         "goes from this fraction of the limit to the limit", high_open=True)
     momentum_lookahead: float = _p(
         0.1, "s", 0.0, 10.0,
-        "horizon over which the wheel speed is predicted for the taper")
+        "horizon over which the wheel speed is predicted for the taper; with an update "
+        "period <= this, the command alone never pushes the wheel past the limit")
 
     # ------------------------------------------------------------------ API
     def validate(self) -> "FeedbackParams":
@@ -270,7 +275,8 @@ def markdown_table() -> str:
     rows = ["| parameter | unit | default | range | meaning |", "|---|---|---|---|---|"]
     for s in param_specs():
         rows.append(
-            f"| `{s.name}` | {s.unit} | {s.default:g} | {s.range_text()} | {s.description} |")
+            f"| `{s.name}` | {s.unit} | {s.default:g} | {s.range_text()} | "
+            f"{s.description.replace('|', chr(92) + '|')} |")
     return "\n".join(rows)
 
 

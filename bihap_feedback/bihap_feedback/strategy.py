@@ -78,6 +78,9 @@ class FeedbackOutput:
         return self.torque != 0.0 or self.vibration_amplitude > 0.0
 
 
+_MIN_DT = 1e-6  # s: closer time stamps are treated as a repeated sample
+
+
 def _lowpass(prev: float, x: float, dt: float, time_constant: float) -> float:
     """One step of a first-order low-pass (exact for a zero-order-held input)."""
     if time_constant <= 0.0 or dt <= 0.0:
@@ -173,19 +176,18 @@ class FeedbackStrategy:
         dt = 0.0
         if self._t_last is not None:
             dt = t - self._t_last
-            if dt < 0.0:          # time went backwards (sim reset): start again
+            if dt < -_MIN_DT:     # time went backwards (sim reset): start again
                 self.reset()
             elif dt > p.max_update_gap:
                 self._restart_history()
         first = self._t_last is None
-        if first:
-            dt = 0.0  # nothing to difference against; timers do not advance
 
         if first:
+            dt = 0.0  # nothing to difference against; timers do not advance
             self._error_rate = 0.0
             self._object_rate = 0.0
             self._overshoot.new_target(error)
-        elif dt > 0.0:
+        elif dt >= _MIN_DT:
             goal_step = wrap_angle(goal_yaw - self._goal_last)
             object_step = wrap_angle(object_yaw - self._object_last)
             tc = p.rate_filter_time_constant
@@ -198,12 +200,16 @@ class FeedbackStrategy:
             else:
                 raw_rate = wrap_angle(error - self._error_last) / dt
                 self._error_rate = _lowpass(self._error_rate, raw_rate, dt, tc)
-        # dt == 0: a repeated time stamp keeps the rates and timers as they are.
+        else:
+            # A repeated (or sub-microsecond) time stamp: rates and timers stay as they
+            # are, and the next difference is taken against the last differenced sample.
+            dt = 0.0
 
-        self._t_last = t
-        self._goal_last = goal_yaw
-        self._object_last = object_yaw
-        self._error_last = error
+        if first or dt > 0.0:
+            self._t_last = t
+            self._goal_last = goal_yaw
+            self._object_last = object_yaw
+            self._error_last = error
         e, edot, w = error, self._error_rate, self._object_rate
 
         # Workload from the current error and what was delivered at the last step.

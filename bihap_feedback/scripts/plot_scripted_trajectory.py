@@ -120,7 +120,8 @@ def plot(d: dict[str, np.ndarray], params: FeedbackParams, out: str, desaturatio
     ax.fill_between(t, -d["theta_s"], d["theta_s"], color="C2", alpha=0.35, step="post",
                     label=r"$\pm\theta_s$ in force")
     ax.plot(t, d["error"], color="C3", lw=1.6, label="error e = goal - object")
-    ax.set_ylim(-0.35, 0.65)
+    lo, hi = float(np.min(d["error"])), float(np.max(d["error"]))
+    ax.set_ylim(min(lo, -0.1) - 0.05, max(hi, 0.1) + 0.05)
     ax.set_ylabel("error (rad)")
     ax.legend(loc="upper right", fontsize=9)
 
@@ -160,9 +161,14 @@ def plot(d: dict[str, np.ndarray], params: FeedbackParams, out: str, desaturatio
     ax2.set_ylabel("0..1")
     ax2.legend(loc="center right", fontsize=9)
     ax.set_xlabel("time (s)")
+    ax.annotate("stall (cube jammed)", (8.1, 5.0), ha="center", va="bottom", fontsize=8,
+                xytext=(8.1, 5.15))
+    ax.annotate("sim: cube dropped", (12.0, 5.0), ha="center", va="bottom", fontsize=8,
+                xytext=(12.0, 5.15))
     for a in axes:
         a.grid(alpha=0.3)
-    handles = [plt.Rectangle((0, 0), 1, 1, color=STATE_COLOURS[s], alpha=0.6) for s in
+    handles = [plt.Rectangle((0, 0), 1, 1, facecolor=STATE_COLOURS[s], edgecolor="0.5", lw=0.5)
+               for s in
                (TaskState.REACHED, TaskState.NEAR, TaskState.FAR, TaskState.OVERSHOOT,
                 TaskState.FAILURE)]
     fig.legend(handles, ["REACHED", "NEAR", "FAR", "OVERSHOOT", "FAILURE"], ncol=5,

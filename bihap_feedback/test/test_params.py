@@ -93,3 +93,13 @@ def test_validate_raises_only_value_error(data):
         p.validate()
     except ValueError:
         pass
+
+
+def test_readme_table_is_in_sync():
+    import os
+
+    readme = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "README.md")
+    with open(readme, encoding="utf-8") as f:
+        text = f.read()
+    block = text.split("<!-- params-table:begin -->\n", 1)[1].split("<!-- params-table:end -->", 1)[0]
+    assert block.strip() == markdown_table().strip(), "regenerate the README table (see README)"

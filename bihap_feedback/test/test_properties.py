@@ -34,7 +34,7 @@ from bihap_feedback.strategy import FeedbackOutput, FeedbackStrategy, TaskState
 _ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True)
 _YAW = st.one_of(st.floats(-10.0, 10.0), st.floats(-1e6, 1e6), _ANY_FLOAT)
 _FLYWHEEL = st.one_of(st.none(), st.floats(-1000.0, 1000.0), _ANY_FLOAT)
-_DT = st.one_of(st.sampled_from([0.04, 0.005, 0.0]), st.floats(-1.0, 2.0))
+_DT = st.one_of(st.sampled_from([0.04, 0.005, 0.0, 5e-324, 1e-9, -1e-9]), st.floats(-1.0, 2.0))
 
 step = st.tuples(_DT, _YAW, _YAW, st.booleans(), _FLYWHEEL)
 # Mostly "physical" steps: small changes of goal and object.

@@ -270,3 +270,12 @@ def test_set_params_validates():
         s.set_params(FeedbackParams(torque_limit=-1.0))
     s.set_params(P.replace(torque_limit=0.01))
     assert s.update(0.0, 0.5, 0.0).torque == pytest.approx(0.01)
+
+
+def test_repeated_and_tiny_time_steps_keep_rates_finite():
+    s = FeedbackStrategy()
+    s.update(0.0, 0.5, 0.0)
+    o = s.update(5e-324, 0.5, 1.0)            # a denormal step: treated as a repeat
+    assert math.isfinite(o.error_rate) and o.error_rate == 0.0
+    o = s.update(0.04, 0.5, 0.04)              # differenced against t = 0: 1 rad/s
+    assert o.object_rate == pytest.approx(1.0 * (1 - math.exp(-0.04 / 0.06)))

@@ -1,11 +1,11 @@
 # One atomic simulator step, bihap_sim -> bihap_policy (25 Hz: dt = 0.04 s).
 # The policy rebuilds its 68-value input from exactly these fields
 # (Gymnasium-Robotics order: qpos 24, qvel 24, object qvel 6, object pose 7, goal 7).
+# Joint names (same order) are on /bihap/hand/joint_states.
 
 std_msgs/Header header            # stamp: simulation time of this state (s); frame_id: "world"
 uint64 step                       # control steps since the last reset (0 = the reset state)
 uint32 episode                    # number of resets since start
-string[] joint_names              # the 24 hand joint names, same order as the arrays below
 float64[24] joint_position        # hand joint angles (rad)
 float64[24] joint_velocity        # hand joint velocities (rad/s)
 float64[3] object_position        # cube centre in the world frame (m)

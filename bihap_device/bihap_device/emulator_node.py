@@ -1,0 +1,255 @@
+"""``device_emulator`` executable: the emulated Bi-Hap device on a pty or TCP.
+
+Without ROS (no ``--ros-args`` on the command line) it is a plain real-time server::
+
+    device_emulator --transport pty --pty-link /tmp/bihap_device      # prints "PTY /dev/pts/N"
+    device_emulator --transport tcp --tcp-port 5760                   # prints "TCP 127.0.0.1:5760"
+
+With ``--ros-args`` (``ros2 run``/launch) it is a ROS 2 node ``device_emulator`` whose
+parameters have the same names (underscores) and which also
+
+* takes the operator's hand from ``/bihap/operator/hand_yaw`` (std_msgs/Float64, rad,
+  yaw about world z) or ``/bihap/operator/hand_pose`` (geometry_msgs/PoseStamped,
+  full orientation) - whichever arrives last wins;
+* in ``clock:=lockstep`` advances the device only with ``/clock`` (device time = sim
+  time - first sim time seen);
+* publishes ``/diagnostics`` at 1 Hz.
+
+The first stdout line is always the device address ("PTY <path>" or "TCP <host>:<port>").
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import signal
+import sys
+import threading
+from dataclasses import dataclass
+
+from . import protocol as p
+from .emulator import DeviceEmulator, EmulatorOptions
+from .emulator_server import EmulatorServer, PtyTransport, TcpTransport
+from .firmware import FirmwareConfig
+from .sensors import ImuParams
+
+
+@dataclass
+class EmulatorSettings:
+    """Settings shared by the CLI flags and the ROS parameters (same names).
+
+    transport: 'pty' | 'tcp'. tcp_host / tcp_port: TCP listen address (port 0 = any free).
+    pty_link: symlink made to point at the pty ('' = none). pty_path_file: file the pty
+    path is written to ('' = none). clock: 'realtime' | 'lockstep' (lockstep needs ROS).
+    seed: noise seed. torque_sensor: emit rig torque-sensor samples (500 Hz).
+    imu_fused: send the IMU's fused quaternion. rendering_mode: firmware mode at boot
+    (0 velocity PID, 1 feed-forward; a host Config changes it).
+    """
+
+    transport: str = "pty"
+    tcp_host: str = "127.0.0.1"
+    tcp_port: int = 5760
+    pty_link: str = ""
+    pty_path_file: str = ""
+    clock: str = "realtime"
+    seed: int = 0
+    torque_sensor: bool = True
+    imu_fused: bool = True
+    rendering_mode: int = 0
+
+    def validate(self) -> None:
+        """Raise ValueError on an invalid setting."""
+        if self.transport not in ("pty", "tcp"):
+            raise ValueError(f"transport must be 'pty' or 'tcp', got {self.transport!r}")
+        if self.clock not in ("realtime", "lockstep"):
+            raise ValueError(f"clock must be 'realtime' or 'lockstep', got {self.clock!r}")
+        if not 0 <= self.tcp_port <= 65535:
+            raise ValueError(f"tcp_port out of range: {self.tcp_port}")
+        if self.rendering_mode not in (p.MODE_VELOCITY_PID, p.MODE_FEEDFORWARD):
+            raise ValueError(f"rendering_mode must be 0 or 1, got {self.rendering_mode}")
+
+
+_DESCRIPTIONS = {
+    "transport": "device link: 'pty' or 'tcp'",
+    "tcp_host": "TCP listen address",
+    "tcp_port": "TCP listen port (0 = any free port)",
+    "pty_link": "symlink to the pty slave, '' for none (a bridge can use this fixed path)",
+    "pty_path_file": "file to write the pty slave path to, '' for none",
+    "clock": "'realtime' (wall clock) or 'lockstep' (advance with /clock)",
+    "seed": "noise seed of the IMU and torque sensor",
+    "torque_sensor": "emit the test rig's torque-sensor samples (500 Hz)",
+    "imu_fused": "send the IMU's on-board fused quaternion (else raw gyro/accel only)",
+    "rendering_mode": "firmware rendering mode at boot: 0 velocity PID (paper), 1 feed-forward",
+}
+
+
+def build(settings: EmulatorSettings) -> tuple[DeviceEmulator, EmulatorServer]:
+    """Emulator + transport + server (not started) for ``settings``."""
+    settings.validate()
+    options = EmulatorOptions(
+        torque_sensor=settings.torque_sensor,
+        imu=dataclasses.replace(ImuParams(), fused=settings.imu_fused),
+        config=FirmwareConfig.for_mode(settings.rendering_mode),
+    )
+    emu = DeviceEmulator(options, seed=settings.seed)
+    if settings.transport == "pty":
+        transport = PtyTransport(settings.pty_link)
+        if settings.pty_path_file:
+            with open(settings.pty_path_file, "w", encoding="utf-8") as f:
+                f.write(transport.path + "\n")
+    else:
+        transport = TcpTransport(settings.tcp_host, settings.tcp_port)
+    server = EmulatorServer(emu, transport, lockstep=settings.clock == "lockstep")
+    return emu, server
+
+
+def _parse_cli(argv: list[str]) -> EmulatorSettings:
+    ap = argparse.ArgumentParser(prog="device_emulator", description="Emulated Bi-Hap device.")
+    d = EmulatorSettings()
+    ap.add_argument("--transport", choices=("pty", "tcp"), default=d.transport)
+    ap.add_argument("--tcp-host", default=d.tcp_host)
+    ap.add_argument("--tcp-port", type=int, default=d.tcp_port)
+    ap.add_argument("--pty-link", default=d.pty_link, help=_DESCRIPTIONS["pty_link"])
+    ap.add_argument("--pty-path-file", default=d.pty_path_file, help=_DESCRIPTIONS["pty_path_file"])
+    ap.add_argument("--seed", type=int, default=d.seed)
+    ap.add_argument("--no-torque-sensor", action="store_true")
+    ap.add_argument("--no-imu-fused", action="store_true")
+    ap.add_argument("--rendering-mode", type=int, choices=(0, 1), default=d.rendering_mode)
+    a = ap.parse_args(argv)
+    return EmulatorSettings(transport=a.transport, tcp_host=a.tcp_host, tcp_port=a.tcp_port,
+                            pty_link=a.pty_link, pty_path_file=a.pty_path_file, clock="realtime",
+                            seed=a.seed, torque_sensor=not a.no_torque_sensor,
+                            imu_fused=not a.no_imu_fused, rendering_mode=a.rendering_mode)
+
+
+def _run_plain(settings: EmulatorSettings) -> int:
+    try:
+        emu, server = build(settings)
+    except (ValueError, OSError) as exc:
+        print(f"device_emulator: {exc}", file=sys.stderr)
+        return 2
+    print(server.transport.describe(), flush=True)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    server.start()
+    try:
+        while not stop.wait(0.2):
+            if not server.running():
+                print(f"device_emulator: pump stopped: {server.error!r}", file=sys.stderr)
+                return 1
+    finally:
+        server.stop()
+        server.transport.close()
+    return 0
+
+
+def _run_ros(args: list[str]) -> int:
+    import rclpy
+    from rcl_interfaces.msg import (IntegerRange, ParameterDescriptor, SetParametersResult)
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.node import Node
+    from rclpy.qos import qos_profile_sensor_data
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import PoseStamped
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+
+    class EmulatorNode(Node):
+        """ROS shell of the emulator: parameters, operator input, /clock, diagnostics."""
+
+        def __init__(self) -> None:
+            super().__init__("device_emulator")
+            d = EmulatorSettings()
+            for name in _DESCRIPTIONS:
+                default = getattr(d, name)
+                desc = ParameterDescriptor(description=_DESCRIPTIONS[name], read_only=True)
+                if name == "tcp_port":
+                    desc.integer_range = [IntegerRange(from_value=0, to_value=65535, step=1)]
+                if name == "rendering_mode":
+                    desc.integer_range = [IntegerRange(from_value=0, to_value=1, step=1)]
+                self.declare_parameter(name, default, desc)
+            self.add_on_set_parameters_callback(
+                lambda params: SetParametersResult(successful=False, reason="read-only after start")
+                if any(x.name in _DESCRIPTIONS for x in params) else SetParametersResult(successful=True))
+            self.settings = EmulatorSettings(**{n: self.get_parameter(n).value for n in _DESCRIPTIONS})
+            self.emu, self.server = build(self.settings)
+            self._clock0: float | None = None
+            self.create_subscription(Float64, "/bihap/operator/hand_yaw", self._on_yaw, 10)
+            self.create_subscription(PoseStamped, "/bihap/operator/hand_pose", self._on_pose, 10)
+            if self.settings.clock == "lockstep":
+                self.create_subscription(Clock, "/clock", self._on_clock, qos_profile_sensor_data)
+            self.diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+            self.create_timer(1.0, self._diagnostics)
+            self._DiagnosticArray, self._DiagnosticStatus, self._KeyValue = \
+                DiagnosticArray, DiagnosticStatus, KeyValue
+            self.server.start()
+
+        def _on_yaw(self, msg) -> None:
+            self.server.call(lambda emu, yaw: emu.set_hand_orientation(yaw), float(msg.data))
+
+        def _on_pose(self, msg) -> None:
+            o = msg.pose.orientation
+            self.server.call(lambda emu, q: emu.set_hand_quaternion(q), (o.x, o.y, o.z, o.w))
+
+        def _on_clock(self, msg) -> None:
+            t = msg.clock.sec + msg.clock.nanosec * 1e-9
+            if self._clock0 is None:
+                self._clock0 = t
+            self.server.set_time(t - self._clock0)
+
+        def _diagnostics(self) -> None:
+            emu, ts = self.emu, self.server.transport.stats
+            st = self._DiagnosticStatus()
+            st.name = "bihap_device: device_emulator"
+            st.hardware_id = self.server.transport.describe()
+            ok = self.server.running()
+            st.level = self._DiagnosticStatus.OK if ok else self._DiagnosticStatus.ERROR
+            st.message = "running" if ok else f"pump stopped: {self.server.error!r}"
+            values = {
+                "device_time_s": f"{emu.time:.3f}", "ticks": emu.stats.ticks,
+                "frames_out": emu.stats.frames_out, "watchdog_trips": emu.firmware.watchdog_trips,
+                "rx_frames": emu.decoder.stats.frames, "rx_dropped": emu.decoder.stats.dropped,
+                "rx_rejected": emu.firmware.rx_rejected, "bytes_dropped": ts.bytes_dropped,
+                "rendering_mode": emu.firmware.config.mode, "clock": self.settings.clock,
+            }
+            st.values = [self._KeyValue(key=k, value=str(v)) for k, v in values.items()]
+            arr = self._DiagnosticArray()
+            arr.header.stamp = self.get_clock().now().to_msg()
+            arr.status = [st]
+            self.diag.publish(arr)
+
+        def close(self) -> None:
+            self.server.stop()
+            self.server.transport.close()
+
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = EmulatorNode()
+        print(node.server.transport.describe(), flush=True)
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, OSError) as exc:
+        print(f"device_emulator: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``device_emulator`` (see the module docstring)."""
+    argv = sys.argv[1:] if args is None else list(args)
+    if "--ros-args" in argv:
+        return _run_ros(sys.argv if args is None else ["device_emulator", *argv])
+    return _run_plain(_parse_cli(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,248 @@
+"""Bridge core against the emulator over a real pty / TCP socket / loop://, in real time."""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from bihap_device.bridge_core import BridgeConfig, BridgeCore
+from bihap_device.emulator import DeviceEmulator
+from bihap_device.emulator_server import EmulatorServer, PtyTransport, TcpTransport
+from bihap_device.link import wait_for
+
+PKG_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+class Device:
+    """An emulator served on a pty symlink, in a background thread."""
+
+    def __init__(self, link: str, seed: int = 0):
+        self.emu = DeviceEmulator(seed=seed)
+        self.transport = PtyTransport(link)
+        self.server = EmulatorServer(self.emu, self.transport)
+        self.server.start()
+
+    def close(self):
+        self.server.stop()
+        self.transport.close()
+
+
+class Recorder:
+    def __init__(self):
+        self.imu, self.torque, self.links = [], [], []
+        self.lock = threading.Lock()
+
+    def on_imu(self, est, sample, t):
+        with self.lock:
+            self.imu.append((t, est))
+
+    def on_torque(self, sample, t):
+        with self.lock:
+            self.torque.append((t, sample.torque_z))
+
+    def on_link(self, up):
+        self.links.append((time.monotonic(), up))
+
+
+def _core(url, rec, **kw):
+    cfg = BridgeConfig(url=url, **kw)
+    return BridgeCore(cfg, on_imu=rec.on_imu, on_torque=rec.on_torque, on_link=rec.on_link)
+
+
+@pytest.fixture
+def link_path(tmp_path):
+    return str(tmp_path / "bihap_device")
+
+
+def test_imu_at_200hz_and_commanded_torque_on_the_sensor(link_path):
+    dev = Device(link_path)
+    rec = Recorder()
+    core = _core(link_path, rec)
+    core.start()
+    try:
+        assert wait_for(lambda: len(rec.imu) >= 300, 5.0)
+        t = np.array([x[0] for x in rec.imu])
+        rate = (len(t) - 1) / (t[-1] - t[0])
+        assert float(np.median(np.diff(t))) == pytest.approx(0.005, rel=0.02)
+        assert rate == pytest.approx(200.0, rel=0.05)
+        assert core.set_command(0.012)
+
+        def settled():
+            with rec.lock:
+                recent = [v for _, v in rec.torque[-60:]]
+            return dev.emu.firmware.torque_command == pytest.approx(0.012) and \
+                len(recent) == 60 and abs(np.mean(recent) - 0.012) < 0.002
+        assert wait_for(settled, 2.0)
+        snap = core.snapshot()
+        assert snap["connected"] and snap["frames_corrupt"] == 0 and snap["commands_sent"] >= 1
+        assert dev.emu.firmware.watchdog_trips == 0  # keep-alive works
+        assert snap["rtt_s"] < 0.1
+    finally:
+        core.stop()
+        dev.close()
+
+
+def test_link_loss_zeroes_the_command_and_reconnects_to_a_restarted_device(link_path):
+    dev = Device(link_path)
+    rec = Recorder()
+    core = _core(link_path, rec)
+    core.start()
+    try:
+        assert wait_for(lambda: core.connected and len(rec.imu) > 10, 5.0)
+        core.set_command(0.01)
+        dev.close()  # device gone
+        assert wait_for(lambda: not core.connected, 1.0)
+        assert core.last_command.torque == 0.0 and core.stats.link_losses == 1
+        time.sleep(0.3)  # the bridge retries with backoff meanwhile
+        dev = Device(link_path, seed=1)  # a restarted device: a new pty behind the same link
+        t_restart = time.monotonic()
+        assert wait_for(lambda: core.connected, 2.0)
+        assert time.monotonic() - t_restart < 2.0
+        n = len(rec.imu)
+        assert wait_for(lambda: len(rec.imu) > n + 20, 2.0)
+        assert dev.emu.firmware.commands_received >= 1  # config + zero command on reconnect
+        assert dev.emu.firmware.torque_command == 0.0  # the stale 0.01 N*m is not resumed
+        assert core.snapshot()["reconnects"] >= 1
+    finally:
+        core.stop()
+        dev.close()
+
+
+def test_silent_device_counts_as_link_loss(link_path):
+    dev = Device(link_path)
+    rec = Recorder()
+    core = _core(link_path, rec, link_timeout=0.2)
+    core.start()
+    try:
+        assert wait_for(lambda: core.connected and len(rec.imu) > 5, 5.0)
+        dev.server.stop()  # pty stays open, nothing arrives any more
+        assert wait_for(lambda: core.stats.silent_losses >= 1, 2.0)
+        assert wait_for(lambda: any(up is False for _, up in rec.links), 1.0)
+    finally:
+        core.stop()
+        dev.close()
+
+
+def test_bad_commands_are_rejected_and_never_sent(link_path):
+    dev = Device(link_path)
+    core = _core(link_path, Recorder(), torque_limit=0.02)
+    core.start()
+    try:
+        assert wait_for(lambda: core.connected, 5.0)
+        sent = core.stats.commands_sent
+        assert not core.set_command(float("nan"))
+        assert not core.set_command(0.01, float("inf"), 100.0)
+        assert core.stats.commands_rejected == 2 and core.stats.commands_sent == sent
+        core.set_command(1.0)  # clamped to the host limit
+        assert wait_for(lambda: dev.emu.firmware.torque_command == pytest.approx(0.02), 1.0)
+        assert dev.emu.firmware.rx_rejected == 0
+    finally:
+        core.stop()
+        dev.close()
+
+
+def test_stale_feedback_command_is_replaced_by_zero(link_path):
+    dev = Device(link_path)
+    core = _core(link_path, Recorder(), command_timeout=0.3)
+    core.start()
+    try:
+        assert wait_for(lambda: core.connected, 5.0)
+        core.set_command(0.01)
+        assert wait_for(lambda: dev.emu.firmware.torque_command == pytest.approx(0.01), 2.0)
+        assert wait_for(lambda: dev.emu.firmware.torque_command == 0.0, 2.0)
+        assert dev.emu.firmware.watchdog_trips == 0  # zeroed by the bridge, the link stayed fed
+    finally:
+        core.stop()
+        dev.close()
+
+
+def test_killed_bridge_process_zeroes_the_device_torque_within_200ms(link_path):
+    dev = Device(link_path)
+    script = textwrap.dedent(f"""
+        import sys, time
+        sys.path.insert(0, {PKG_ROOT!r})
+        from bihap_device.bridge_core import BridgeConfig, BridgeCore
+        core = BridgeCore(BridgeConfig(url={link_path!r}))
+        core.start()
+        while not core.connected:
+            time.sleep(0.01)
+        core.set_command(0.01)
+        print("READY", flush=True)
+        time.sleep(60)
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "READY"
+        assert wait_for(lambda: dev.emu.firmware.torque_command == pytest.approx(0.01), 2.0)
+        time.sleep(0.3)  # pings keep it fed meanwhile
+        assert dev.emu.firmware.watchdog_trips == 0
+        kill_time = time.monotonic()
+        proc.send_signal(signal.SIGKILL)
+        assert wait_for(lambda: dev.emu.firmware.torque_command == 0.0, 1.0)
+        assert dev.emu.firmware.watchdog_trips == 1
+        zeroed = dev.server.device_to_monotonic(dev.emu.firmware.watchdog_trip_time) - kill_time
+        assert 0.0 < zeroed <= 0.2 + 0.002  # 200 ms after the last frame (<= the kill), 1 ms ticks
+    finally:
+        proc.kill()
+        proc.wait()
+        dev.close()
+
+
+def test_tcp_transport_with_nagle_off():
+    emu = DeviceEmulator(seed=0)
+    transport = TcpTransport("127.0.0.1", 0)
+    server = EmulatorServer(emu, transport)
+    server.start()
+    rec = Recorder()
+    core = _core(f"socket://127.0.0.1:{transport.port}", rec)
+    core.start()
+    try:
+        assert wait_for(lambda: len(rec.imu) > 20, 5.0)
+        sock = core.link._port._socket
+        assert sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY) == 1
+        core.set_command(0.005)
+        assert wait_for(lambda: emu.firmware.torque_command == pytest.approx(0.005), 1.0)
+    finally:
+        core.stop()
+        server.stop()
+        transport.close()
+
+
+def test_loop_url_hears_only_its_own_host_frames():
+    rec = Recorder()
+    core = _core("loop://", rec)
+    core.start()
+    try:
+        assert wait_for(lambda: core.connected, 2.0)
+        core.set_command(0.01)
+        assert wait_for(lambda: core.decoder.stats.unknown_type >= 3, 2.0)  # its own frames echo back
+        assert not rec.imu and core.decoder.stats.frames == 0
+    finally:
+        core.stop()
+
+
+def test_unreachable_device_backs_off_without_raising(tmp_path):
+    core = _core(str(tmp_path / "nothing_here"), Recorder(), backoff_initial=0.01, backoff_max=0.08)
+    core.start()
+    try:
+        assert wait_for(lambda: core.link.stats.open_failures >= 4, 2.0)
+        assert not core.connected and not core.set_command(float("nan"))
+        assert core.set_command(0.01)  # accepted, not deliverable: nothing raises
+    finally:
+        core.stop()
+
+
+def test_config_validation():
+    with pytest.raises(ValueError):
+        BridgeConfig(keepalive_period=0.3).validate()
+    with pytest.raises(ValueError):
+        BridgeConfig(backoff_initial=2.0, backoff_max=1.0).validate()
+    with pytest.raises(ValueError):
+        BridgeConfig(url="").validate()

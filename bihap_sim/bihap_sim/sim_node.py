@@ -1,0 +1,308 @@
+"""ROS 2 node ``sim_node``: the hand + cube simulation on topics (thin shell over HandSim).
+
+Modes (parameter ``mode``):
+- ``realtime``: a wall-clock timer steps the sim every ``control_period`` s, zero-order
+  holding the latest valid command.
+- ``lockstep``: publish observation k and ``/clock``, wait for the HandCommand answering k
+  (up to ``lockstep_timeout`` s, then step with the last command and count a warning), step.
+  Deterministic for a seed; runs as fast as the graph answers.
+
+Topics: subscribes ``/bihap/hand/command`` (bihap_msgs/HandCommand) and
+``/bihap/end_effect_target`` (geometry_msgs/PoseStamped, goal yaw); publishes
+``/bihap/hand/observation``, ``/bihap/hand/joint_states``, ``/bihap/object/pose``,
+``/clock`` (lockstep only) and ``/diagnostics``. Service ``/bihap/sim/reset`` (bihap_msgs/ResetSim).
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from bihap_msgs.msg import HandCommand, HandObservation
+from bihap_msgs.srv import ResetSim
+from bihap_sim.command_check import CommandCheck, check_command
+from bihap_sim.hand_sim import CONTROL_DT, N_ACTIONS, HandSim, SimState
+from bihap_sim.rotations import unwrap_to, wxyz_to_xyzw, yaw_from_quat, xyzw_to_wxyz
+
+MODES = ("realtime", "lockstep")
+
+
+def _stamp(seconds: float) -> Time:
+    sec = int(math.floor(seconds))
+    return Time(sec=sec, nanosec=int(round((seconds - sec) * 1e9)) % 1_000_000_000)
+
+
+class SimNode(Node):
+    """See module docstring."""
+
+    def __init__(self) -> None:
+        super().__init__("sim_node")
+        self._declare()
+        self.sim = HandSim()
+        self._lock = threading.Lock()
+        self._pending: HandCommand | None = None
+        self._last_action = np.zeros(N_ACTIONS)
+        self._episode = 0
+        self._total_steps = 0
+        self._seed = int(self.get_parameter("seed").value)
+        self._next_seed = self._seed
+        self._goal_yaw: float | None = None
+        self.counters = {"steps": 0, "commands": 0, "rejected": 0, "stale": 0, "timeouts": 0, "resets": 0,
+                         "drops": 0, "goals_rejected": 0}
+        self._last_reject = ""
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.obs_pub = self.create_publisher(HandObservation, "/bihap/hand/observation", qos)
+        self.js_pub = self.create_publisher(JointState, "/bihap/hand/joint_states", 10)
+        self.pose_pub = self.create_publisher(PoseStamped, "/bihap/object/pose", 10)
+        self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(HandCommand, "/bihap/hand/command", self._on_command, qos)
+        self.create_subscription(PoseStamped, "/bihap/end_effect_target", self._on_target, 10)
+        self.create_service(ResetSim, "/bihap/sim/reset", self._on_reset)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.mode = str(self.get_parameter("mode").value)
+        if self.mode not in MODES:
+            raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
+        self._reset(self._take_seed(), self._initial_yaw())
+        self._started = self._finished = False
+        self._published_at = time.monotonic()
+        if self.mode == "realtime":
+            self.create_timer(float(self.get_parameter("control_period").value), self._realtime_tick)
+        else:
+            self._start_timer = self.create_timer(0.02, self._lockstep_start_check)
+            self.create_timer(0.005, self._lockstep_watchdog)
+        self.get_logger().info(f"sim_node up: mode={self.mode} seed={self._seed}")
+
+    # -------------------------------------------------------------- params
+    def _declare(self) -> None:
+        def fr(lo: float, hi: float) -> list[FloatingPointRange]:
+            return [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+
+        self.declare_parameter("mode", "lockstep", ParameterDescriptor(
+            description="realtime: wall-clock timer, ZOH command; lockstep: wait for the command answering each step",
+            read_only=True))
+        self.declare_parameter("seed", 0, ParameterDescriptor(
+            description="seed of the first reset; later resets use seed+1, seed+2, ...",
+            integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]))
+        self.declare_parameter("control_period", CONTROL_DT, ParameterDescriptor(
+            description="realtime mode: wall-clock period of the step timer (s); physics always advances 0.04 s a step",
+            floating_point_range=fr(0.005, 1.0), read_only=True))
+        self.declare_parameter("lockstep_timeout", 1.0, ParameterDescriptor(
+            description="lockstep: wait this long (s, wall clock) for the command answering a step, then step with the last one",
+            floating_point_range=fr(0.001, 60.0)))
+        self.declare_parameter("reset_on_drop", False, ParameterDescriptor(
+            description="reset (next seed) when the cube falls off the palm"))
+        self.declare_parameter("initial_yaw", float("nan"), ParameterDescriptor(
+            description="initial cube yaw at each reset (rad); NaN: drawn from the seeded RNG"))
+        self.declare_parameter("max_steps", 0, ParameterDescriptor(
+            description="lockstep: stop stepping after this many steps (0 = unlimited)",
+            integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]))
+        self.declare_parameter("wait_for_commander", True, ParameterDescriptor(
+            description="lockstep: do not publish the first observation before a commander is matched"))
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == "lockstep_timeout" and not (0.001 <= float(p.value) <= 60.0):
+                return SetParametersResult(successful=False, reason="lockstep_timeout must be in [0.001, 60] s")
+        return SetParametersResult(successful=True)
+
+    def _initial_yaw(self) -> float | None:
+        y = float(self.get_parameter("initial_yaw").value)
+        return None if math.isnan(y) else y
+
+    def _take_seed(self) -> int:
+        s = self._next_seed
+        self._next_seed += 1
+        return s
+
+    # ------------------------------------------------------------ callbacks
+    def _on_command(self, msg: HandCommand) -> None:
+        check = check_command(msg.action)
+        with self._lock:
+            if check is not CommandCheck.OK:
+                self.counters["rejected"] += 1
+                self._last_reject = check.value
+                self.get_logger().warning(f"rejected hand command for step {msg.step}: {check.value}",
+                                          throttle_duration_sec=1.0)
+                return
+            self.counters["commands"] += 1
+            if self.mode == "realtime":
+                self._pending = msg
+                return
+        self._lockstep_command(msg)
+
+    def _on_target(self, msg: PoseStamped) -> None:
+        q = msg.pose.orientation
+        vals = (q.x, q.y, q.z, q.w)
+        norm = math.sqrt(sum(v * v for v in vals))
+        if not all(math.isfinite(v) for v in vals) or norm < 1e-6:
+            with self._lock:
+                self.counters["goals_rejected"] += 1
+            return
+        yaw = float(yaw_from_quat(xyzw_to_wxyz(np.array(vals) / norm)))
+        with self._lock:
+            self._goal_yaw = yaw if self._goal_yaw is None else unwrap_to(self._goal_yaw, yaw)
+            self.sim.set_goal_yaw(self._goal_yaw)
+
+    def _on_reset(self, req: ResetSim.Request, resp: ResetSim.Response) -> ResetSim.Response:
+        seed = int(req.seed) if req.seed >= 0 else self._take_seed()
+        yaw = None if math.isnan(req.initial_yaw) else float(req.initial_yaw)
+        with self._lock:
+            self._reset(seed, yaw if yaw is not None else self._initial_yaw())
+            self._publish_state(self.sim.state())
+            self._published_at = time.monotonic()
+        resp.success, resp.message, resp.episode, resp.seed_used = True, f"reset with seed {seed}", self._episode, seed
+        return resp
+
+    # ------------------------------------------------------------- stepping
+    def _reset(self, seed: int, yaw: float | None) -> None:
+        st = self.sim.reset(seed=seed, initial_yaw=yaw, goal_yaw=self._goal_yaw)
+        self._episode = self.counters["resets"]  # episode 0 is the state after the start-up reset
+        self.counters["resets"] += 1
+        self._last_action = np.zeros(N_ACTIONS)
+        self._pending = None
+        self._last_state = st
+
+    def _step_once(self, action: np.ndarray) -> SimState:
+        st = self.sim.step(action)
+        self._total_steps += 1
+        self.counters["steps"] += 1
+        if st.dropped:
+            self.counters["drops"] += 1
+            if bool(self.get_parameter("reset_on_drop").value):
+                self._reset(self._take_seed(), self._initial_yaw())
+                st = self.sim.state()
+        self._last_state = st
+        return st
+
+    def _realtime_tick(self) -> None:
+        with self._lock:
+            if self._pending is not None:
+                self._last_action = np.asarray(self._pending.action, dtype=np.float64)
+                self._pending = None
+            st = self._step_once(self._last_action)
+            self._publish_state(st)
+
+    # lockstep: everything happens in executor callbacks (no thread hand-off on the hot path)
+    def _lockstep_start_check(self) -> None:
+        """Publish the first observation once a commander is matched (or at once if not waiting)."""
+        if self._started:
+            return
+        waiting = bool(self.get_parameter("wait_for_commander").value)
+        if waiting and (self.obs_pub.get_subscription_count() == 0
+                        or self.count_publishers("/bihap/hand/command") == 0):
+            return
+        self._started = True
+        self._start_timer.cancel()
+        with self._lock:
+            self._publish_state(self.sim.state())
+            self._published_at = time.monotonic()
+
+    def _lockstep_command(self, msg: HandCommand) -> None:
+        """A valid command arrived: step if it answers the current observation."""
+        with self._lock:
+            if not self._started or self._finished:
+                return
+            if msg.step != self.sim.step_index:
+                self.counters["stale"] += 1
+                return
+            self._lockstep_advance(np.asarray(msg.action, dtype=np.float64))
+
+    def _lockstep_watchdog(self) -> None:
+        """No answer within ``lockstep_timeout``: step with the last command and count a warning."""
+        with self._lock:
+            if not self._started or self._finished:
+                return
+            timeout = float(self.get_parameter("lockstep_timeout").value)
+            if time.monotonic() - self._published_at < timeout:
+                return
+            self.counters["timeouts"] += 1
+            self.get_logger().warning(
+                f"no command for step {self.sim.step_index} within {timeout:.3f} s; stepping with the last one",
+                throttle_duration_sec=2.0)
+            self._lockstep_advance(self._last_action)
+
+    def _lockstep_advance(self, action: np.ndarray) -> None:
+        """Step once and publish (caller holds the lock)."""
+        self._last_action = action
+        st = self._step_once(action)
+        self._publish_state(st)
+        self._published_at = time.monotonic()
+        max_steps = int(self.get_parameter("max_steps").value)
+        if max_steps and self._total_steps >= max_steps:
+            self._finished = True
+            self.get_logger().info(f"lockstep finished after {self._total_steps} steps")
+
+    # ------------------------------------------------------------ publishing
+    def _publish_state(self, st: SimState) -> None:
+        if self.mode == "lockstep":
+            stamp = _stamp(self._total_steps * CONTROL_DT)
+            self.clock_pub.publish(Clock(clock=stamp))
+        else:
+            stamp = self.get_clock().now().to_msg()
+        o = st.observation
+        msg = HandObservation()
+        msg.header.stamp, msg.header.frame_id = stamp, "world"
+        msg.step, msg.episode = st.step, self._episode
+        msg.joint_position, msg.joint_velocity = o[0:24], o[24:48]
+        msg.object_linear_velocity, msg.object_angular_velocity = o[48:51], o[51:54]
+        msg.object_position = o[54:57]
+        msg.object_orientation = wxyz_to_xyzw(o[57:61])
+        msg.goal_position = st.goal[0:3]
+        msg.goal_orientation = wxyz_to_xyzw(st.goal[3:7])
+        msg.object_yaw, msg.object_dropped = st.object_yaw, st.dropped
+        self.obs_pub.publish(msg)
+        js = JointState()
+        js.header.stamp = stamp
+        js.name = self.sim.joint_names
+        js.position, js.velocity = o[0:24].tolist(), o[24:48].tolist()
+        self.js_pub.publish(js)
+        pose = PoseStamped()
+        pose.header.stamp, pose.header.frame_id = stamp, "world"
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in o[54:57])
+        x, y, z, w = (float(v) for v in msg.object_orientation)
+        pose.pose.orientation.x, pose.pose.orientation.y, pose.pose.orientation.z, pose.pose.orientation.w = x, y, z, w
+        self.pose_pub.publish(pose)
+
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            c = dict(self.counters)
+        st = DiagnosticStatus(name="bihap_sim: sim_node", hardware_id="mujoco")
+        problems = c["rejected"] + c["timeouts"] + c["goals_rejected"]
+        st.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        st.message = (f"{c['timeouts']} lockstep timeouts, {c['rejected']} commands rejected"
+                      + (f" (last: {self._last_reject})" if self._last_reject else "")) if problems else "ok"
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in c.items()]
+        st.values += [KeyValue(key="mode", value=self.mode), KeyValue(key="episode", value=str(self._episode))]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(arr)
+
+
+def main(args: list[str] | None = None) -> None:
+    """Executable entry point (``ros2 run bihap_sim sim_node``)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()

@@ -1,0 +1,233 @@
+"""bihap_device end to end: the device emulator and the device bridge as real processes
+over a real pty, observed through ROS topics.
+
+* the bridge publishes /bihap/device/imu at 200 Hz (measured) and a commanded torque
+  appears on /bihap/device/torque_sensor;
+* killing the bridge zeroes the emulator's torque within 200 ms (device watchdog);
+* a restarted emulator is reconnected to within 2 s.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from harness import HarnessError, stamp_to_seconds
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bihap_device"))
+
+
+def _start_emulator(launch_node, link: Path):
+    emu = launch_node("bihap_device", "device_emulator", args=["--transport", "pty", "--pty-link", str(link)])
+    emu.wait_for_output(r"PTY /dev/\S+", timeout=20.0)
+    return emu
+
+
+def _start_bridge(launch_node, link: Path, **params):
+    return launch_node("bihap_device", "device_bridge", params={"url": str(link), **params})
+
+
+def _command_publisher(probe, torque: float, period: float = 0.02):
+    from bihap_msgs.msg import FeedbackCommand
+
+    pub = probe.publisher("/bihap/feedback/command", FeedbackCommand, wait_for_subscribers=1, timeout=20.0)
+    msg = FeedbackCommand()
+    msg.torque = torque
+    return probe.node.create_timer(period, lambda: pub.publish(msg))
+
+
+def test_bridge_publishes_imu_at_200hz_and_the_commanded_torque_reaches_the_sensor(
+        launch_node, probe, tmp_path):
+    from bihap_msgs.msg import DeviceState
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseStamped, WrenchStamped
+    from sensor_msgs.msg import Imu
+
+    link = tmp_path / "bihap_device"
+    _start_emulator(launch_node, link)
+    _start_bridge(launch_node, link)
+    # deep queues: at 200 + 500 Hz a KEEP_LAST 10 reader in Python may lose messages
+    imu_log = probe.subscribe("/bihap/device/imu", Imu, qos=1000)
+    torque_log = probe.subscribe("/bihap/device/torque_sensor", WrenchStamped, qos=1000)
+    target_log = probe.subscribe("/bihap/end_effect_target", PoseStamped)
+    imu_log.wait_for(1, timeout=30.0)
+    n0, t0 = len(imu_log), time.monotonic()
+    imu = imu_log.wait_for(n0 + 400, timeout=10.0)[n0:]
+    wall_rate = (len(imu_log) - n0) / (time.monotonic() - t0)
+    stamps = np.array([stamp_to_seconds(m.header.stamp) for m in imu])
+    stamp_rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+    spacing = float(np.median(np.diff(stamps)))
+    print(f"IMU rate: {stamp_rate:.1f} Hz (header stamps), {wall_rate:.1f} Hz (arrivals), "
+          f"median spacing {spacing * 1e3:.2f} ms")
+    assert spacing == pytest.approx(0.005, rel=0.02)
+    assert stamp_rate == pytest.approx(200.0, rel=0.05)
+    assert wall_rate == pytest.approx(200.0, rel=0.10)
+    assert imu[-1].linear_acceleration.z == pytest.approx(9.81, abs=0.2)
+    assert imu[-1].orientation.w == pytest.approx(1.0, abs=0.01)
+    assert target_log.wait_for(10, timeout=5.0)[-1].header.frame_id
+
+    # 5 mN*m spins the wheel up at 104 rad/s^2: ~0.5 s of full torque before desaturation
+    timer = _command_publisher(probe, 0.005)
+    seen = []
+
+    def settled(_msg) -> bool:
+        recent = [m.wrench.torque.z for m in torque_log.snapshot()[-50:]]
+        if len(recent) == 50 and abs(float(np.mean(recent)) - 0.005) < 0.001:
+            seen.append(float(np.mean(recent)))
+            return True
+        return False
+    torque_log.wait_for(1, timeout=10.0, predicate=settled)
+    print(f"torque sensor: mean {seen[0]:.4f} N*m over 0.1 s for 0.0050 commanded")
+    timer.cancel()
+
+    state = probe.wait_for_messages("/bihap/device/state", DeviceState, n=1, timeout=5.0,
+                                    predicate=lambda m: m.connected and m.commands_sent > 0)[-1]
+    assert state.torque_command == pytest.approx(0.005) and state.frames_corrupt == 0
+    diag = probe.wait_for_messages(
+        "/diagnostics", DiagnosticArray, n=1, timeout=5.0,
+        predicate=lambda a: any(s.name == "bihap_device: link" for s in a.status))[-1]
+    link_status = next(s for s in diag.status if s.name == "bihap_device: link")
+    assert link_status.level in (b"\x00", b"\x01")  # OK, or WARN for a latched device fault
+
+
+def test_killing_the_bridge_zeroes_the_device_torque_within_200ms(launch_node, probe, tmp_path):
+    from bihap_device.emulator import DeviceEmulator
+    from bihap_device.emulator_server import EmulatorServer, PtyTransport
+    from bihap_device.link import wait_for
+
+    link = tmp_path / "bihap_device"
+    emu = DeviceEmulator(seed=1)  # in this process, so its firmware state can be read
+    transport = PtyTransport(str(link))
+    server = EmulatorServer(emu, transport)
+    server.start()
+    try:
+        bridge = _start_bridge(launch_node, link)
+        bridge.expected_exit = frozenset({-signal.SIGKILL})
+        _command_publisher(probe, 0.008)
+        if not wait_for(lambda: abs(emu.firmware.torque_command - 0.008) < 1e-6, 30.0):
+            raise HarnessError("commanded torque never reached the emulator")
+        assert wait_for(lambda: emu.time > 0.5 and emu.firmware.watchdog_trips == 0, 5.0)
+        kill_time = time.monotonic()
+        bridge.process.send_signal(signal.SIGKILL)
+        bridge.stop()
+        assert wait_for(lambda: emu.firmware.torque_command == 0.0, 2.0)
+        zeroed_after = server.device_to_monotonic(emu.firmware.watchdog_trip_time) - kill_time
+        print(f"device torque zeroed {zeroed_after * 1e3:.0f} ms after the bridge was killed")
+        assert emu.firmware.watchdog_trips == 1
+        # 200 ms after the last frame that arrived (<= the kill), at the 1 ms firmware tick
+        assert 0.0 < zeroed_after <= 0.2 + 0.002
+    finally:
+        server.stop()
+        transport.close()
+
+
+def test_restarted_emulator_is_reconnected_within_2s(launch_node, probe, tmp_path):
+    from bihap_msgs.msg import DeviceState
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    link = tmp_path / "bihap_device"
+    first = _start_emulator(launch_node, link)
+    _start_bridge(launch_node, link)
+    states = probe.subscribe("/bihap/device/state", DeviceState)
+    states.wait_for(1, timeout=30.0, predicate=lambda m: m.connected)
+    assert first.stop() == 0
+    states.wait_for(1, timeout=5.0, predicate=lambda m: not m.connected)
+    probe.wait_for_messages("/diagnostics", DiagnosticArray, n=1, timeout=5.0, predicate=lambda a: any(
+        s.name == "bihap_device: link" and s.level in (b"\x02", 2) for s in a.status))
+    time.sleep(1.5)  # down long enough for the reconnect backoff to reach its maximum
+    n = len(states)
+    _start_emulator(launch_node, link)
+    t_up = time.monotonic()
+    states.wait_for(n + 1, timeout=5.0, predicate=lambda m: m.connected and m.reconnects >= 1)
+    log = states
+    with log._cond:
+        times = [t for m, t in zip(log.messages[n:], log.received_at[n:]) if m.connected]
+    delay = times[0] - t_up
+    print(f"reconnected {delay:.2f} s after the emulator came back")
+    assert delay < 2.0
+
+
+def test_operator_hand_topic_moves_the_end_effect_target_and_recentre_zeroes_it(
+        launch_node, probe, tmp_path):
+    import math
+
+    from geometry_msgs.msg import PoseStamped
+    from std_msgs.msg import Float64
+    from std_srvs.srv import Trigger
+
+    link = tmp_path / "bihap_device"
+    emu = launch_node("bihap_device", "device_emulator",
+                      params={"transport": "pty", "pty_link": str(link), "seed": 3})
+    emu.wait_for_output(r"PTY /dev/\S+", timeout=20.0)
+    _start_bridge(launch_node, link)
+    yaw_of = lambda m: 2.0 * math.atan2(m.pose.orientation.z, m.pose.orientation.w)
+    targets = probe.subscribe("/bihap/end_effect_target", PoseStamped, qos=1000)
+    targets.wait_for(1, timeout=30.0)
+    pub = probe.publisher("/bihap/operator/hand_yaw", Float64, wait_for_subscribers=1, timeout=20.0)
+    hand = Float64()
+    hand.data = 0.5
+    probe.node.create_timer(0.05, lambda: pub.publish(hand))
+    targets.wait_for(1, timeout=10.0, predicate=lambda m: abs(yaw_of(m) - 0.5) < 0.01)
+    res = probe.call(Trigger, "/bihap/device/recentre", Trigger.Request())
+    assert res.success
+    n = len(targets)
+    got = targets.wait_for(n + 20, timeout=5.0)
+    assert abs(yaw_of(got[-1])) < 0.01
+
+
+def test_lockstep_emulator_advances_only_with_clock(launch_node, probe, tmp_path):
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu
+
+    link = tmp_path / "bihap_device"
+    emu = launch_node("bihap_device", "device_emulator",
+                      params={"transport": "pty", "pty_link": str(link), "clock": "lockstep"})
+    emu.wait_for_output(r"PTY /dev/\S+", timeout=20.0)
+    # long keep-alive budget: in lockstep the device only runs while /clock moves
+    _start_bridge(launch_node, link, link_timeout=5.0)
+    imu = probe.subscribe("/bihap/device/imu", Imu, qos=1000)
+    pub = probe.publisher("/clock", Clock, wait_for_subscribers=1, timeout=20.0)
+    sim = {"t": 100.0}
+
+    def tick():
+        sim["t"] += 0.01
+        msg = Clock()
+        msg.clock.sec = int(sim["t"])
+        msg.clock.nanosec = int((sim["t"] % 1.0) * 1e9)
+        pub.publish(msg)
+    timer = probe.node.create_timer(0.01, tick)  # sim time runs at ~1x wall
+    imu.wait_for(20, timeout=30.0)
+    n1, sim1 = len(imu), sim["t"]
+    imu.wait_for(n1 + 600, timeout=30.0)  # >= 3 s of sim time
+    timer.cancel()
+    sim2 = sim["t"]
+    time.sleep(0.5)  # let what was produced up to sim2 drain through the bridge
+    n2 = len(imu)
+    rate = (n2 - n1) / (sim2 - sim1)  # samples in flight at n1 inflate this by their lag only
+    time.sleep(0.5)  # /clock stopped: the device must stop producing samples
+    after = len(imu) - n2
+    print(f"lockstep: {rate:.1f} IMU samples per sim second; {after} after /clock stopped")
+    assert rate == pytest.approx(200.0, rel=0.1)
+    assert after == 0
+
+
+def test_rendering_mode_parameter_reconfigures_the_device(launch_node, probe, tmp_path):
+    from bihap_msgs.msg import DeviceState
+
+    link = tmp_path / "bihap_device"
+    _start_emulator(launch_node, link)
+    _start_bridge(launch_node, link)
+    states = probe.subscribe("/bihap/device/state", DeviceState)
+    states.wait_for(1, timeout=30.0, predicate=lambda m: m.connected and m.rendering_mode == 0)
+    probe.wait_for_node("device_bridge", timeout=10.0)
+    bad = probe.set_parameters("device_bridge", {"pid_gains_feedforward": [0.2, 2.0]})
+    assert not bad[0].successful  # [P, I, D] needs three gains
+    ok = probe.set_parameters("device_bridge", {"rendering_mode": 1})
+    assert ok[0].successful
+    states.wait_for(1, timeout=5.0, predicate=lambda m: m.connected and m.rendering_mode == 1)
+    bad = probe.set_parameters("device_bridge", {"voltage_limit": 20.0})  # outside its range
+    assert not bad[0].successful

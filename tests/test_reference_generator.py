@@ -1,0 +1,167 @@
+"""reference_generator over real topics: the published EF_t yaw is the formula at the stamp."""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import pytest
+
+from harness import GraphProbe, NodeLauncher, stamp_to_seconds
+
+from bihap_eval.reference import ReferenceConfig, quaternion_to_yaw, reference_yaw
+
+TOPIC = "/bihap/end_effect_target"
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def yaw_of(msg) -> float:
+    q = msg.pose.orientation
+    return quaternion_to_yaw(q.x, q.y, q.z, q.w)
+
+
+def assert_matches_formula(msgs, config: ReferenceConfig, origin_s: float, tol: float = 1e-6):
+    """Every message's yaw equals θ(stamp - origin); orientation is a pure unit z rotation."""
+    assert msgs, "no messages"
+    worst = 0.0
+    for m in msgs:
+        q = m.pose.orientation
+        assert q.x == 0.0 and q.y == 0.0
+        assert math.isclose(q.x**2 + q.y**2 + q.z**2 + q.w**2, 1.0, abs_tol=1e-12)
+        expected = reference_yaw(stamp_to_seconds(m.header.stamp) - origin_s, config)
+        # the quaternion round trip wraps to (-pi, pi]; the amplitudes here stay inside
+        worst = max(worst, abs(yaw_of(m) - expected))
+    assert worst < tol, f"max |yaw - formula| = {worst}"
+
+
+def test_sine_per_step_on_wall_time(launch_node: NodeLauncher, probe: GraphProbe):
+    config = ReferenceConfig(waveform="sine", amplitude=0.5, omega=0.1, time_base="step")
+    origin = time.time()
+    node = launch_node("bihap_eval", "reference_generator", params={
+        "waveform": "sine", "amplitude": 0.5, "omega": 0.1, "time_base": "step",
+        "rate": 50.0, "time_origin": origin, "frame_id": "hand"})
+    msgs = probe.wait_for_messages(TOPIC, _pose(), n=40, timeout=20.0)
+    assert node.is_running()
+    assert all(m.header.frame_id == "hand" for m in msgs)
+    assert_matches_formula(msgs, config, origin)
+    stamps = [stamp_to_seconds(m.header.stamp) for m in msgs]
+    assert all(b > a for a, b in zip(stamps, stamps[1:])), "stamps must increase"
+    mean_dt = (stamps[-1] - stamps[0]) / (len(stamps) - 1)
+    assert 0.5 / 50.0 < mean_dt < 2.0 / 50.0, f"mean period {mean_dt} s at rate 50 Hz"
+    # the waveform moves: 40 messages at 50 Hz span 0.8 s = 20 steps = 2 rad of phase
+    yaws = [yaw_of(m) for m in msgs]
+    assert max(yaws) - min(yaws) > 0.1
+
+
+def test_square_per_second(launch_node: NodeLauncher, probe: GraphProbe):
+    config = ReferenceConfig(waveform="square", amplitude=0.25, omega=2 * math.pi, time_base="second")
+    origin = time.time()
+    launch_node("bihap_eval", "reference_generator", params={
+        "waveform": "square", "amplitude": 0.25, "omega": 2 * math.pi, "time_base": "second",
+        "rate": 40.0, "time_origin": origin})
+    # 1 Hz square: within 1.2 s of messages both levels appear
+    msgs = probe.wait_for_messages(TOPIC, _pose(), n=50, timeout=20.0)
+    assert_matches_formula(msgs, config, origin)
+    levels = {round(yaw_of(m), 9) for m in msgs}
+    assert {0.25, -0.25} <= levels, levels
+
+
+def test_sim_time_one_target_per_control_step(launch_node: NodeLauncher, probe: GraphProbe):
+    """With use_sim_time and /clock advanced by dt = 0.04 s, the message of step k is A sin(ω k).
+
+    The first /clock message activates sim time (rcl resets the timer then), so
+    publishing starts at the first or second clock tick; from then on there is exactly
+    one message per control step, never ahead of the clock.
+    """
+    from rosgraph_msgs.msg import Clock
+
+    from harness import HarnessError
+
+    launch_node("bihap_eval", "reference_generator", params={
+        "use_sim_time": True, "waveform": "sine", "amplitude": 0.25, "omega": 0.1,
+        "time_base": "step", "rate": 25.0, "time_origin": 0.0})
+    clock = probe.publisher("/clock", Clock, wait_for_subscribers=1, timeout=20.0)
+    log = probe.subscribe(TOPIC, _pose())
+    probe.wait_for_publishers(TOPIC, 1, timeout=20.0)
+    first_step = None
+    for k in range(1, 25):
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(k * 40_000_000, 1_000_000_000)
+        clock.publish(msg)
+
+        def at_step(m, k=k) -> bool:
+            return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec == k * 40_000_000
+
+        if first_step is None:
+            try:
+                log.wait_for(1, 2.0, predicate=at_step)
+                first_step = k
+            except HarnessError:
+                assert k < 3, "no target published after 3 clock ticks"
+        else:
+            log.wait_for(1, 10.0, predicate=at_step)
+    msgs = log.snapshot()
+    steps = [round(stamp_to_seconds(m.header.stamp) / 0.04) for m in msgs]
+    assert steps == list(range(first_step, 25)), steps
+    for k, m in zip(steps, msgs):
+        assert yaw_of(m) == pytest.approx(0.25 * math.sin(0.1 * k), abs=1e-9), k
+
+
+def test_parameters_change_and_invalid_values_are_rejected(launch_node: NodeLauncher,
+                                                            probe: GraphProbe):
+    launch_node("bihap_eval", "reference_generator", params={"rate": 50.0, "time_origin": 0.0})
+    probe.wait_for_messages(TOPIC, _pose(), n=1, timeout=20.0)
+    bad = probe.set_parameters("reference_generator", {"waveform": "triangle"})
+    assert not bad[0].successful and "waveform" in bad[0].reason
+    bad = probe.set_parameters("reference_generator", {"rate": -3.0})
+    assert not bad[0].successful
+    ok = probe.set_parameters("reference_generator", {"waveform": "constant", "amplitude": 0.3})
+    assert all(r.successful for r in ok)
+    # after the change every new message is the constant 0.3 rad
+    msgs = probe.wait_for_messages(TOPIC, _pose(), n=5, timeout=10.0,
+                                   predicate=lambda m: abs(yaw_of(m) - 0.3) < 1e-9)
+    assert len(msgs) >= 5
+    values = probe.get_parameters("reference_generator", ["waveform", "amplitude", "rate"])
+    assert values == {"waveform": "constant", "amplitude": 0.3, "rate": 50.0}
+
+
+def test_invalid_startup_parameter_exits_with_a_clear_error(launch_node: NodeLauncher):
+    node = launch_node("bihap_eval", "reference_generator", params={"waveform": "triangle"},
+                       expected_exit={2})
+    rc = node.wait(timeout=30.0)
+    assert rc == 2
+    assert "waveform must be one of" in node.output()
+    assert "Traceback" not in node.output()
+
+
+def test_diagnostics_report_ok(launch_node: NodeLauncher, probe: GraphProbe):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+
+    launch_node("bihap_eval", "reference_generator", params={"rate": 20.0})
+
+    def ok_status(arr) -> bool:
+        return any(s.name.startswith("reference_generator") and s.level == DiagnosticStatus.OK
+                   for s in arr.status)
+
+    arrays = probe.wait_for_messages("/diagnostics", DiagnosticArray, n=1, timeout=20.0,
+                                     predicate=ok_status)
+    values = {kv.key: kv.value for kv in arrays[0].status[0].values}
+    assert values["topic"] == TOPIC
+    assert float(values["rate_measured_hz"]) > 5.0
+
+
+def test_bihap_run_resolves_and_passes_ros_args(launch_node: NodeLauncher, probe: GraphProbe):
+    """`./bihap run PKG EXE --ros-args -p ...` runs the node and SIGINT reaches it (exit 0)."""
+    proc = launch_node.command(
+        [str(ROOT / "bihap"), "run", "bihap_eval", "reference_generator", "--ros-args",
+         "-p", "waveform:=constant", "-p", "amplitude:=-0.2", "-p", "rate:=30.0"],
+        label=("bihap", "run"))
+    msgs = probe.wait_for_messages(TOPIC, _pose(), n=3, timeout=30.0)
+    assert all(abs(yaw_of(m) + 0.2) < 1e-9 for m in msgs)
+    assert proc.stop() == 0, proc.output()
+
+
+def _pose():
+    from geometry_msgs.msg import PoseStamped
+
+    return PoseStamped
