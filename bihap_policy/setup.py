@@ -15,6 +15,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
+    package_data={'bihap_policy': ['data/rotate_z/*.pt', 'data/rotate_z/*.json']},
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='Bi-Hap maintainers',

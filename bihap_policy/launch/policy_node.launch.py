@@ -5,7 +5,6 @@
 (The embedded route without a ROS install runs the same executable with
 ``./bihap run bihap_policy policy_node --ros-args --params-file bihap_policy/config/policy_node.yaml``.)
 
-TODO: the node is not implemented yet; its parameter names in the config are a draft.
 """
 import os
 

@@ -301,6 +301,12 @@ def main(args: list[str] | None = None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except ValueError as exc:  # invalid parameters: one clear line, exit 2
+        print(f"sim_node: {exc}", flush=True)
+        raise SystemExit(2) from exc
+    except Exception:  # noqa: BLE001 - rclpy may raise RCLError from a spin interrupted by SIGINT
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

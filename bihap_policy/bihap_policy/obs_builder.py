@@ -1,0 +1,58 @@
+"""Rebuild the trainer's raw inputs from a HandObservation and a goal yaw (rclpy-free).
+
+The 61 observation values are the message's fields in Gymnasium-Robotics order with the
+quaternion converted once from ROS (x, y, z, w) to MuJoCo (w, x, y, z); the goal is the
+object's current position (ignored by the task, as in training) + the goal yaw quaternion.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+
+class ObservationError(ValueError):
+    """A HandObservation's fields are malformed (wrong size or non-finite)."""
+
+
+def build_observation(joint_position: Sequence[float], joint_velocity: Sequence[float],
+                      object_linear_velocity: Sequence[float], object_angular_velocity: Sequence[float],
+                      object_position: Sequence[float], object_orientation_xyzw: Sequence[float]) -> np.ndarray:
+    """The 61-value observation (see bihap_sim.hand_sim), validated."""
+    parts = [(joint_position, 24, "joint_position"), (joint_velocity, 24, "joint_velocity"),
+             (object_linear_velocity, 3, "object_linear_velocity"),
+             (object_angular_velocity, 3, "object_angular_velocity"),
+             (object_position, 3, "object_position"), (object_orientation_xyzw, 4, "object_orientation")]
+    arrays = []
+    for values, n, name in parts:
+        a = np.asarray(values, dtype=np.float64)
+        if a.shape != (n,):
+            raise ObservationError(f"{name} must have {n} values, got {a.size}")
+        if not np.all(np.isfinite(a)):
+            raise ObservationError(f"{name} contains NaN or Inf")
+        arrays.append(a)
+    q = arrays[5]
+    if abs(np.linalg.norm(q) - 1.0) > 1e-3:
+        raise ObservationError(f"object_orientation is not a unit quaternion (norm {np.linalg.norm(q):.4f})")
+    arrays[5] = np.array([q[3], q[0], q[1], q[2]])
+    return np.concatenate(arrays)
+
+
+def build_goal(object_position: np.ndarray, goal_yaw: float) -> np.ndarray:
+    """7-value goal: object position (m) + quaternion (w, x, y, z) of ``goal_yaw`` rad about z."""
+    if not math.isfinite(goal_yaw):
+        raise ObservationError("goal yaw is not finite")
+    half = 0.5 * math.remainder(goal_yaw, 2.0 * math.pi)
+    return np.concatenate([np.asarray(object_position, dtype=np.float64)[:3],
+                           [math.cos(half), 0.0, 0.0, math.sin(half)]])
+
+
+def yaw_from_xyzw(x: float, y: float, z: float, w: float) -> float:
+    """Yaw (rad) of a ROS-order quaternion; NaN when non-finite or of zero norm."""
+    vals = (x, y, z, w)
+    n = math.sqrt(sum(v * v for v in vals))
+    if not all(math.isfinite(v) for v in vals) or n < 1e-9:
+        return float("nan")
+    x, y, z, w = (v / n for v in vals)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

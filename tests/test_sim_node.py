@@ -1,0 +1,137 @@
+"""sim_node over real topics: lockstep stepping, /clock, determinism, rejection, seeded reset."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+N_STEPS = 25
+SEED = 4
+
+
+def _actions(n: int = N_STEPS) -> np.ndarray:
+    return np.random.default_rng(11).uniform(-1, 1, size=(n, 20))
+
+
+def _core_run(seed: int, actions: np.ndarray) -> np.ndarray:
+    """The same episode on the in-process core (the reference for bit-identity)."""
+    from bihap_sim.hand_sim import HandSim
+
+    sim = HandSim()
+    obs = [sim.reset(seed=seed).observation]
+    obs += [sim.step(a).observation for a in actions]
+    sim.close()
+    return np.stack(obs)
+
+
+def _obs_vector(m) -> np.ndarray:
+    q = m.object_orientation  # ROS (x, y, z, w) -> MuJoCo (w, x, y, z)
+    return np.concatenate([m.joint_position, m.joint_velocity, m.object_linear_velocity,
+                           m.object_angular_velocity, m.object_position, [q[3], q[0], q[1], q[2]]])
+
+
+class Commander:
+    """Answers each observation k with actions[k] (scripted) from the probe's executor."""
+
+    def __init__(self, probe, actions: np.ndarray, answer: bool = True) -> None:
+        from bihap_msgs.msg import HandCommand, HandObservation
+
+        self.actions, self.answer, self.HandCommand = actions, answer, HandCommand
+        self.pub = probe.publisher("/bihap/hand/command", HandCommand)
+        self.log = probe.subscribe("/bihap/hand/observation", HandObservation)
+        probe.node.create_subscription(HandObservation, "/bihap/hand/observation", self._on_obs, 10)
+
+    def send(self, step: int, action) -> None:
+        cmd = self.HandCommand()
+        cmd.step = step
+        cmd.action = [float(a) for a in action]
+        self.pub.publish(cmd)
+
+    def _on_obs(self, msg) -> None:
+        if self.answer and msg.step < len(self.actions):
+            self.send(msg.step, self.actions[msg.step])
+
+
+def _run_lockstep(launch_node, probe, seed: int, actions: np.ndarray):
+    from rosgraph_msgs.msg import Clock
+
+    clock = probe.subscribe("/clock", Clock)
+    commander = Commander(probe, actions)
+    sim = launch_node("bihap_sim", "sim_node", params={"mode": "lockstep", "seed": seed,
+                                                        "max_steps": len(actions)})
+    msgs = commander.log.wait_for(len(actions) + 1, timeout=60.0)
+    clocks = clock.wait_for(len(actions) + 1, timeout=10.0)
+    sim.stop()
+    return msgs, clocks
+
+
+def test_lockstep_answers_step_by_step_and_matches_core_bit_for_bit(launch_node, probe) -> None:
+    actions = _actions()
+    msgs, clocks = _run_lockstep(launch_node, probe, SEED, actions)
+    assert [m.step for m in msgs[: N_STEPS + 1]] == list(range(N_STEPS + 1))
+    t = np.array([c.clock.sec + c.clock.nanosec * 1e-9 for c in clocks[: N_STEPS + 1]])
+    assert np.allclose(np.diff(t), 0.04, atol=1e-9)
+    over_topics = np.stack([_obs_vector(m) for m in msgs[: N_STEPS + 1]])
+    assert np.array_equal(over_topics, _core_run(SEED, actions))
+
+
+def test_malformed_commands_are_rejected_never_applied(launch_node, probe) -> None:
+    from bihap_msgs.msg import HandObservation
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    actions = _actions(1)
+    commander = Commander(probe, actions, answer=False)
+    diags = probe.subscribe("/diagnostics", DiagnosticArray)
+    sim = launch_node("bihap_sim", "sim_node", params={"mode": "lockstep", "seed": SEED,
+                                                        "lockstep_timeout": 30.0})
+    first = commander.log.wait_for(1, timeout=30.0)[0]
+    assert first.step == 0
+    commander.send(0, [0.0] * 19)            # wrong length
+    commander.send(0, [math.nan] + [0.0] * 19)  # NaN
+    commander.send(0, [2.0] + [0.0] * 19)    # out of range
+    commander.send(0, actions[0])            # the valid one
+    msgs = commander.log.wait_for(2, timeout=30.0)
+    assert msgs[1].step == 1
+    assert np.array_equal(_obs_vector(msgs[1]), _core_run(SEED, actions)[1])  # only the valid one applied
+
+    def rejected(arr: DiagnosticArray) -> bool:
+        return any(kv.key == "rejected" and kv.value == "3" for st in arr.status for kv in st.values)
+
+    diags.wait_for(1, timeout=10.0, predicate=rejected)
+    assert sim.is_running()
+    assert isinstance(msgs[1], HandObservation)
+
+
+def test_reset_service_returns_to_the_seeded_state(launch_node, probe) -> None:
+    from bihap_msgs.srv import ResetSim
+
+    actions = _actions(5)
+    commander = Commander(probe, actions)
+    launch_node("bihap_sim", "sim_node", params={"mode": "lockstep", "seed": 1, "max_steps": 5})
+    commander.log.wait_for(6, timeout=30.0)
+    req = ResetSim.Request()
+    req.seed = 9
+    req.initial_yaw = math.nan
+    resp = probe.call(ResetSim, "/bihap/sim/reset", req)
+    assert resp.success and resp.seed_used == 9 and resp.episode == 1
+    after = commander.log.wait_for(7, timeout=10.0)[6]
+    assert after.step == 0 and after.episode == 1
+    assert np.array_equal(_obs_vector(after), _core_run(9, actions[:0])[0])
+
+
+def test_realtime_mode_steps_on_its_own_and_rejects_bad_mode(launch_node, probe) -> None:
+    from bihap_msgs.msg import HandObservation
+
+    log = probe.subscribe("/bihap/hand/observation", HandObservation)
+    launch_node("bihap_sim", "sim_node", params={"mode": "realtime", "seed": 0})
+    msgs = log.wait_for(5, timeout=20.0)
+    assert [m.step for m in msgs[-3:]] == sorted(m.step for m in msgs[-3:])
+    bad = launch_node("bihap_sim", "sim_node", params={"mode": "bogus"}, name="bad_sim", expected_exit={1, 2})
+    assert bad.wait(timeout=30.0) in (1, 2)
+    assert "mode must be one of" in bad.output()
+
+
+@pytest.fixture(autouse=True)
+def _quiet_gym_warning(monkeypatch) -> None:
+    monkeypatch.setenv("PYTHONWARNINGS", "ignore")
