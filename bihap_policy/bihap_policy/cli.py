@@ -4,6 +4,7 @@
   ``--seed`` on (training never uses seeds >= 10^6), success at the last step at 0.1 and
   0.05 rad.
 - ``track``: the paper's Table I/II tracking protocol (bihap_policy.tracking).
+- ``ship``: evaluate a training checkpoint and install it as the shipped policy (bihap_policy.ship).
 """
 from __future__ import annotations
 
@@ -58,6 +59,19 @@ def cmd_track(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_ship(args: argparse.Namespace) -> int:
+    import torch
+
+    torch.set_num_threads(1)
+    from bihap_policy.ship import ship
+
+    meta = ship(Path(args.checkpoint), episodes=args.episodes, tests=args.tests, note=args.note)
+    print(json.dumps({"standard_rotate_z": meta["evaluation"]["standard_rotate_z"],
+                      "tracking": [{k: r[k] for k in ("waveform", "amplitude", "omega", "ours", "paper")}
+                                   for r in meta["tracking"]["rows"]]}))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bihap policy", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -74,8 +88,13 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--steps", type=int, default=250, help="control steps per test (0.04 s each)")
     t.add_argument("--seed", type=int, default=2_000_000)
     t.add_argument("--json", action="store_true")
+    s = sub.add_parser("ship", help="evaluate a training checkpoint and install it as the shipped policy")
+    s.add_argument("--checkpoint", required=True)
+    s.add_argument("--episodes", type=int, default=200)
+    s.add_argument("--tests", type=int, default=20)
+    s.add_argument("--note", default="")
     args = p.parse_args(argv)
-    return {"eval": cmd_eval, "track": cmd_track}[args.cmd](args)
+    return {"eval": cmd_eval, "track": cmd_track, "ship": cmd_ship}[args.cmd](args)
 
 
 if __name__ == "__main__":

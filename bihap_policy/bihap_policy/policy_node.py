@@ -92,14 +92,14 @@ class PolicyNode(Node):
     def _on_obs(self, msg: HandObservation) -> None:
         self.counters["observations"] += 1
         if self._held is not None:  # a newer observation supersedes one still waiting
-            self._answer(*self._goal_for(self._held[0]))
+            self._answer(self._held[0])
             self._held = None
         t_obs = _secs(msg.header.stamp)
         if bool(self.get_parameter("wait_for_target").value) and self.count_publishers("/bihap/end_effect_target"):
             if self._target is None or self._target[0] < t_obs:
                 self._held = (msg, time.monotonic())
                 return
-        self._answer(*self._goal_for(msg))
+        self._answer(msg)
 
     def _check_held(self) -> None:
         if self._held is None:
@@ -107,25 +107,26 @@ class PolicyNode(Node):
         if time.monotonic() - self._held[1] >= float(self.get_parameter("target_wait").value):
             obs, _ = self._held
             self._held = None
-            self._answer(*self._goal_for(obs))
+            self._answer(obs)
 
     # ------------------------------------------------------------- policy
-    def _goal_for(self, msg: HandObservation) -> tuple[HandObservation, float]:
-        """(observation, goal yaw): the fresh EF_t target, else the sim's goal."""
+    def _goal_for(self, msg: HandObservation) -> float:
+        """Goal yaw (rad) for ``msg``: the fresh EF_t target, else the sim's goal."""
         t_obs = _secs(msg.header.stamp)
         timeout = float(self.get_parameter("target_timeout").value)
         if self._target is not None and t_obs - self._target[0] <= timeout:
-            return msg, self._target[1]
+            return self._target[1]
         self.counters["stale_target" if self._target is not None else "no_target"] += 1
         g = msg.goal_orientation
-        return msg, yaw_from_xyzw(g[0], g[1], g[2], g[3])
+        return yaw_from_xyzw(g[0], g[1], g[2], g[3])
 
-    def _answer(self, msg: HandObservation, goal_yaw: float) -> None:
+    def _answer(self, msg: HandObservation, goal_yaw: float | None = None) -> None:
+        """Validate, pick the goal (unless given), run the policy and publish the command."""
         t0 = time.perf_counter()
         try:
             obs = build_observation(msg.joint_position, msg.joint_velocity, msg.object_linear_velocity,
                                     msg.object_angular_velocity, msg.object_position, msg.object_orientation)
-            goal = build_goal(obs[54:57], goal_yaw)
+            goal = build_goal(obs[54:57], self._goal_for(msg) if goal_yaw is None else goal_yaw)
         except ObservationError as exc:
             self.counters["malformed"] += 1
             self._last_error = str(exc)

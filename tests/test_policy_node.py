@@ -1,0 +1,97 @@
+"""policy_node over real topics: answers observations exactly as the in-process policy does."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _observation(step: int, yaw: float = 0.2):
+    from bihap_msgs.msg import HandObservation
+
+    rng = np.random.default_rng(step)
+    m = HandObservation()
+    m.step = step
+    m.joint_position = rng.normal(scale=0.3, size=24)
+    m.joint_velocity = rng.normal(scale=0.1, size=24)
+    m.object_linear_velocity = np.zeros(3)
+    m.object_angular_velocity = np.zeros(3)
+    m.object_position = np.array([1.0, 0.87, 0.17])
+    m.object_orientation = np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
+    m.goal_position = m.object_position
+    m.goal_orientation = np.array([0.0, 0.0, math.sin(0.6), math.cos(0.6)])  # goal yaw 1.2 rad
+    return m
+
+
+def _expected(m, goal_yaw: float) -> np.ndarray:
+    from bihap_policy.obs_builder import build_goal, build_observation
+    from bihap_policy.policy import Policy
+
+    obs = build_observation(m.joint_position, m.joint_velocity, m.object_linear_velocity,
+                            m.object_angular_velocity, m.object_position, m.object_orientation)
+    return Policy.load().act(obs, build_goal(obs[54:57], goal_yaw))
+
+
+def test_commands_match_in_process_policy_and_bad_input_is_rejected(launch_node, probe) -> None:
+    from bihap_msgs.msg import HandCommand, HandObservation
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    cmds = probe.subscribe("/bihap/hand/command", HandCommand)
+    diags = probe.subscribe("/diagnostics", DiagnosticArray)
+    node = launch_node("bihap_policy", "policy_node")
+    pub = probe.publisher("/bihap/hand/observation", HandObservation, wait_for_subscribers=1, timeout=60.0)
+    probe.wait_for_publishers("/bihap/hand/command", 1, timeout=60.0)
+
+    bad = _observation(1)
+    bad.joint_position[3] = math.nan
+    pub.publish(bad)                 # NaN: rejected, no command
+    unnormalised = _observation(2)
+    unnormalised.object_orientation = np.array([0.0, 0.0, 0.0, 2.0])
+    pub.publish(unnormalised)        # not a unit quaternion: rejected
+    good = _observation(3)
+    pub.publish(good)                # no EF_t target: the sim's goal (1.2 rad) is used
+    got = cmds.wait_for(1, timeout=30.0)
+    assert [c.step for c in got] == [3]
+    action = np.asarray(got[0].action)
+    assert action.shape == (20,) and np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
+    assert np.allclose(action, np.clip(_expected(good, 1.2), -1, 1), atol=1e-6)
+
+    def counted(arr) -> bool:
+        vals = {kv.key: kv.value for st in arr.status for kv in st.values}
+        return vals.get("malformed") == "2" and vals.get("no_target") == "1"
+
+    diags.wait_for(1, timeout=10.0, predicate=counted)
+    assert node.is_running()
+
+
+def test_fresh_target_is_used_as_goal(launch_node, probe) -> None:
+    from bihap_msgs.msg import HandCommand, HandObservation
+    from geometry_msgs.msg import PoseStamped
+
+    cmds = probe.subscribe("/bihap/hand/command", HandCommand)
+    launch_node("bihap_policy", "policy_node")
+    obs_pub = probe.publisher("/bihap/hand/observation", HandObservation, wait_for_subscribers=1, timeout=60.0)
+    tgt_pub = probe.publisher("/bihap/end_effect_target", PoseStamped, wait_for_subscribers=1, timeout=60.0)
+    target = PoseStamped()
+    target.pose.orientation.z, target.pose.orientation.w = math.sin(-0.4), math.cos(-0.4)  # yaw -0.8
+    m = _observation(7)
+    expected = np.clip(_expected(m, -0.8), -1, 1)
+
+    def matches(c) -> bool:
+        return np.allclose(np.asarray(c.action), expected, atol=1e-6)
+
+    from harness import HarnessError
+
+    # both inputs re-sent until an answer uses the target (delivery order is not guaranteed)
+    for _attempt in range(40):
+        now = probe.node.get_clock().now().to_msg()
+        target.header.stamp = now
+        m.header.stamp = now
+        tgt_pub.publish(target)
+        obs_pub.publish(m)
+        try:
+            cmds.wait_for(1, timeout=0.25, predicate=matches)
+            return
+        except HarnessError:
+            continue
+    raise AssertionError("no command used the EF_t target as its goal")
