@@ -44,10 +44,13 @@ shortest round length that can hold the best count (619 steps = 24.8 s inside) w
 room for the approaches. Discrete jumps of 0.15–0.6 rad within ±0.6 rad stay inside
 the range the policy was tested on (|θ| ≤ 0.5 rad sines, 0.5 rad squares, Table I/II)
 and need a clear movement each; a 10 s timeout keeps a trial moving. The continuous
-target (amplitude 0.4 rad, base frequency 0.03 Hz: peak speed ≈ 0.13 rad/s, most of
-the time below 0.08 rad/s) is slow enough that an operator who leads the target
-can stay inside ±1.6° for part of the time, as the paper's continuous counts
-(~470–500, lower than discrete) suggest.
+target (amplitude 0.5 rad, base frequency 0.08 Hz: rms speed 0.16 rad/s, peak
+0.39 rad/s, 90 % of the time below 0.27 rad/s) moves fast enough that an operator
+with a ~0.2 s visual delay leaves ±1.6° often, and slow enough to be followed:
+with the simulated operators of :mod:`bihap_eval.operator` it scores fewer points
+than the discrete scene, as the paper's continuous counts (~470–500 against
+~570–590) do. (A slower 0.05 Hz target was easier than the discrete scene for
+every simulated subject.)
 
 Bad input: a non-finite or non-increasing time is dropped and counted
 (``Game.rejected``, ``update`` returns None); a non-finite object yaw at a valid
@@ -118,8 +121,8 @@ class GameConfig:
     min_jump: float = 0.15               #: discrete: smallest jump between targets (rad)
     max_jump: float = 0.6                #: discrete: largest jump between targets (rad)
     target_timeout: float = 10.0         #: discrete: jump on after this long without completion (s); 0 = never
-    continuous_amplitude: float = 0.4    #: continuous: bound of |target - center| (rad)
-    continuous_frequency: float = 0.03   #: continuous: frequency of the slowest sine (Hz)
+    continuous_amplitude: float = 0.5    #: continuous: bound of |target - center| (rad)
+    continuous_frequency: float = 0.08   #: continuous: frequency of the slowest sine (Hz)
 
     def __post_init__(self) -> None:
         if self.scene not in SCENES:

@@ -24,10 +24,15 @@ The model (all angles rad, CCW positive; torques N·m; times s)::
    pursuit feed-forward of the seen target motion (the display shows goal and cube
    separately)::
 
-       dθ_i/dt = sat( K·(ê_d + T_L·dê/dt) + K_ff·dĝ/dt + K_h·τ̂ , v_max ) · s_alert + n_m
+       u = sat( K·(ê_d + T_L·dê/dt) + K_ff·dĝ/dt + K_h·τ̂ , v_max ) · s_alert
+       dθ_i/dt = u·(1 + n_s) + n_m
 
    K = ``gain`` (1/s, the crossover frequency), T_L = ``lead``, K_ff =
-   ``pursuit_gain``, v_max = ``max_speed``, n_m motor noise (OU, ``motor_noise`` rms).
+   ``pursuit_gain``, v_max = ``max_speed``; n_s is signal-dependent motor noise
+   (Harris & Wolpert 1998: the error of a movement grows with its speed; OU,
+   ``speed_noise`` rms relative, ``speed_noise_time``), so a fast movement ends off
+   target and needs corrections; n_m is a small constant motor noise (OU,
+   ``motor_noise`` rms).
    Seen rates come from consecutive frames through a first-order low-pass
    (``rate_filter_time``); a goal change larger than ``jump_threshold`` in one frame is
    a jump, not a motion (no feed-forward, no lead kick). θ_i is clipped to
@@ -95,7 +100,7 @@ class SubjectParams:
     visual_delay: float = 0.20           #: s, perception + decision delay of the visual channel
     visual_noise: float = 0.004          #: rad rms, error-estimation noise (OU)
     visual_noise_time: float = 0.3       #: s, correlation time of the visual noise
-    visual_deadband: float = 0.008       #: rad, errors below this are seen as "on target"
+    visual_deadband: float = 0.012       #: rad, errors below this are seen as "on target" (satisficing inside the white region)
     visual_timeout: float = 0.5          #: s, no frame this long: no visual drive
     # visual servo
     gain: float = 2.5                    #: 1/s, K: hand speed per rad of seen error (crossover)
@@ -106,6 +111,8 @@ class SubjectParams:
     max_speed: float = 2.5               #: rad/s, largest intended hand speed
     motor_noise: float = 0.01            #: rad/s rms, intent-speed noise (OU)
     motor_noise_time: float = 0.1        #: s, correlation time of the motor noise
+    speed_noise: float = 0.15            #: 1 rms, signal-dependent noise: relative error of the intended speed (OU)
+    speed_noise_time: float = 0.4        #: s, correlation time of the speed error (about one movement)
     hand_range: float = 1.5              #: rad, |intent| limit (wrist range)
     # neuromuscular impedance (hand + device about the yaw axis)
     hand_inertia: float = 2.5e-3         #: kg·m²
@@ -135,7 +142,7 @@ class SubjectParams:
                 raise OperatorError(f"{f.name} must be >= 0, got {v!r}")
             object.__setattr__(self, f.name, float(v))
         for name in ("hand_inertia", "hand_stiffness", "max_speed", "hand_range", "integration_step",
-                     "visual_noise_time", "motor_noise_time", "visual_timeout"):
+                     "visual_noise_time", "motor_noise_time", "speed_noise_time", "visual_timeout"):
             if getattr(self, name) <= 0.0:
                 raise OperatorError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if self.integration_step > 2e-3:
@@ -180,12 +187,12 @@ class SubjectParams:
 #: E: stiff grip (co-contraction) and a weak response to the torque.
 SUBJECTS: dict[str, SubjectParams] = {
     "A": SubjectParams(name="A"),
-    "B": SubjectParams(name="B", visual_delay=0.18, visual_noise=0.003, gain=3.0, lead=0.12,
+    "B": SubjectParams(name="B", visual_delay=0.18, visual_noise=0.003, visual_deadband=0.010, gain=3.0, lead=0.12,
                        pursuit_gain=0.9, haptic_delay=0.06, haptic_gain=10.0),
-    "C": SubjectParams(name="C", visual_delay=0.22, visual_noise=0.003, visual_deadband=0.006,
+    "C": SubjectParams(name="C", visual_delay=0.22, visual_noise=0.003, visual_deadband=0.008,
                        gain=1.8, lead=0.2, pursuit_gain=0.7, max_speed=1.5, haptic_gain=12.0),
-    "D": SubjectParams(name="D", visual_delay=0.24, visual_noise=0.006, gain=3.6, lead=0.0,
-                       pursuit_gain=0.9, max_speed=3.0, motor_noise=0.02, haptic_delay=0.08,
+    "D": SubjectParams(name="D", visual_delay=0.24, visual_noise=0.006, visual_deadband=0.016, gain=3.6, lead=0.0,
+                       pursuit_gain=0.9, max_speed=3.0, motor_noise=0.02, speed_noise=0.2, haptic_delay=0.08,
                        haptic_gain=14.0),
     "E": SubjectParams(name="E", visual_delay=0.20, visual_noise=0.005, gain=2.6, lead=0.08,
                        pursuit_gain=0.75, hand_stiffness=6.0, hand_damping=0.06, haptic_gain=5.0,
@@ -303,6 +310,7 @@ class SimulatedOperator:
         rng = random.Random(self.seed)
         self._visual_noise = _OU(random.Random(rng.getrandbits(64)), p.visual_noise, p.visual_noise_time)
         self._motor_noise = _OU(random.Random(rng.getrandbits(64)), p.motor_noise, p.motor_noise_time)
+        self._speed_noise = _OU(random.Random(rng.getrandbits(64)), p.speed_noise, p.speed_noise_time)
         self.t = float(t0)
         self.hand_yaw = float(initial_yaw)
         self.hand_rate = 0.0
@@ -432,7 +440,7 @@ class SimulatedOperator:
         drive = min(max(drive, -p.max_speed), p.max_speed)
         if self._last_alert:
             drive *= 1.0 - p.vibration_slowdown
-        rate = drive + self._motor_noise.step(h)
+        rate = drive * (1.0 + self._speed_noise.step(h)) + self._motor_noise.step(h)
         intent = self.intent + rate * h
         intent = min(max(intent, -p.hand_range), p.hand_range)
         self._intent_rate = (intent - self.intent) / h

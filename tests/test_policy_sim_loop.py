@@ -1,0 +1,52 @@
+"""sim_node + policy_node in lockstep rotate the cube to a fixed EF_t target (over topics).
+
+The target is one the shipped policy handles: the test first runs the same seed, initial
+yaw and goal in-process (HandSim + Policy) over a short list of candidates and takes the
+first the policy solves; then the ROS graph must solve it too.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+STEPS = 100
+CANDIDATES = [(11, 0.0, 0.6), (12, 1.0, 0.4), (13, -1.0, -1.5), (14, 2.0, 2.8), (15, 0.5, -0.2),
+              (16, -2.0, -1.2)]  # (sim seed, initial yaw, goal yaw) in rad
+
+
+def _in_process_final_distance(seed: int, yaw0: float, goal: float) -> float:
+    from bihap_policy.policy import Policy
+    from bihap_sim.hand_sim import HandSim
+    from bihap_sim.reward import goal_distance
+
+    pol, sim = Policy.load(), HandSim()
+    st = sim.reset(seed=seed, initial_yaw=yaw0, goal_yaw=goal)
+    for _ in range(STEPS):
+        st = sim.step(pol.act(st.observation, st.goal))
+    sim.close()
+    return float(goal_distance(st.achieved_goal, st.goal))
+
+
+def test_sim_and_policy_reach_a_fixed_target(launch_node, probe) -> None:
+    from bihap_msgs.msg import HandObservation
+
+    chosen = next(((s, y, g) for s, y, g in CANDIDATES if _in_process_final_distance(s, y, g) < 0.05), None)
+    if chosen is None:
+        pytest.fail("the shipped policy solves none of the candidate targets in-process")
+    seed, yaw0, goal = chosen
+    log = probe.subscribe("/bihap/hand/observation", HandObservation)
+    launch_node("bihap_eval", "reference_generator",
+                params={"waveform": "constant", "offset": goal, "amplitude": 0.0, "use_sim_time": True})
+    launch_node("bihap_policy", "policy_node", params={"wait_for_target": True, "use_sim_time": True})
+    launch_node("bihap_sim", "sim_node", params={"mode": "lockstep", "seed": seed, "initial_yaw": yaw0,
+                                                  "max_steps": STEPS, "lockstep_timeout": 5.0})
+    msgs = log.wait_for(STEPS + 1, timeout=120.0)
+    last = msgs[STEPS]
+    assert last.step == STEPS
+    err = abs(math.remainder(goal - last.object_yaw, 2 * math.pi))
+    assert err < 0.1, f"final yaw error {err:.3f} rad (goal {goal}, seed {seed})"
+    assert not last.object_dropped
+    gq = np.asarray(last.goal_orientation)
+    assert abs(math.remainder(2 * math.atan2(gq[2], gq[3]) - goal, 2 * math.pi)) < 1e-6  # the sim got EF_t too
