@@ -83,7 +83,9 @@ class SimNode(Node):
             self.create_timer(float(self.get_parameter("control_period").value), self._realtime_tick)
         else:
             self._start_timer = self.create_timer(0.02, self._lockstep_start_check)
-            self.create_timer(0.005, self._lockstep_watchdog)
+            # re-armed at every publish: fires only when an answer is late (no idle wake-ups)
+            self._watchdog = self.create_timer(float(self.get_parameter("lockstep_timeout").value),
+                                               self._lockstep_watchdog)
         self.get_logger().info(f"sim_node up: mode={self.mode} seed={self._seed}")
 
     # -------------------------------------------------------------- params
@@ -102,7 +104,7 @@ class SimNode(Node):
             floating_point_range=fr(0.005, 1.0), read_only=True))
         self.declare_parameter("lockstep_timeout", 1.0, ParameterDescriptor(
             description="lockstep: wait this long (s, wall clock) for the command answering a step, then step with the last one",
-            floating_point_range=fr(0.001, 60.0)))
+            floating_point_range=fr(0.001, 60.0), read_only=True))
         self.declare_parameter("reset_on_drop", False, ParameterDescriptor(
             description="reset (next seed) when the cube falls off the palm"))
         self.declare_parameter("initial_yaw", float("nan"), ParameterDescriptor(
@@ -114,9 +116,10 @@ class SimNode(Node):
             description="lockstep: do not publish the first observation before a commander is matched"))
 
     def _on_set_parameters(self, params) -> SetParametersResult:
+        """Run-time changes: only ``reset_on_drop`` and ``initial_yaw`` (ranges are checked by rclpy)."""
         for p in params:
-            if p.name == "lockstep_timeout" and not (0.001 <= float(p.value) <= 60.0):
-                return SetParametersResult(successful=False, reason="lockstep_timeout must be in [0.001, 60] s")
+            if p.name == "initial_yaw" and math.isinf(float(p.value)):
+                return SetParametersResult(successful=False, reason="initial_yaw must be finite or NaN")
         return SetParametersResult(successful=True)
 
     def _initial_yaw(self) -> float | None:
@@ -241,6 +244,7 @@ class SimNode(Node):
         st = self._step_once(action)
         self._publish_state(st)
         self._published_at = time.monotonic()
+        self._watchdog.reset()
         max_steps = int(self.get_parameter("max_steps").value)
         if max_steps and self._total_steps >= max_steps:
             self._finished = True
