@@ -1,26 +1,74 @@
-"""`./bihap demo` (the README's first command) runs its graph and writes its report."""
+"""`./bihap demo` runs the whole closed loop, records a bag and writes the report; Ctrl-C leaves a readable bag."""
 from __future__ import annotations
 
-import csv
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
+import pytest
+
 from bihap_eval import demo
+from bihap_eval.bagio import BagReader
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_demo_records_and_reports(tmp_path: Path, ros_domain: int):
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    from bihap_policy.policy import SHIPPED_POLICY
+
+    src = Path(SHIPPED_POLICY)
+    if not src.is_file():
+        src = ROOT / "bihap_policy" / "runs" / "ddpg_her_s1" / "best.pt"
+    if not src.is_file():
+        pytest.skip("no policy checkpoint")
+    dst = tmp_path_factory.mktemp("ckpt") / "policy.pt"
+    shutil.copy(src, dst)
+    return dst
+
+
+def test_demo_runs_the_closed_loop_and_reports(tmp_path: Path, checkpoint: Path):
     out = tmp_path / "demo"
-    rc = demo.main(["--out", str(out), "--duration", "1.0", "--rate", "20.0",
-                    "--waveform", "square", "--amplitude", "0.5", "--no-bag"])
+    rc = demo.main(["--out", str(out), "--duration", "6", "--checkpoint", str(checkpoint)])
     assert rc == 0
-    report = (out / "report.md").read_text()
-    assert "square A=0.5 rad" in report and "time base: **step**" in report
-    assert "| bihap_eval/reference_generator | 0 |" in report
-    rows = list(csv.DictReader(open(out / "reference.csv")))
-    assert len(rows) >= 15
-    for r in rows:
-        assert abs(float(r["yaw_rad"]) - float(r["formula_rad"])) < 1e-6
-    assert (out / "reference.png").stat().st_size > 1000
+    text = (out / "report.md").read_text()
+    assert "simulated operator" in text
+    assert "fit count" in text and "torque" in text
+    assert (out / "demo.png").stat().st_size > 1000
+    topics = BagReader(out / "bag").topics()
+    for t in ("/bihap/object/pose", "/bihap/task/goal", "/bihap/end_effect_target", "/bihap/feedback/command",
+              "/bihap/device/torque_sensor", "/bihap/game/score", "/bihap/operator/hand_yaw"):
+        assert topics[t].count > 0, t
+    res = json.loads((out / "demo.json").read_text())
+    assert res["run"]["full_loop"] is True
+    assert set(res["run"]["exit_codes"].values()) == {0}
+    assert res["results"]["game"]["finished"] is True
 
 
-def test_demo_rejects_bad_options(tmp_path: Path):
-    assert demo.main(["--out", str(tmp_path), "--duration", "-1"]) == 2
+def test_demo_ctrl_c_stops_every_node_and_leaves_a_readable_bag(tmp_path: Path, checkpoint: Path):
+    out = tmp_path / "demo"
+    proc = subprocess.Popen([sys.executable, "-m", "bihap_eval.cli", "demo", "--out", str(out),
+                             "--duration", "60", "--checkpoint", str(checkpoint)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+    lines = []
+    try:
+        deadline = time.monotonic() + 120
+        for line in proc.stdout:  # progress lines say the loop runs
+            lines.append(line)
+            if line.startswith("[demo]") or time.monotonic() > deadline:
+                break
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = "".join(lines) + rest
+    assert proc.returncode == 130, text[-3000:]
+    assert "exit 0" in text and "interrupted" in text
+    assert (out / "bag" / "metadata.yaml").is_file()
+    assert BagReader(out / "bag").topics()["/bihap/object/pose"].count > 0
+    assert "Interrupted" in (out / "report.md").read_text()

@@ -28,7 +28,21 @@ hand; :class:`HandSimPlant` runs the real ``bihap_sim.hand_sim.HandSim`` with an
 policy callable instead. Numbers from this module come from a simulated operator
 and (by default) a stand-in plant; say so wherever they are shown.
 
-Run a sweep: ``python -m bihap_eval.closed_loop --trials 2 --duration 60``.
+Run a sweep: ``./bihap python -m bihap_eval.closed_loop --trials 3`` (~1.4 s per
+60 s trial here). Measured with it (simulated operators, stand-in plant, 3 trials
+per cell, seeds 0-2, 60 s trials; mean fit count out of 1500 steps)::
+
+    | scene      | feedback |   A |   B |   C |   D |   E | mean |
+    | discrete   | on       | 972 | 977 | 791 | 781 | 968 |  898 |
+    | discrete   | off      | 952 | 920 | 788 | 577 | 900 |  827 |
+    | continuous | on       | 790 | 945 | 716 | 761 | 768 |  796 |
+    | continuous | off      | 781 | 926 | 683 | 702 | 764 |  771 |
+
+Feedback on scored more in 27 of the 30 paired trials (statsmodels MixedLM,
+fit_count ~ feedback + scene, random intercept per subject: beta = 47.6 ± 17.5,
+p = 0.006; the paper's people: 26.98 ± 12.46, p = 0.030). Subject D (high gain,
+no lead) gains most: the strategy's damping term brakes its overshooting
+approaches. These are properties of the model, not evidence about people.
 """
 from __future__ import annotations
 
@@ -38,7 +52,7 @@ import math
 import random
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Protocol
 
 import numpy as np
@@ -145,7 +159,8 @@ class TrialResult:
     targets_completed: int
     steps: int                              #: scored steps
     trace: dict[str, np.ndarray]
-    wall_time: float                        #: s of CPU wall clock the trial took
+    wall_time: float                        #: s of wall clock the trial took
+    plant_name: str = "stand-in plant"      #: which plant ran ("stand-in plant" or the plant's class name)
 
     def summary(self) -> dict[str, Any]:
         """A flat dict (JSON-able) of the trial's numbers."""
@@ -161,8 +176,7 @@ class TrialResult:
             "mean_abs_torque": float(np.mean(np.abs(tr["torque_command"][scored]))) if err.size else math.nan,
             "torque_active_share": float(np.mean(tr["torque_command"][scored] != 0.0)) if err.size else math.nan,
             "hand_path_length": float(np.sum(np.abs(np.diff(tr["hand_yaw"])))),
-            "source": "simulated operator, " + ("stand-in plant" if self.trace.get("stand_in", True)
-                                                 else "HandSim plant"),
+            "source": "simulated operator, " + self.plant_name,
             "wall_time_s": round(self.wall_time, 3),
         }
 
@@ -271,10 +285,10 @@ def run_trial(config: LoopConfig, plant: Plant | None = None, *, initial_yaw: fl
         y, dropped = plant.step(ef)
         k += 1
     trace = {name: np.asarray(values) for name, values in rec.items()}
-    trace["stand_in"] = stand_in  # type: ignore[assignment]
     scored = int(np.count_nonzero(trace["scoring"]))
     return TrialResult(config, step.fit_count, step.targets_completed, scored, trace,
-                       time.perf_counter() - started)
+                       time.perf_counter() - started,
+                       "stand-in plant" if stand_in else type(plant).__name__)
 
 
 def sweep(subjects: Iterable[str] = "ABCDE", scenes: Iterable[str] = ("discrete", "continuous"),

@@ -173,7 +173,10 @@ class Conductor:
         from bihap_eval.graph_runner import GraphError  # noqa: PLC0415
 
         deadline = time.monotonic() + timeout
-        answered = -1
+        # sim, policy and recorder must have matched the EF_t publisher (else targets are lost)
+        graph.wait_until(lambda: self.pub.get_subscription_count() >= 3, timeout,
+                         "the EF_t relay did not match sim, policy and recorder")
+        answered, last_pub = -1, 0.0
         seen0 = self.dropped_outside + self.relayed
         steps = 0
         while self.dropped_outside + self.relayed - seen0 < 2:
@@ -182,11 +185,14 @@ class Conductor:
             with self._cond:
                 c = self.obs.count
                 st = self.obs
-            if st.count and st.stamp_ns != answered:
-                answered = st.stamp_ns
+            if st.count and (st.stamp_ns != answered or time.monotonic() - last_pub > 1.0):
+                answered, last_pub = st.stamp_ns, time.monotonic()  # (re-)answer this observation
                 self.publish_target(st.stamp_ns, 0.0)
                 steps += 1
-            self.wait_obs(lambda o, c=c: o.count > c, 5.0, "no observation during warm-up", graph)
+            try:
+                self.wait_obs(lambda o, c=c: o.count > c, 1.0, "no observation during warm-up", graph)
+            except GraphError:
+                continue
         return steps
 
     def run_test(self, plan: TestPlan, row: dict, steps: int, graph: Any, timeout: float,
@@ -223,7 +229,9 @@ class Conductor:
             if on_step is not None:
                 on_step(max(self.obs.step, 0) if self.obs.episode == episode else 0)
 
-        st = self.wait_obs(lambda o: o.episode != episode or o.step >= steps, timeout,
+        # wait for observation steps + 1: the sim has stepped past the last scored one, so
+        # the next reset gets a fresh stamp (the reset observation keeps the sim time)
+        st = self.wait_obs(lambda o: o.episode != episode or o.step > steps, timeout,
                            f"test (episode {episode}) did not finish {steps} steps", graph, tick)
         if st.episode != episode:
             raise RuntimeError(f"episode changed to {st.episode} during a test (drop reset?)")

@@ -47,10 +47,13 @@ and need a clear movement each; a 10 s timeout keeps a trial moving. The continu
 target (amplitude 0.5 rad, base frequency 0.08 Hz: rms speed 0.16 rad/s, peak
 0.39 rad/s, 90 % of the time below 0.27 rad/s) moves fast enough that an operator
 with a ~0.2 s visual delay leaves ±1.6° often, and slow enough to be followed:
-with the simulated operators of :mod:`bihap_eval.operator` it scores fewer points
-than the discrete scene, as the paper's continuous counts (~470–500 against
-~570–590) do. (A slower 0.05 Hz target was easier than the discrete scene for
-every simulated subject.)
+with the simulated operators of :mod:`bihap_eval.operator` and the stand-in plant
+of :mod:`bihap_eval.closed_loop` it scores fewer points than the discrete scene on
+average (796 vs 898 with feedback, 771 vs 827 without; simulated operators, 3
+trials per cell), as the paper's continuous counts (~470–500 against ~570–590) do.
+A slower 0.05 Hz target was easier than the discrete scene for every simulated
+subject. Those simulated operators score higher than the paper's people (about
+50–65 % of the steps rather than 25–41 %).
 
 Bad input: a non-finite or non-increasing time is dropped and counted
 (``Game.rejected``, ``update`` returns None); a non-finite object yaw at a valid

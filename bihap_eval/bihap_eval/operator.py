@@ -67,6 +67,15 @@ cue, no alert).
 
 Five simulated subjects (:data:`SUBJECTS`, "A"–"E") differ in documented
 parameters; they are archetypes, not fits to the paper's participants.
+
+Where the values come from: a visual delay of ~0.2 s and a crossover frequency of
+2–4 rad/s are the usual ranges of McRuer's crossover model in tracking tasks; 50–100
+ms is the range of long-latency (reflexive/haptic) reactions; the hand impedance
+(I = 2.5e-3 kg·m², K_n = 3–6 N·m/rad, ζ ≈ 0.2–0.3) is an assumption for a wrist
+rotating a 320 g cube; noise levels, dead bands and haptic gains are chosen, not
+fitted to data. In the in-process loop (:mod:`bihap_eval.closed_loop`, stand-in
+plant) these simulated operators score more than the paper's people, and feedback
+on raised the fit count in 27 of 30 paired trials (see the closed_loop docstring).
 """
 from __future__ import annotations
 
@@ -224,12 +233,16 @@ class OperatorState:
     vision: bool              #: a recent enough frame is seen
 
 
+#: Samples kept per input while the model is not advanced (20 s of 500 Hz torque); older ones are dropped.
+_BUFFER_LIMIT = 10_000
+
+
 class _DelayLine:
     """Zero-order-held samples read back with a fixed delay; time only moves forward."""
 
     def __init__(self, delay: float, default: Any) -> None:
         self.delay = delay
-        self._buf: collections.deque[tuple[float, Any]] = collections.deque()
+        self._buf: collections.deque[tuple[float, Any]] = collections.deque(maxlen=_BUFFER_LIMIT)
         self._current: tuple[float, Any] | None = None
         self._default = default
 
@@ -319,7 +332,7 @@ class SimulatedOperator:
         self._haptic = _DelayLine(p.haptic_delay, 0.0)
         self._vibration = _DelayLine(p.haptic_delay, 0.0)
         self._torque_now = 0.0            # physical torque (no delay), ZOH
-        self._torque_pending: collections.deque[tuple[float, float]] = collections.deque()
+        self._torque_pending: collections.deque[tuple[float, float]] = collections.deque(maxlen=_BUFFER_LIMIT)
         self._seen_frame: tuple[float, float, float] | None = None  # (stamp, goal, object) in use
         self._seen_error = 0.0
         self._seen_error_rate = 0.0

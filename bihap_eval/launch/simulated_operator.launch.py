@@ -4,8 +4,6 @@
 
 (The embedded route without a ROS install runs the same executable with
 ``./bihap run bihap_eval simulated_operator --ros-args --params-file bihap_eval/config/simulated_operator.yaml``.)
-
-TODO: the node is not implemented yet; its parameter names in the config are a draft.
 """
 import os
 

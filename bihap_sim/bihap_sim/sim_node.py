@@ -78,6 +78,7 @@ class SimNode(Node):
             raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
         self._reset(self._take_seed(), self._initial_yaw())
         self._started = self._finished = False
+        self._tick = 0
         self._published_at = time.monotonic()
         if self.mode == "realtime":
             self.create_timer(float(self.get_parameter("control_period").value), self._realtime_tick)
@@ -253,7 +254,10 @@ class SimNode(Node):
     # ------------------------------------------------------------ publishing
     def _publish_state(self, st: SimState) -> None:
         if self.mode == "lockstep":
-            stamp = _stamp(self._total_steps * CONTROL_DT)
+            # one /clock tick per published observation, from 0.04 s on (rclpy reads t = 0 as
+            # "no time yet"; a reset observation gets a tick of its own, never a repeated stamp)
+            self._tick += 1
+            stamp = _stamp(self._tick * CONTROL_DT)
             self.clock_pub.publish(Clock(clock=stamp))
         else:
             stamp = self.get_clock().now().to_msg()

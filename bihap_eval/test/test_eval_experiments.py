@@ -1,0 +1,124 @@
+"""Unit tests of the experiment plumbing: JSON shapes, the mixed model, tables, report (no ROS graph)."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bihap_eval import exp_game, exp_policy_tracking, experiments, report
+from bihap_eval.graph_runner import Progress, write_params_file
+
+
+def _synthetic_game(effect: float, seed: int = 1, trials: int = 5) -> list[dict]:
+    """Fit counts with a known feedback effect, a scene effect and subject intercepts."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for s, base in zip("ABCDE", rng.normal(500.0, 40.0, 5)):
+        for scene in ("discrete", "continuous"):
+            for fb in ("on", "off"):
+                for _ in range(trials):
+                    score = base + (60.0 if scene == "discrete" else 0.0) + (effect if fb == "on" else 0.0) \
+                        + rng.normal(0.0, 20.0)
+                    rows.append({"subject": s, "scene": scene, "feedback": fb, "fit_count": score})
+    return rows
+
+
+def test_mixed_model_recovers_a_known_feedback_effect():
+    m = exp_game.mixed_model(_synthetic_game(30.0))
+    f = m["feedback"]
+    assert m["n"] == 100
+    assert abs(f["beta"] - 30.0) < 3.0 * f["se"]
+    assert f["p"] < 0.01
+    assert abs(m["scene"]["beta"] - 60.0) < 3.0 * m["scene"]["se"]
+    assert m["subject_variance"] > 0.0
+
+
+def test_mixed_model_without_an_effect_is_not_significant():
+    m = exp_game.mixed_model(_synthetic_game(0.0, seed=3))
+    assert abs(m["feedback"]["beta"]) < 3.0 * m["feedback"]["se"]
+    assert m["feedback"]["p"] > 0.01
+
+
+def test_table_iii_means_and_ratios():
+    rows = exp_game.table_iii(_synthetic_game(30.0))
+    assert [(r["scene"], r["feedback"]) for r in rows] == [
+        ("discrete", "on"), ("discrete", "off"), ("continuous", "on"), ("continuous", "off")]
+    for r in rows:
+        assert set(r["ours"]) == set("ABCDE")
+        assert r["ratio_mean"] == pytest.approx(r["ours_mean"] / r["paper_mean"])
+    assert rows[0]["paper_mean"] == pytest.approx(586.8)
+
+
+def test_policy_tracking_seeds_are_the_in_process_convention():
+    assert exp_policy_tracking.test_seed(2_000_000, 2, 3) == 2_002_003
+    c = exp_policy_tracking.test_centre(5)
+    assert -math.pi <= c <= math.pi and c == exp_policy_tracking.test_centre(5)
+    assert c == float(np.random.default_rng(5).uniform(-np.pi, np.pi))
+
+
+def _fake_tracking_result() -> dict:
+    rows = []
+    for r in exp_policy_tracking.paper_rows():
+        ours = {k: v * 1.5 for k, v in r["paper"].items()} | {"drops": 0}
+        rows.append({"table": "I" if r["waveform"] == "sine" else "II", "waveform": r["waveform"],
+                     "amplitude": r["amplitude"], "omega": r["omega"], "tests": 2, "ours": ours,
+                     "paper": r["paper"], "ratio": {k: 1.5 for k in r["paper"]},
+                     "plot": {"t": [0.0, 0.04, 0.08], "goal": [0.0, 0.1, 0.2], "yaw": [0.0, 0.05, 0.15]}})
+    return {"experiment": "policy-tracking", "rows": rows, "over_ros_graph": True, "bag": "/x/bag",
+            "time_base": "per control step", "seed": 1, "quick": True,
+            "provenance": {"command": "./bihap experiment policy-tracking --quick", "git_revision": "abc"}}
+
+
+def test_tracking_table_lines_show_ours_paper_and_ratio():
+    text = "\n".join(exp_policy_tracking.table_lines(_fake_tracking_result()))
+    assert "Table I" in text and "Table II" in text
+    assert "| 0.25 | 0.1 | 0.0975 | 0.0650 | 1.50 |" in text
+
+
+def test_jsonable_turns_nan_and_numpy_into_json():
+    out = experiments.jsonable({"a": float("nan"), "b": np.float64(2.5), "c": [np.int64(3), math.inf],
+                                "d": Path("/x")})
+    assert out == {"a": None, "b": 2.5, "c": [3, None], "d": "/x"}
+    json.dumps(out, allow_nan=False)
+
+
+def test_experiment_cli_rejects_bad_options(capsys):
+    with pytest.raises(SystemExit):
+        experiments.main(["no-such-experiment"])
+    assert experiments.main(["policy-tracking", "--tests", "0"]) == 2
+    assert experiments.main(["policy-tracking", "--checkpoint", "/nonexistent.pt"]) == 2
+
+
+def test_progress_line_has_rate_and_eta():
+    p = Progress("x", 100, period=0.0, enabled=False)
+    p.t0 -= 10.0
+    p.update(50)
+    line = p.line()
+    assert "50/100 steps" in line and "5.0 steps/s" in line and "ETA    10 s" in line
+
+
+def test_params_file_keeps_types(tmp_path: Path):
+    import yaml
+
+    f = write_params_file(tmp_path / "p.yaml", {"a": 1.0, "b": 2, "c": "s", "d": [1.0, 2.0], "e": True})
+    doc = yaml.safe_load(f.read_text())["/**"]["ros__parameters"]
+    assert doc == {"a": 1.0, "b": 2, "c": "s", "d": [1.0, 2.0], "e": True}
+    assert isinstance(doc["a"], float) and isinstance(doc["b"], int)
+
+
+def test_report_puts_tables_plots_and_provenance(tmp_path: Path, monkeypatch):
+    monkeypatch.setattr(report, "render_hand", lambda out: "(no rendered frame: test)")
+    (tmp_path / "policy_tracking.json").write_text(json.dumps(_fake_tracking_result()))
+    game = {"experiment": "game", "source": exp_game.SOURCE_NOTE, "rows": exp_game.table_iii(
+        _synthetic_game(10.0)), "model": exp_game.mixed_model(_synthetic_game(10.0)), "over_ros_graph": False,
+        "trial_duration_s": 60.0, "seed": 0, "quick": False, "provenance": {"command": "./bihap experiment game"}}
+    (tmp_path / "game.json").write_text(json.dumps(game))
+    text = report.build_report(tmp_path).read_text()
+    assert "Table I" in text and "Table III" in text and "MixedLM" in text
+    assert "simulated operators" in text
+    assert "`./bihap experiment policy-tracking --quick`" in text and "/x/bag" in text
+    assert (tmp_path / "tracking_sine.png").stat().st_size > 1000
+    assert (tmp_path / "tracking_square.png").is_file()

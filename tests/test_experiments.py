@@ -1,0 +1,93 @@
+"""`./bihap experiment policy-tracking|game --quick --json` print their tables as JSON.
+
+policy-tracking runs over the ROS graph in lockstep and computes its metrics from the
+bag; a one-test run must equal the in-process tracking test with the same seed and
+checkpoint (the graph is deterministic). game runs the in-process closed loop
+(labelled over_ros_graph false) with simulated operators.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DEV_CKPT = ROOT / "bihap_policy" / "runs" / "ddpg_her_s1" / "best.pt"
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    """A snapshot of the policy (training may rewrite the dev checkpoint meanwhile)."""
+    from bihap_policy.policy import SHIPPED_POLICY
+
+    src = Path(SHIPPED_POLICY) if Path(SHIPPED_POLICY).is_file() else DEV_CKPT
+    if not src.is_file():
+        pytest.skip("no policy checkpoint (shipped or development run)")
+    dst = tmp_path_factory.mktemp("ckpt") / "policy.pt"
+    shutil.copy(src, dst)
+    return dst
+
+
+def _experiment(args: list[str], timeout: float) -> dict:
+    proc = subprocess.run([sys.executable, "-m", "bihap_eval.cli", "experiment", *args, "--json"],
+                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_policy_tracking_quick_prints_tables_from_the_bag(tmp_path: Path, checkpoint: Path):
+    r = _experiment(["policy-tracking", "--quick", "--out", str(tmp_path), "--checkpoint", str(checkpoint)],
+                    timeout=240)
+    assert r["over_ros_graph"] is True and r["mode"] == "lockstep"
+    assert (Path(r["bag"]) / "metadata.yaml").is_file()
+    assert set(r["exit_codes"].values()) == {0}
+    assert [(x["waveform"], x["amplitude"], x["omega"]) for x in r["rows"]] == [
+        ("sine", 0.25, 0.1), ("sine", 0.25, 0.05), ("sine", 0.5, 0.1), ("sine", 0.5, 0.05),
+        ("square", 0.25, 0.1), ("square", 0.5, 0.1)]
+    for row in r["rows"]:
+        assert row["tests"] == 2 and row["missing_samples"] == 0
+        assert 0.0 < row["ours"]["rmse"] < 1.0
+        keys = ("rmse", "latency") if row["waveform"] == "sine" else ("rmse", "overshoot", "rise_time")
+        assert set(keys) <= set(row["ours"]) and set(keys) == set(row["paper"])
+        assert row["ratio"]["rmse"] == pytest.approx(row["ours"]["rmse"] / row["paper"]["rmse"])
+    assert json.loads((tmp_path / "policy_tracking.json").read_text())["rows"][0]["ours"] == r["rows"][0]["ours"]
+
+
+def test_policy_tracking_over_the_graph_equals_the_in_process_test(tmp_path: Path, checkpoint: Path):
+    from bihap_policy.policy import Policy
+    from bihap_policy.tracking import PAPER_ROWS, run_tracking_test
+    from bihap_sim.hand_sim import HandSim
+
+    steps = 40
+    r = _experiment(["policy-tracking", "--tests", "1", "--steps", str(steps), "--seed", "7",
+                     "--out", str(tmp_path), "--checkpoint", str(checkpoint), "--quiet"], timeout=180)
+    policy = Policy.load(checkpoint)
+    sim = HandSim()
+    try:
+        for i, (row, ours) in enumerate(zip(PAPER_ROWS, r["rows"])):
+            run = run_tracking_test(sim, policy.act, row["waveform"], row["amplitude"], row["omega"],
+                                    7 + 1000 * i, steps)
+            expected = float(np.sqrt(np.mean((run.yaw - run.goal) ** 2)))
+            assert ours["per_test_rmse"][0] == pytest.approx(expected, rel=1e-9, abs=1e-12), row
+    finally:
+        sim.close()
+
+
+def test_game_quick_prints_table_iii_and_the_mixed_model(tmp_path: Path, checkpoint: Path):
+    # --steps 50: 2 s trials (20 trials) keep the test short; the quick default is 10 s
+    r = _experiment(["game", "--quick", "--steps", "50", "--out", str(tmp_path), "--checkpoint", str(checkpoint)],
+                    timeout=240)
+    assert "simulated operators" in r["source"]
+    assert r["over_ros_graph"] is False
+    assert len(r["trials"]) == 20
+    assert {(x["scene"], x["feedback"]) for x in r["rows"]} == {
+        ("discrete", "on"), ("discrete", "off"), ("continuous", "on"), ("continuous", "off")}
+    for x in r["trials"]:
+        assert 0 <= x["fit_count"] <= x["scored_steps"]
+    m = r["model"]
+    assert m["n"] == 20 and {"beta", "se", "p"} <= set(m["feedback"])
