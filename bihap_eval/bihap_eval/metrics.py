@@ -438,6 +438,10 @@ def fit_count(error: ArrayLike, tolerance: float = FIT_TOLERANCE_RAD) -> int:
     return int(np.count_nonzero(np.abs(e) <= tol))
 
 
+#: Slack on the hold-time comparison (s): k * 0.04 s sums are not exact in floating point.
+_TIME_EPS = 1e-9
+
+
 def count_completions(
     t: ArrayLike,
     error: ArrayLike,
@@ -479,7 +483,7 @@ def count_completions(
             continue
         if start is None:
             start = float(ti)
-        if armed and ti - start >= hold:
+        if armed and ti - start >= hold - _TIME_EPS:
             count += 1
             if repeat:
                 start = float(ti)
