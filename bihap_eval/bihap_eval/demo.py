@@ -74,7 +74,8 @@ def graph_specs(args: argparse.Namespace, out: Path, checkpoint: str, full: bool
                  params={"transport": "pty", "pty_link": str(link), "clock": "realtime", "seed": args.seed}),
         NodeSpec("bihap_device", "device_bridge", params={"url": str(link)},
                  remaps={} if full else {"/bihap/end_effect_target": "/bihap/device/end_effect_target"}),
-        NodeSpec("bihap_sim", "sim_node", params={"mode": "realtime", "seed": args.seed, "initial_yaw": 0.0}),
+        NodeSpec("bihap_sim", "sim_node", params={"mode": "realtime", "seed": args.seed, "initial_yaw": 0.0,
+                                                         "reset_on_drop": True}),
         NodeSpec("bihap_policy", "policy_node", params={"checkpoint": checkpoint, "torch_threads": 1}),
         NodeSpec("bihap_feedback", "feedback_node"),
     ]
