@@ -256,6 +256,11 @@ class EmulatorServer:
                 with self._lock:
                     data = self.transport.read()
                     if data:
+                        if not self.lockstep:
+                            # bytes that waited out a pump stall act from now, never from the
+                            # stale device time before the stall (that would render commands
+                            # before they were sent: a negative-latency artefact)
+                            self.emulator.advance_to(time.monotonic() - t0)
                         self.emulator.receive(data)
                     target = self._target_time if self.lockstep else time.monotonic() - t0
                     self.emulator.advance_to(target)

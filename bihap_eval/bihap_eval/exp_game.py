@@ -7,25 +7,36 @@ error and p of each fixed effect (feedback: 1 = on; scene: 1 = discrete).
 
 **All numbers come from simulated operators, not from people.**
 
-This version runs the closed loop **in-process** (``"over_ros_graph": false``):
-:func:`bihap_eval.closed_loop.run_trial` wires the same cores the ROS nodes wrap —
-simulated operator, the device emulator's firmware + physics through the wire
-protocol (1 kHz), the feedback strategy, the game — around the plant: the real
-MuJoCo hand (``bihap_sim.hand_sim.HandSim``) driven by the trained policy
-(``--checkpoint``), or with ``--plant stand-in`` the first-order stand-in plant.
-The whole ROS graph in lockstep (operator -> emulator -> bridge -> policy -> sim ->
-game, + feedback) is what ``./bihap demo`` runs; for 100 trials of 60 s (150 000
-control steps through 8 Python processes) it is too slow on this shared 2-core machine,
-so the table comes from the in-process loop. Stated in every result.
+Two ways to run it, labelled in the result (``"over_ros_graph"``):
+
+- **over the ROS graph in lockstep** (default; :mod:`bihap_eval.exp_game_graph`): simulated
+  operator -> device emulator (pty, 1 kHz physics advanced with /clock) -> device bridge
+  -> [conductor: lockstep barrier, EF_t re-stamped] -> policy -> MuJoCo hand (sim_node
+  lockstep) -> game + feedback -> bridge -> emulator torque sensor -> operator; one set
+  of processes for every trial (sim reset service, game/operator re-configured through
+  their parameters between trials), one bag (``<out>/bags/game``), fit counts replayed
+  from the bag's poses and cross-checked against the game's recorded score and goals;
+- **in-process** (``--in-process``, or ``BIHAP_GAME_IN_PROCESS=1``):
+  :func:`bihap_eval.closed_loop.run_trial` wires the same cores the ROS nodes wrap around
+  the plant: the real MuJoCo hand driven by the policy (``--checkpoint``), or without a
+  checkpoint the stand-in first-order plant. Much faster (no 8-process round trip per
+  step), with the operator and device interleaved every 1 ms instead of every 40 ms.
 
 Trial i of every (subject, scene, feedback) cell has seed ``seed + i`` (on/off trials
 share the target schedule). Full run: 5 trials per cell, 60 s trials (the game's
-default); ``--quick``: 1 trial per cell, 10 s trials.
+default, 2 s warm-up); ``--quick``: 1 trial per cell, short trials (in-process 10 s;
+over the graph :data:`QUICK_GRAPH`); ``--steps N``: N·0.04 s trials; ``--tests N``: N
+trials per cell.
+
+``./bihap experiment game`` parses the common experiment options only; until
+``--in-process`` is one of them, ``python -m bihap_eval.exp_game [--in-process] ...``
+takes it (and every ``./bihap experiment`` option) and sets the environment flag.
 """
 from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,6 +46,9 @@ SUBJECTS = "ABCDE"
 SCENES = ("discrete", "continuous")
 FULL = {"trials": 5, "duration": None}  # None: the game's default trial length (60 s)
 QUICK = {"trials": 1, "duration": 10.0}
+#: --quick over the ROS graph: 1 trial per cell, 3 s scored after a 1 s warm-up (100 steps a trial)
+QUICK_GRAPH = {"trials": 1, "duration": 3.0, "warmup": 1.0}
+IN_PROCESS_ENV = "BIHAP_GAME_IN_PROCESS"
 SOURCE_NOTE = "simulated operators (bihap_eval.operator), not people"
 
 #: Table III of the paper: (scene, feedback) -> fit counts of subjects A-E.
@@ -99,7 +113,85 @@ def table_iii(rows: list[dict]) -> list[dict]:
     return out
 
 
+def in_process_requested(opts: Any) -> bool:
+    """``opts.in_process`` (when the CLI has it) or ``BIHAP_GAME_IN_PROCESS=1``."""
+    import os  # noqa: PLC0415
+
+    return bool(getattr(opts, "in_process", False)) or os.environ.get(IN_PROCESS_ENV, "") not in ("", "0")
+
+
 def run(opts: Any) -> dict:
+    """Run the game experiment (over the ROS graph, or in-process when asked); the JSON result."""
+    if in_process_requested(opts):
+        return run_in_process(opts)
+    return run_over_graph(opts)
+
+
+def run_over_graph(opts: Any) -> dict:
+    """The lockstep ROS graph version (:mod:`bihap_eval.exp_game_graph`); fit counts from the bag."""
+    from bihap_eval import exp_game_graph as eg  # noqa: PLC0415
+    from bihap_eval.game import GameConfig  # noqa: PLC0415
+
+    size = dict(QUICK_GRAPH) if opts.quick else {**FULL, "warmup": None}
+    trials = int(opts.tests or size["trials"])
+    duration = size["duration"] if not opts.steps else opts.steps * 0.04
+    warmup = size["warmup"]
+    seed = 0 if opts.seed is None else int(opts.seed)
+    plans = eg.make_plans(SUBJECTS, SCENES, trials, seed)
+    t0 = time.monotonic()
+    info = eg.run_graph(opts, plans, duration, warmup, progress_label=NAME)
+    rows = eg.analyse_bag(Path(info["bag"]), plans, duration, warmup)
+    model = mixed_model(rows)
+    g = GameConfig(scene="discrete", **({} if duration is None else {"trial_duration": duration}),
+                   **({} if warmup is None else {"warmup": warmup}))
+    plot = _plot_from_bag(Path(info["bag"]), plans, rows)
+    return {
+        "experiment": NAME, "tables": ["III"], "source": SOURCE_NOTE,
+        "rows": table_iii(rows), "trials": rows, "model": model, "paper_model": PAPER_MODEL,
+        "over_ros_graph": True, "mode": "lockstep",
+        "how": "ROS graph in lockstep (bihap_eval.exp_game_graph): simulated_operator -> device_emulator (pty, "
+               "1 kHz, /clock) -> device_bridge -> conductor (barrier, EF_t re-stamped) -> policy_node -> "
+               "sim_node (MuJoCo hand) -> game + feedback_node -> bridge -> emulator torque sensor -> operator",
+        "metrics_source": f"bag {info['bag']}: {eg.POSE_TOPIC} yaw replayed through bihap_eval.game.play per "
+                          f"trial; cross-checked with {eg.SCORE_TOPIC} (final fit_count) and {eg.GOAL_TOPIC}",
+        "bag": info["bag"], "cross_check": {
+            "node_matches_bag": int(sum(r["node_matches_bag"] for r in rows)), "trials": len(rows),
+            "t0_is_reset_observation": int(sum(r["t0_is_reset_observation"] for r in rows)),
+            "goal_max_abs_diff": max((r["goal_max_abs_diff"] or 0.0) for r in rows) if rows else None},
+        "trial_duration_s": g.trial_duration, "warmup_s": g.warmup,
+        "trials_per_cell": trials, "seed": seed, "quick": bool(opts.quick), "checkpoint": opts.checkpoint,
+        "plant": "MuJoCo hand (sim_node) + policy (policy_node)", "plot": plot,
+        "startup_s": info.get("startup_s"), "run_s": info.get("run_s"), "steps_per_s": info.get("steps_per_s"),
+        "step_wall_ms_median": info.get("step_wall_ms_median"), "barrier_misses": info.get("barrier_misses"),
+        "warm_up_misses": info.get("warm_up_misses"), "exit_codes": info.get("exit_codes"),
+        "total_s": round(time.monotonic() - t0, 1),
+    }
+
+
+def _plot_from_bag(bag: Path, plans: list, rows: list[dict]) -> dict | None:
+    """The first discrete feedback-on trial's goal and cube yaw (from the bag) for the report."""
+    from bihap_eval.bagio import read_bag_decoded  # noqa: PLC0415
+    from bihap_eval.game_node import yaw_of  # noqa: PLC0415
+
+    pick = next((p for p in plans if p.scene == "discrete" and p.feedback and p.t0_ns >= 0), None)
+    if pick is None:
+        return None
+    lo, hi = pick.t0_ns, pick.t_end_ns
+    series: dict[str, dict[int, float]] = {"/bihap/task/goal": {}, "/bihap/object/pose": {},
+                                           "/bihap/end_effect_target": {}}
+    for m in read_bag_decoded(bag, list(series)):
+        s = int(m.msg.header.stamp.sec) * 1_000_000_000 + int(m.msg.header.stamp.nanosec)
+        if lo <= s <= hi:
+            series[m.topic].setdefault(s, yaw_of(m.msg.pose.orientation))
+    ts = sorted(series["/bihap/object/pose"])[:1500]
+    def col(topic: str) -> list:
+        return [round(float(series[topic].get(s, math.nan)), 5) for s in ts]
+    return {"t": [round((s - lo) * 1e-9, 3) for s in ts], "goal": col("/bihap/task/goal"),
+            "object_yaw": col("/bihap/object/pose"), "end_effect_target": col("/bihap/end_effect_target"),
+            "subject": pick.subject, "scene": pick.scene}
+
+
+def run_in_process(opts: Any) -> dict:
     """Run the game experiment (in-process closed loop); the JSON result."""
     from bihap_eval.closed_loop import HandSimPlant, LoopConfig, run_trial  # noqa: PLC0415
     from bihap_eval.game import GameConfig  # noqa: PLC0415
@@ -160,6 +252,7 @@ def table_lines(result: dict) -> list[str]:
     """Table III and the model as Markdown."""
     lines = [f"Table III: fit count per trial ({result['source']}; over the ROS graph: "
              f"{result['over_ros_graph']}; {result['trial_duration_s']:g} s trials)", "",
+             "All numbers below come from simulated operators, not from people.", "",
              "| scene | feedback | " + " | ".join(f"{s} ours / paper" for s in SUBJECTS)
              + " | mean ours | mean paper | ratio |",
              "|---|---|" + "---|" * (len(SUBJECTS) + 3)]
@@ -180,4 +273,23 @@ def _p(p: Any) -> str:
     return "–" if p is None or (isinstance(p, float) and not math.isfinite(p)) else f"{p:.3g}"
 
 
-__all__ = ["NAME", "PAPER_TABLE_III", "mixed_model", "run", "table_iii", "table_lines"]
+def main(argv: list[str] | None = None) -> int:
+    """``python -m bihap_eval.exp_game [--in-process] [./bihap experiment options]``."""
+    import os  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+
+    from bihap_eval import experiments  # noqa: PLC0415
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    if "--in-process" in args:
+        args = [a for a in args if a != "--in-process"]
+        os.environ[IN_PROCESS_ENV] = "1"
+    return experiments.main(["game", *args])
+
+
+__all__ = ["NAME", "PAPER_TABLE_III", "QUICK_GRAPH", "in_process_requested", "main", "mixed_model", "run",
+           "run_in_process", "run_over_graph", "table_iii", "table_lines"]
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -50,6 +50,8 @@ class Options:
     steps: int | None = None
     quiet: bool = False
     argv: tuple[str, ...] = ()
+    in_process: bool = False
+    """Run the in-process version instead of the ROS graph (labelled over_ros_graph: false)."""
 
 
 def default_checkpoint() -> str:
@@ -80,6 +82,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--tests", type=int, default=None, help="override tests (trials) per condition")
     ap.add_argument("--steps", type=int, default=None, help="override control steps per test")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument("--in-process", action="store_true",
+                    help="device-torque / game: the in-process version instead of the ROS graph (labelled as such)")
     return ap.parse_args(argv)
 
 
@@ -125,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     opts = Options(args.name, args.quick, args.out.resolve(), args.json,
                    str(Path(ckpt).resolve()) if ckpt else "", args.seed, args.tests, args.steps,
-                   args.quiet, tuple(argv))
+                   args.quiet, tuple(argv), args.in_process)
     opts.out.mkdir(parents=True, exist_ok=True)
     module = importlib.import_module(EXPERIMENTS[args.name])
     from bihap_eval.graph_runner import GraphError, sigterm_as_interrupt  # noqa: PLC0415

@@ -17,6 +17,9 @@ Topics:
 * out ``/bihap/operator/hand_yaw`` (std_msgs/Float64, rad): the hand = device yaw,
   for the device emulator.
 * out ``/diagnostics`` (1 Hz, steady clock).
+* service ``/bihap/operator/reset`` (std_srvs/Trigger): the model back to rest at
+  ``initial_yaw`` at the present time (noise restarts from the seed) and that hand
+  yaw published at once; an experiment calls it between trials.
 
 Timing (``clock``): ``realtime`` integrates the model up to the node clock's time on a
 timer at ``rate`` Hz and publishes each time; ``lockstep`` does so once per
@@ -50,6 +53,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
 
 from bihap_msgs.msg import FeedbackCommand
 from bihap_eval.operator import (SUBJECTS, OperatorError, SimulatedOperator, SubjectParams,
@@ -57,6 +61,8 @@ from bihap_eval.operator import (SUBJECTS, OperatorError, SimulatedOperator, Sub
 
 NODE_NAME = "simulated_operator"
 HAND_TOPIC = "/bihap/operator/hand_yaw"
+#: std_srvs/Trigger: the model back to rest at ``initial_yaw`` now (noise restarts from the seed)
+RESET_SERVICE = "/bihap/operator/reset"
 CLOCK_MODES = ("realtime", "lockstep")
 TORQUE_SOURCES = ("sensor", "command")
 
@@ -172,6 +178,7 @@ class OperatorNode(Node):
             self._timer = self.create_timer(1.0 / self._values["rate"], self._on_timer)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self._diagnostics, clock=self._steady)
+        self.create_service(Trigger, RESET_SERVICE, self._on_reset)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         self.get_logger().info(f"up: {self._describe()} (SIMULATED operator), clock={self._values['clock']}")
@@ -220,6 +227,17 @@ class OperatorNode(Node):
         self._op = SimulatedOperator(self._params, seed=int(self._values["seed"]),
                                      feedback_enabled=bool(self._values["feedback_enabled"]),
                                      t0=t0, initial_yaw=yaw)
+
+    def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        """Back to rest at ``initial_yaw`` at the present time; the hand yaw is published at once."""
+        yaw = float(self._values["initial_yaw"])
+        if self._op is not None:
+            self._build(self._op.t, yaw)
+            self.counters["restarts"] += 1
+        self._send(self._pub, Float64(data=yaw))
+        self.get_logger().info(f"model reset at rest, hand yaw {yaw:g} rad: {self._describe()}")
+        resp.success, resp.message = True, f"reset: hand yaw {yaw:g} rad, {self._describe()}"
+        return resp
 
     # ------------------------------------------------------------ time
     def _now(self) -> float:
