@@ -2,8 +2,9 @@
 
 policy-tracking runs over the ROS graph in lockstep and computes its metrics from the
 bag; a one-test run must equal the in-process tracking test with the same seed and
-checkpoint (the graph is deterministic). game runs the in-process closed loop
-(labelled over_ros_graph false) with simulated operators.
+checkpoint (the graph is deterministic). game runs over the lockstep graph (fit counts
+replayed from the bag, cross-checked against the game node's score and goals) with
+simulated operators; its in-process version (--in-process) is labelled over_ros_graph false.
 """
 from __future__ import annotations
 
@@ -78,16 +79,35 @@ def test_policy_tracking_over_the_graph_equals_the_in_process_test(tmp_path: Pat
         sim.close()
 
 
-def test_game_quick_prints_table_iii_and_the_mixed_model(tmp_path: Path, checkpoint: Path):
-    # --steps 50: 2 s trials (20 trials) keep the test short; the quick default is 10 s
-    r = _experiment(["game", "--quick", "--steps", "50", "--out", str(tmp_path), "--checkpoint", str(checkpoint)],
-                    timeout=240)
+def test_game_quick_over_the_graph_prints_table_iii_from_the_bag(tmp_path: Path, checkpoint: Path):
+    # --steps 25: 1 s scored trials (after the quick 1 s warm-up) keep the test near a minute
+    r = _experiment(["game", "--quick", "--steps", "25", "--out", str(tmp_path), "--checkpoint", str(checkpoint)],
+                    timeout=300)
     assert "simulated operators" in r["source"]
-    assert r["over_ros_graph"] is False
+    assert r["over_ros_graph"] is True and r["mode"] == "lockstep"
+    assert (Path(r["bag"]) / "metadata.yaml").is_file()
+    assert set(r["exit_codes"].values()) == {0}
     assert len(r["trials"]) == 20
     assert {(x["scene"], x["feedback"]) for x in r["rows"]} == {
         ("discrete", "on"), ("discrete", "off"), ("continuous", "on"), ("continuous", "off")}
     for x in r["trials"]:
+        # replayed from the bag's poses == the game node's own final score; every step's goal as recorded
+        assert x["finished"] and x["scored_steps"] == 25
+        assert x["node_matches_bag"] and x["t0_is_reset_observation"]
+        assert x["goal_max_abs_diff"] is not None and x["goal_max_abs_diff"] < 1e-9
         assert 0 <= x["fit_count"] <= x["scored_steps"]
+    assert r["steps_per_s"] > 0
     m = r["model"]
     assert m["n"] == 20 and {"beta", "se", "p"} <= set(m["feedback"])
+
+
+def test_game_in_process_is_still_available_and_labelled(tmp_path: Path, checkpoint: Path):
+    proc = subprocess.run([sys.executable, "-m", "bihap_eval.exp_game", "--in-process", "--quick", "--steps", "25",
+                           "--out", str(tmp_path), "--checkpoint", str(checkpoint), "--quiet", "--json"],
+                          capture_output=True, text=True, timeout=240, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    r = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert r["over_ros_graph"] is False and "simulated operators" in r["source"]
+    assert len(r["trials"]) == 20
+    for x in r["trials"]:
+        assert 0 <= x["fit_count"] <= x["scored_steps"]

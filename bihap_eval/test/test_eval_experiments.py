@@ -122,3 +122,25 @@ def test_report_puts_tables_plots_and_provenance(tmp_path: Path, monkeypatch):
     assert "`./bihap experiment policy-tracking --quick`" in text and "/x/bag" in text
     assert (tmp_path / "tracking_sine.png").stat().st_size > 1000
     assert (tmp_path / "tracking_square.png").is_file()
+
+
+def test_game_graph_plans_pair_on_off_and_share_seeds_with_the_in_process_version():
+    from bihap_eval import exp_game_graph
+
+    plans = exp_game_graph.make_plans("AB", ("discrete", "continuous"), 2, seed=5)
+    assert len(plans) == 2 * 2 * 2 * 2 and [p.index for p in plans] == list(range(16))
+    assert {(p.seed, p.rep) for p in plans} == {(5, 0), (6, 1)}
+    on = {(p.scene, p.subject, p.rep): p.seed for p in plans if p.feedback}
+    off = {(p.scene, p.subject, p.rep): p.seed for p in plans if not p.feedback}
+    assert on == off   # feedback on/off trials share the target schedule
+    assert exp_game_graph.WARM_UP_TRIAL not in {p.index for p in plans}
+
+
+def test_game_in_process_flag(monkeypatch):
+    from types import SimpleNamespace
+
+    monkeypatch.delenv(exp_game.IN_PROCESS_ENV, raising=False)
+    assert not exp_game.in_process_requested(SimpleNamespace())
+    assert exp_game.in_process_requested(SimpleNamespace(in_process=True))
+    monkeypatch.setenv(exp_game.IN_PROCESS_ENV, "1")
+    assert exp_game.in_process_requested(SimpleNamespace())
