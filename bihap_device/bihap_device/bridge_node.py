@@ -283,6 +283,9 @@ def main(args: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"device_bridge: {exc}", file=sys.stderr)
         code = 2
+    except Exception:  # noqa: BLE001 - rclpy may raise from a spin interrupted by SIGINT (shutdown race)
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.close()

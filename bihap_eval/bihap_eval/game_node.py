@@ -171,7 +171,9 @@ class GameNode(Node):
         self._game = self._new_game()
         self.done = Future()   #: completed once the trial is over and exit_on_finish is set
         self._latest_pose: tuple[float, float] | None = None   # (receipt time on the node clock, yaw)
-        self.counters = {"poses": 0, "steps": 0, "dropped": 0, "invalid": 0, "restarts": 0}
+        self.counters = {"poses": 0, "steps": 0, "dropped": 0, "invalid": 0, "restarts": 0,
+                         "stale_after_restart": 0}
+        self._restart_time = -math.inf  # node-clock time (s) of the last restart
         self._steps_at_diag = 0
         self._goal_pub = self.create_publisher(PoseStamped, GOAL_TOPIC, _RELIABLE)
         self._score_pub = self.create_publisher(GameScore, SCORE_TOPIC, _RELIABLE)
@@ -240,6 +242,8 @@ class GameNode(Node):
             self._make_republish_timer()
 
     def _restart(self, why: str) -> None:
+        # poses stamped up to now belong to the previous trial (one may still be in flight)
+        self._restart_time = self._now()
         self._game = self._new_game()
         self.counters["restarts"] += 1
         self.get_logger().info(f"trial restarted ({why}): {self._describe()}")
@@ -264,6 +268,9 @@ class GameNode(Node):
         t = _stamp_seconds(msg.header.stamp)
         if t <= 0.0 and not self._use_sim_time():
             t = now   # an unstamped pose on wall time (on sim time, 0 is the first lockstep step)
+        if 0.0 < t <= self._restart_time:
+            self.counters["stale_after_restart"] += 1
+            return
         self._update(t, yaw)
 
     def _use_sim_time(self) -> bool:
@@ -388,6 +395,9 @@ def main(args: list[str] | None = None) -> int:
         rclpy.spin_until_future_complete(node, node.done)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001 - rclpy may raise from a spin interrupted by SIGINT (shutdown race)
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

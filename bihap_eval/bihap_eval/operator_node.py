@@ -360,6 +360,9 @@ def main(args: list[str] | None = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:  # noqa: BLE001 - rclpy may raise from a spin interrupted by SIGINT (shutdown race)
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -228,6 +228,9 @@ def main(args: list[str] | None = None) -> int:
     except (ConfigError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
         print(f"{NODE_NAME}: invalid parameters: {exc}", file=sys.stderr)
         return 2
+    except Exception:  # noqa: BLE001 - rclpy may raise from a spin interrupted by SIGINT (shutdown race)
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
