@@ -65,7 +65,7 @@ def cmd_ship(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     from bihap_policy.ship import ship
 
-    meta = ship(Path(args.checkpoint), episodes=args.episodes, tests=args.tests, note=args.note)
+    meta = ship(Path(args.checkpoint), episodes=args.episodes, seed=args.seed, tests=args.tests, note=args.note)
     print(json.dumps({"standard_rotate_z": meta["evaluation"]["standard_rotate_z"],
                       "tracking": [{k: r[k] for k in ("waveform", "amplitude", "omega", "ours", "paper")}
                                    for r in meta["tracking"]["rows"]]}))
@@ -92,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--checkpoint", required=True)
     s.add_argument("--episodes", type=int, default=200)
     s.add_argument("--tests", type=int, default=20)
+    s.add_argument("--seed", type=int, default=5_000_000,
+                   help="first evaluation seed (training uses none >= 10^6; periodic evaluations use 10^6 + k)")
     s.add_argument("--note", default="")
     args = p.parse_args(argv)
     return {"eval": cmd_eval, "track": cmd_track, "ship": cmd_ship}[args.cmd](args)
