@@ -33,7 +33,6 @@ def topic_rate(steps: int) -> dict:
     import rclpy
     import rclpy.executors
     from ament_index_python.packages import get_package_prefix
-    from rclpy.experimental import EventsExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from bihap_msgs.msg import HandCommand, HandObservation
@@ -61,7 +60,7 @@ def topic_rate(steps: int) -> dict:
             done.set()
 
     node.create_subscription(HandObservation, "/bihap/hand/observation", on_obs, qos)
-    ex = EventsExecutor() if os.environ.get("BENCH_EXECUTOR", "events") == "events" else rclpy.executors.SingleThreadedExecutor()
+    ex = rclpy.executors.SingleThreadedExecutor()  # EventsExecutor.spin() hangs in rclpy 7.1.6
     ex.add_node(node)
     th = threading.Thread(target=ex.spin, daemon=True)
     th.start()

@@ -1,0 +1,6 @@
+/**:
+  ros__parameters:
+    rendering_mode: 0
+    send_config: true
+    torque_rate_limit: 1000.0
+    url: /work/main/doc/report/device_torque/velocity_pid/device.pty
