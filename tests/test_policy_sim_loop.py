@@ -39,9 +39,12 @@ def test_sim_and_policy_reach_a_fixed_target(launch_node, probe) -> None:
     log = probe.subscribe("/bihap/hand/observation", HandObservation)
     launch_node("bihap_eval", "reference_generator",
                 params={"waveform": "constant", "offset": goal, "amplitude": 0.0, "use_sim_time": True})
-    launch_node("bihap_policy", "policy_node", params={"wait_for_target": True, "use_sim_time": True})
     launch_node("bihap_sim", "sim_node", params={"mode": "lockstep", "seed": seed, "initial_yaw": yaw0,
                                                   "max_steps": STEPS, "lockstep_timeout": 5.0})
+    # the sim steps once a commander is matched: let the probe and EF_t see it first
+    probe.wait_for_publishers("/bihap/hand/observation", 1, timeout=60.0)
+    probe.wait_for_publishers("/bihap/end_effect_target", 1, timeout=60.0)
+    launch_node("bihap_policy", "policy_node", params={"wait_for_target": True, "use_sim_time": True})
     msgs = log.wait_for(STEPS + 1, timeout=120.0)
     last = msgs[STEPS]
     assert last.step == STEPS
