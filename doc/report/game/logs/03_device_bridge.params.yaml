@@ -1,0 +1,6 @@
+/**:
+  ros__parameters:
+    command_timeout: 5.0
+    link_timeout: 5.0
+    url: /work/main/doc/report/game/device.pty
+    use_sim_time: true

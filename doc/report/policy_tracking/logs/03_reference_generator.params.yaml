@@ -1,0 +1,6 @@
+/**:
+  ros__parameters:
+    control_period: 0.04
+    rate: 25.0
+    time_base: step
+    use_sim_time: true
