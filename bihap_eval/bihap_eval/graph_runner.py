@@ -201,7 +201,7 @@ class Graph:
 
     def __init__(self, workdir: Path, *, domain_id: int | None = None,
                  env: Mapping[str, str] | None = None, verbose: bool = True) -> None:
-        self.workdir = Path(workdir)
+        self.workdir = Path(workdir).resolve()  # node processes run with other working folders
         self.logdir = self.workdir / "logs"
         self.procs: list[NodeProc] = []
         self.verbose = verbose
