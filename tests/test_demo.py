@@ -31,9 +31,10 @@ def checkpoint(tmp_path_factory) -> Path:
     return dst
 
 
-def test_demo_runs_the_closed_loop_and_reports(tmp_path: Path, checkpoint: Path):
+def test_demo_runs_the_closed_loop_and_reports(tmp_path: Path, checkpoint: Path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a relative --out, like the default out/demo
     out = tmp_path / "demo"
-    rc = demo.main(["--out", str(out), "--duration", "6", "--checkpoint", str(checkpoint)])
+    rc = demo.main(["--out", "demo", "--duration", "6", "--checkpoint", str(checkpoint)])
     assert rc == 0
     text = (out / "report.md").read_text()
     assert "simulated operator" in text
