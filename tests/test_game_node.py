@@ -145,7 +145,8 @@ def test_continuous_scene_on_a_timer_of_sim_time(launch_node, probe):
     assert all(50.0 < s < 200.0 for s in stamps)                  # stamped on sim time
     assert got[0].elapsed == pytest.approx(0.0, abs=1e-9)
     assert got[-1].elapsed == pytest.approx(stamps[-1] - stamps[0], abs=1e-6)
-    assert got[-1].fit_count >= 10                                 # the cube sits on the start goal
+    # the cube sits on the start goal: most ticks score (a tick may find no fresh pose on a loaded machine)
+    assert got[-1].fit_count >= len(got) // 2
     # once the target has moved 0.1 rad away from the still cube: GREEN, no more points
     far = next(k * DT for k in range(2000) if abs(target(k * DT) - target(0.0)) > 0.1)
     late = scores.wait_for(1, 30.0, predicate=lambda m: m.elapsed > far + 0.05)[0]
