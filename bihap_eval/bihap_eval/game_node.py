@@ -49,6 +49,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_srvs.srv import Trigger
 
 from bihap_msgs.msg import GameScore
+from bihap_eval.param_change import change_error, merged
 from bihap_eval.game import FIT_TOLERANCE_RAD, SCENES, Game, GameConfig, GameError, GameStep
 
 NODE_NAME = "game"
@@ -217,21 +218,12 @@ class GameNode(Node):
             self._republish_timer = self.create_timer(period, self._republish_goal, clock=self._steady)
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        candidate = dict(self._values)
-        for p in params:
-            if p.name in candidate:
-                candidate[p.name] = p.value
-        try:
-            config_from(candidate)
-        except ConfigError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
+        reason = change_error(self._values, params, config_from)
+        return SetParametersResult(successful=reason is None, reason=reason or "")
 
     def _apply(self, params: list[Parameter]) -> None:
         names = {p.name for p in params}
-        for p in params:
-            if p.name in self._values:
-                self._values[p.name] = p.value
+        self._values = merged(self._values, params)
         self._config = config_from(self._values)
         if names & set(_GAME_KEYS):
             self._restart("parameters changed")

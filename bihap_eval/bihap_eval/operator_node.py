@@ -56,6 +56,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from bihap_msgs.msg import FeedbackCommand
+from bihap_eval.param_change import change_error, merged
 from bihap_eval.operator import (SUBJECTS, OperatorError, SimulatedOperator, SubjectParams,
                                  params_from_mapping, subject)
 
@@ -199,21 +200,12 @@ class OperatorNode(Node):
                 f"haptic delay {p.haptic_delay:g} s")
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        candidate = dict(self._values)
-        for p in params:
-            if p.name in candidate:
-                candidate[p.name] = p.value
-        try:
-            params_from(candidate)
-        except ConfigError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
+        reason = change_error(self._values, params, params_from)
+        return SetParametersResult(successful=reason is None, reason=reason or "")
 
     def _apply(self, params: list[Parameter]) -> None:
         names = {p.name for p in params}
-        for p in params:
-            if p.name in self._values:
-                self._values[p.name] = p.value
+        self._values = merged(self._values, params)
         self._params = params_from(self._values)
         if "rate" in names and self._timer is not None:
             self.destroy_timer(self._timer)
