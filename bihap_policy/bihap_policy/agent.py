@@ -53,12 +53,17 @@ class DDPGAgent:
         x2 = torch.as_tensor(self.inputs(batch.obs2, batch.g))
         u = torch.as_tensor(batch.u, dtype=torch.float32)
         r = torch.as_tensor(batch.r, dtype=torch.float32)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.amp_bf16):
+            return self._update(x, x2, u, r)
+
+    def _update(self, x: torch.Tensor, x2: torch.Tensor, u: torch.Tensor, r: torch.Tensor) -> dict[str, float]:
+        cfg = self.cfg
         with torch.no_grad():
             a2 = self.actor_targ(x2)
             if cfg.twin_critics:
                 a2 = (a2 + torch.randn_like(a2).mul(cfg.target_noise).clamp(-0.5, 0.5)).clamp(-1.0, 1.0)
             q2 = torch.min(torch.stack([c(x2, a2) for c in self.critics_targ]), dim=0).values
-            y = r + cfg.gamma * q2
+            y = r + cfg.gamma * q2.float()
             if cfg.clip_target_q:
                 y = y.clamp(self.q_low, self.q_high)
         qs = [c(x, u) for c in self.critics]
@@ -70,7 +75,7 @@ class DDPGAgent:
         self.updates += 1
         if not cfg.twin_critics or self.updates % cfg.policy_delay == 0:
             pi = self.actor(x)
-            actor_loss = -self.critics[0](x, pi).mean() + cfg.action_l2 * pi.pow(2).mean()
+            actor_loss = -self.critics[0](x, pi).mean() + cfg.action_l2 * pi.float().pow(2).mean()
             self.actor_opt.zero_grad(set_to_none=True)
             actor_loss.backward()
             self.actor_opt.step()

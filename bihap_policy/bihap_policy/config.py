@@ -77,6 +77,10 @@ class TrainConfig:
     """Updates between sending fresh actor weights to the workers."""
     torch_threads: int = 1
     """Torch intra-op threads of the learner."""
+    amp_bf16: bool = False
+    """Learner forward/backward passes under bfloat16 autocast (fast on CPUs with AMX or
+    AVX-512-BF16; about 2.7x per sample at batch 1024 here). Weights, optimiser state, the TD
+    target and the critic's Q output layer stay float32; acting is always float32."""
     eval_every_episodes: int = 200
     """Training episodes between deterministic evaluations (per worker)."""
     eval_episodes: int = 20

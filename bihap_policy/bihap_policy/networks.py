@@ -36,4 +36,8 @@ class Critic(nn.Module):
         self.net = mlp([n_in + n_act, *hidden, 1])
 
     def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([x, a], dim=-1)).squeeze(-1)
+        h = self.net[:-1](torch.cat([x, a], dim=-1))
+        # The Q output layer always runs in float32, also under bfloat16 autocast: Q values
+        # reach -100 and bfloat16's 8-bit mantissa would round them by up to 0.25.
+        with torch.autocast("cpu", enabled=False):
+            return self.net[-1](h.float()).squeeze(-1)

@@ -40,6 +40,7 @@ class Trainer:
         from bihap_sim.reward import RewardSpec, compute_reward
 
         self.run_dir = run_dir
+        run_dir.mkdir(parents=True, exist_ok=True)
         self.cfg = cfg
         self.quiet = quiet
         spec = RewardSpec(cfg.reward_type, cfg.success_threshold)
@@ -128,6 +129,11 @@ class Trainer:
                 p.join(timeout=10)
                 if p.is_alive():
                     p.terminate()
+            # A weights message the stopped workers never read would keep this process's queue
+            # feeder thread blocked on a full pipe, and the interpreter would wait for it at exit.
+            for q in [*weights_qs, out_q]:
+                q.cancel_join_thread()
+                q.close()
             if bar is not None:
                 bar.close()
         self._plot()
@@ -241,13 +247,26 @@ def _progress(total: int, initial: int, quiet: bool):
     return tqdm(total=total, initial=initial, unit="step", unit_scale=True, dynamic_ncols=True, desc="train")
 
 
+def _log_overrides(run_dir: Path, counters: dict, assignments: list[str], cfg: TrainConfig) -> None:
+    """Append a resume-time config change to ``DIR/overrides.log`` and refresh ``DIR/config.json``.
+
+    A run's checkpoints hold the config in force when they were written; this log says from which
+    env step each change applied, so a learning curve with a change in it can be read honestly.
+    """
+    line = {"env_steps": counters["env_steps"], "wall_time_s": round(counters["wall_time_s"], 1),
+            "overrides": assignments, "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    with open(run_dir / "overrides.log", "a") as f:
+        f.write(json.dumps(line) + "\n")
+    (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
+
+
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (``./bihap train`` and the ``train`` executable)."""
     p = argparse.ArgumentParser(prog="bihap train", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--run-dir", type=Path, required=True, help="run directory (created, or resumed)")
     p.add_argument("--total-steps", type=int, help="training budget in env steps (default: config)")
-    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="TrainConfig overrides (new runs)")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="TrainConfig overrides (a new run, or a resumed one: logged in DIR/overrides.log)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     run_dir: Path = args.run_dir
@@ -260,6 +279,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[train] resuming {run_dir} with overrides {args.set}")
         trainer = Trainer(run_dir, cfg, quiet=args.quiet)
         trainer.load(last)
+        if args.set:
+            _log_overrides(run_dir, trainer.counters, args.set, cfg)
         print(f"[train] resumed {run_dir}: {trainer.counters['env_steps']} env steps, "
               f"{trainer.agent.updates} updates, {trainer.counters['wall_time_s']:.0f} s so far")
     else:

@@ -2,14 +2,18 @@
 from __future__ import annotations
 
 import csv
+import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 import torch
 
+from bihap_policy.agent import DDPGAgent
 from bihap_policy.config import TrainConfig
 from bihap_policy.features import INPUT_SIZE, InputPipeline, canonical_goal
-from bihap_policy.her import Episode, HerReplayBuffer
+from bihap_policy.her import Batch, Episode, HerReplayBuffer
 from bihap_policy.policy import Policy, PolicyLoadError
 from bihap_policy.train import main as train_main
 
@@ -80,3 +84,62 @@ def test_missing_policy_file_is_clear(tmp_path) -> None:
     bad.write_bytes(b"not a checkpoint")
     with pytest.raises(PolicyLoadError):
         Policy.load(bad)
+
+
+def test_resume_with_overrides_is_logged_and_applied(tmp_path) -> None:
+    run = tmp_path / "run"
+    assert train_main(["--run-dir", str(run), "--total-steps", "100", "--quiet", "--set", *TINY]) == 0
+    assert not (run / "overrides.log").exists()
+    assert train_main(["--run-dir", str(run), "--total-steps", "200", "--quiet",
+                       "--set", "amp_bf16=true", "batch_size=64"]) == 0
+    lines = [json.loads(x) for x in (run / "overrides.log").read_text().splitlines()]
+    assert len(lines) == 1 and lines[0]["overrides"] == ["amp_bf16=true", "batch_size=64"]
+    assert lines[0]["env_steps"] >= 100
+    saved = torch.load(run / "last.pt", weights_only=False)
+    assert saved["config"]["amp_bf16"] is True and saved["config"]["batch_size"] == 64
+    assert json.loads((run / "config.json").read_text())["batch_size"] == 64
+
+
+def test_bf16_update_matches_float32_update() -> None:
+    """One learner step under bfloat16 autocast gives nearly the float32 losses and weights."""
+    rng = np.random.default_rng(1)
+    n = 256
+    batch = Batch(rng.normal(size=(n, 61)).astype(np.float32), rng.normal(size=(n, 7)).astype(np.float32),
+                  rng.uniform(-1, 1, (n, 20)).astype(np.float32), -rng.uniform(0, 3, n).astype(np.float32),
+                  rng.normal(size=(n, 61)).astype(np.float32))
+    results = []
+    for amp in (False, True):
+        torch.manual_seed(0)
+        agent = DDPGAgent(TrainConfig(amp_bf16=amp), (-100.0, 1.0))
+        agent.inputs.update(batch.obs, batch.g)
+        out = agent.update(batch)
+        w = torch.cat([p.detach().flatten() for p in agent.critics[0].parameters()])
+        results.append((out, w))
+    (o32, w32), (o16, w16) = results
+    assert all(np.isfinite(v) for v in o16.values())
+    assert o16["critic_loss"] == pytest.approx(o32["critic_loss"], rel=0.05)
+    assert o16["q_mean"] == pytest.approx(o32["q_mean"], rel=0.05, abs=1e-3)
+    assert w16.dtype == torch.float32
+    # one Adam step moves each weight by ~lr; bf16 gradients may flip a few tiny ones
+    assert (w16 - w32).abs().max().item() < 2.5e-3
+
+
+def test_trainer_process_exits_after_repeated_runs(tmp_path) -> None:
+    """Two ``Trainer.run`` calls in one process (as the SB3 benchmark does) and the process exits.
+
+    The default 3x256 actor makes a weights message larger than a pipe buffer: an unread one used
+    to block the queue's feeder thread, and with it the interpreter's exit.
+    """
+    script = f"""
+from pathlib import Path
+from bihap_policy.config import TrainConfig
+from bihap_policy.train import Trainer
+cfg = TrainConfig().override({TINY[:-3] + ["buffer_episodes=50", "checkpoint_minutes=100", "sync_every_updates=1"]!r})
+t = Trainer(Path({str(tmp_path / 'run')!r}), cfg, quiet=True)
+t.run(100)
+t.run(200)
+print("done", t.counters["env_steps"])
+"""
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "done" in proc.stdout
