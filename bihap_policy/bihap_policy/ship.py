@@ -4,7 +4,7 @@
 success over ``--episodes`` unseen seeds, and the Table I/II tracking protocol), then writes
 ``bihap_policy/data/rotate_z/policy.pt`` (actor + normaliser + config) and ``metadata.json``
 (env id/version, training steps and wall time, package versions, evaluation results, the
-commands that produced them).
+commands that produced them, and the run's resume-time config changes from ``overrides.log``).
 """
 from __future__ import annotations
 
@@ -46,6 +46,8 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = 1_000_000, tests:
     agent = d["agent"]
     payload = {"actor": {k: v.numpy() for k, v in agent["actor"].items()}, "inputs": agent["inputs"]}
     counters = d["counters"]
+    log = Path(checkpoint).parent / "overrides.log"
+    changes = [json.loads(x) for x in log.read_text().splitlines() if x.strip()] if log.exists() else []
     meta = {
         "env_id": bihap_sim.ENV_ID, "env_version": bihap_sim.ENV_VERSION,
         "base_env": "gymnasium-robotics HandManipulateBlockRotateZ-v1 model",
@@ -59,6 +61,7 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = 1_000_000, tests:
         "tracking": {"rows": tracking,
                      "command": f"./bihap policy track --checkpoint {checkpoint} --tests {tests} --json"},
         "train_config": d["config"],
+        "train_config_changes": changes,
     }
     save_policy_file(out, payload, d["config"], meta)
     out.with_name("metadata.json").write_text(json.dumps(meta, indent=2) + "\n")

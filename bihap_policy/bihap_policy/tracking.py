@@ -76,7 +76,14 @@ def row_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> dict[s
             centre = float(r.goal[0])
             out.setdefault("overshoot", []).append(metrics.overshoot(r.yaw, amplitude, reference=centre))
             out.setdefault("rise_time", []).append(metrics.rise_time(r.t, r.yaw, r.goal))
-    res = {k: float(np.nanmean(v)) for k, v in out.items()}
+    res: dict[str, float] = {}
+    for k, v in out.items():
+        a = np.asarray(v, dtype=float)
+        ok = np.isfinite(a)
+        # a metric a run does not define (no rise, no lag found) is left out of the mean and counted
+        res[k] = float(a[ok].mean()) if ok.any() else float("nan")
+        if k != "rmse":
+            res[f"{k}_undefined"] = int((~ok).sum())
     res["drops"] = int(sum(r.dropped for r in runs))
     return res
 

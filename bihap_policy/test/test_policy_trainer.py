@@ -143,3 +143,19 @@ print("done", t.counters["env_steps"])
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "done" in proc.stdout
+
+
+def test_ship_writes_policy_and_metadata_with_config_changes(tmp_path) -> None:
+    from bihap_policy.ship import ship
+
+    run = tmp_path / "run"
+    assert train_main(["--run-dir", str(run), "--total-steps", "100", "--quiet", "--set", *TINY]) == 0
+    assert train_main(["--run-dir", str(run), "--total-steps", "140", "--quiet", "--set", "batch_size=16"]) == 0
+    out = tmp_path / "shipped" / "policy.pt"
+    meta = ship(run / "last.pt", episodes=2, tests=1, out=out)
+    on_disk = json.loads((out.parent / "metadata.json").read_text())
+    assert on_disk["env_steps"] == meta["env_steps"] >= 140
+    assert [c["overrides"] for c in on_disk["train_config_changes"]] == [["batch_size=16"]]
+    assert on_disk["evaluation"]["standard_rotate_z"]["episodes"] == 2
+    assert len(on_disk["tracking"]["rows"]) > 0
+    assert Policy.load(out).act(np.zeros(61), np.r_[np.zeros(3), 1.0, 0, 0, 0]).shape == (20,)
