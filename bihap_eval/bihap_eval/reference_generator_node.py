@@ -41,6 +41,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from bihap_eval.param_change import change_error, merged
 from bihap_eval.reference import (TIME_BASES, WAVEFORMS, ReferenceConfig, ReferenceError,
                                   reference_yaw, yaw_to_quaternion)
 
@@ -139,22 +140,13 @@ class ReferenceGeneratorNode(Node):
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
         """Reject a parameter change that makes an invalid configuration."""
-        candidate = dict(self._values)
-        for p in params:
-            if p.name in candidate:
-                candidate[p.name] = p.value
-        try:
-            config_from(candidate)
-        except ConfigError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
+        reason = change_error(self._values, params, config_from)
+        return SetParametersResult(successful=reason is None, reason=reason or "")
 
     def _apply(self, params: list[Parameter]) -> None:
         """Take an accepted change into use (new rate: new timer; new origin: re-anchor)."""
         old_rate = self._values["rate"]
-        for p in params:
-            if p.name in self._values:
-                self._values[p.name] = p.value
+        self._values = merged(self._values, params)
         self._config = config_from(self._values)
         if any(p.name == "time_origin" for p in params):
             self._origin_ns = None
