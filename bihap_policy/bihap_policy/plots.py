@@ -2,11 +2,41 @@
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
+import numpy as np
 
-def plot_learning_curve(csv_path: Path, png_path: Path, title: str | None = None) -> None:
-    """Write a two-panel PNG (success at 0.1 / 0.05 rad vs env steps and vs wall-clock hours)."""
+BAR_01 = 0.90
+"""Shipping bar: success at the last step with the 0.1 rad threshold."""
+BAR_005 = 0.80
+"""Shipping bar with the paper's 0.05 rad threshold."""
+
+
+def rolling_mean(values: list[float], window: int) -> np.ndarray:
+    """Trailing mean over up to ``window`` values (shorter at the start)."""
+    a = np.asarray(values, dtype=float)
+    c = np.cumsum(np.r_[0.0, a])
+    idx = np.arange(1, a.size + 1)
+    lo = np.maximum(idx - window, 0)
+    return (c[idx] - c[lo]) / (idx - lo)
+
+
+def config_changes(run_dir: Path) -> list[dict]:
+    """The run's resume-time config changes (``overrides.log``), oldest first."""
+    log = Path(run_dir) / "overrides.log"
+    if not log.exists():
+        return []
+    return [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+
+
+def plot_learning_curve(csv_path: Path, png_path: Path, title: str | None = None, window: int = 5) -> None:
+    """Write a two-panel PNG: success at 0.1 / 0.05 rad vs env steps and vs wall-clock hours.
+
+    Thin lines are the periodic evaluations (few episodes each, noisy), thick lines their
+    trailing mean over ``window`` evaluations; dotted horizontals are the shipping bar; grey
+    verticals mark resume-time config changes from ``overrides.log``.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -17,16 +47,29 @@ def plot_learning_curve(csv_path: Path, png_path: Path, title: str | None = None
         return
     steps = [float(r["env_steps"]) / 1e6 for r in rows]
     hours = [float(r["wall_time_s"]) / 3600 for r in rows]
+    changes = config_changes(Path(csv_path).parent)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
-    for ax, x, label in [(axes[0], steps, "env steps (millions)"), (axes[1], hours, "wall time (h, 2-core CPU)")]:
-        for key, style in [("success_rate_0.1", "-"), ("success_rate_0.05", "--"), ("train_success", ":")]:
-            ax.plot(x, [float(r[key]) for r in rows], style, label=key.replace("_", " "))
+    for ax, x, label, ckey, scale in [(axes[0], steps, "env steps (millions)", "env_steps", 1e6),
+                                      (axes[1], hours, "wall time (h, 2-core CPU)", "wall_time_s", 3600)]:
+        for key, colour in [("success_rate_0.1", "C0"), ("success_rate_0.05", "C1")]:
+            y = [float(r[key]) for r in rows]
+            ax.plot(x, y, "-", color=colour, alpha=0.3, lw=0.8)
+            ax.plot(x, rolling_mean(y, window), "-", color=colour, lw=2,
+                    label=f"{key.replace('_', ' ')} (mean of {window})")
+        ax.plot(x, [float(r["train_success"]) for r in rows], ":", color="C2", label="train success")
+        ax.axhline(BAR_01, color="C0", ls=":", lw=1)
+        ax.axhline(BAR_005, color="C1", ls=":", lw=1)
+        for ch in changes:
+            ax.axvline(float(ch[ckey]) / scale, color="0.5", lw=1)
         ax.set_xlabel(label)
         ax.grid(alpha=0.3)
         ax.set_ylim(-0.02, 1.02)
+    for ch in changes:
+        axes[0].annotate(" " + ", ".join(ch["overrides"]), (float(ch["env_steps"]) / 1e6, 0.98),
+                         fontsize=6, va="top", color="0.3")
     axes[0].set_ylabel("success at the last step")
-    axes[0].legend(loc="lower right", fontsize=8)
-    fig.suptitle(title or f"DDPG+HER on BiHap/RotateZ-v0 ({Path(csv_path).parent.name})")
+    axes[0].legend(loc="lower right", fontsize=7)
+    fig.suptitle(title or f"DDPG+HER on BiHap/RotateZ-v0 ({Path(csv_path).parent.name}); dotted: the bar")
     fig.tight_layout()
     fig.savefig(png_path, dpi=110)
     plt.close(fig)
