@@ -65,11 +65,43 @@ def plot_learning_curve(csv_path: Path, png_path: Path, title: str | None = None
         ax.grid(alpha=0.3)
         ax.set_ylim(-0.02, 1.02)
     for ch in changes:
-        axes[0].annotate(" " + ", ".join(ch["overrides"]), (float(ch["env_steps"]) / 1e6, 0.98),
-                         fontsize=6, va="top", color="0.3")
+        axes[0].annotate(", ".join(ch["overrides"]) + " ", (float(ch["env_steps"]) / 1e6, 0.98),
+                         fontsize=6, va="top", ha="right", color="0.3")
     axes[0].set_ylabel("success at the last step")
     axes[0].legend(loc="lower right", fontsize=7)
     fig.suptitle(title or f"DDPG+HER on BiHap/RotateZ-v0 ({Path(csv_path).parent.name}); dotted: the bar")
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
+
+
+def plot_runs(run_dirs: list[Path], png_path: Path, window: int = 5) -> None:
+    """Several runs' learning curves on one figure (trailing means; 0.1 rad solid, 0.05 dashed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    for i, run in enumerate(run_dirs):
+        rows = list(csv.DictReader((Path(run) / "metrics.csv").open()))
+        if not rows:
+            continue
+        colour = f"C{i}"
+        for ax, x in [(axes[0], [float(r["env_steps"]) / 1e6 for r in rows]),
+                      (axes[1], [float(r["wall_time_s"]) / 3600 for r in rows])]:
+            for key, style in [("success_rate_0.1", "-"), ("success_rate_0.05", "--")]:
+                ax.plot(x, rolling_mean([float(r[key]) for r in rows], window), style, color=colour,
+                        label=f"{Path(run).name}, {key.split('_')[-1]} rad")
+    for ax, label in [(axes[0], "env steps (millions)"), (axes[1], "wall time (h, 2-core CPU)")]:
+        ax.axhline(BAR_01, color="0.4", ls=":", lw=1)
+        ax.axhline(BAR_005, color="0.4", ls=":", lw=1)
+        ax.set_xlabel(label)
+        ax.grid(alpha=0.3)
+        ax.set_ylim(-0.02, 1.02)
+    axes[0].set_ylabel(f"success at the last step (mean of {window} evals)")
+    axes[0].legend(loc="upper left", fontsize=7)
+    fig.suptitle("DDPG+HER runs on BiHap/RotateZ-v0 (uniform-goal evaluations); dotted: the bar")
     fig.tight_layout()
     fig.savefig(png_path, dpi=110)
     plt.close(fig)

@@ -159,3 +159,9 @@ def test_ship_writes_policy_and_metadata_with_config_changes(tmp_path) -> None:
     assert on_disk["evaluation"]["standard_rotate_z"]["episodes"] == 2
     assert len(on_disk["tracking"]["rows"]) > 0
     assert Policy.load(out).act(np.zeros(61), np.r_[np.zeros(3), 1.0, 0, 0, 0]).shape == (20,)
+
+
+def test_rolling_mean_is_trailing() -> None:
+    from bihap_policy.plots import rolling_mean
+
+    assert np.allclose(rolling_mean([1.0, 3.0, 5.0, 7.0], 2), [1.0, 2.0, 4.0, 6.0])
