@@ -244,6 +244,7 @@ def extract_tests(bag: Path, plans: list[TestPlan], steps: int) -> list[dict]:
     """Per test: t (s), goal and object yaw (rad), dropped flag, missing goals; from the bag."""
     from bihap_eval.bagio import read_bag_decoded  # noqa: PLC0415
     from bihap_eval.signals import extract_signals  # noqa: PLC0415
+    from bihap_policy.tracking import align_branch  # noqa: PLC0415
 
     sig = extract_signals(bag, names=["target_yaw"])
     tgt = sig.series.get("target_yaw")
@@ -281,10 +282,8 @@ def extract_tests(bag: Path, plans: list[TestPlan], steps: int) -> list[dict]:
             goal.append(g)
             yaw.append(y)
             dropped |= d
-        goal_a = np.unwrap(np.asarray(goal, dtype=float)) if goal else np.zeros(0)
         yaw_a = np.asarray(yaw, dtype=float)
-        if goal_a.size:
-            goal_a = goal_a + 2 * math.pi * round(float(np.mean(yaw_a - goal_a)) / (2 * math.pi))
+        goal_a = align_branch(np.asarray(goal, dtype=float), yaw_a)
         out.append({"t": np.asarray(t), "goal": goal_a, "yaw": yaw_a, "dropped": dropped,
                     "missing": missing})
     return out

@@ -43,6 +43,19 @@ class TrackRun:
     dropped: bool
 
 
+def align_branch(goal: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """``goal`` (rad) unwrapped and shifted by the multiple of 2π that puts it on ``yaw``'s branch.
+
+    The measured yaw starts wrapped to (-π, π]: a test centred near ±π can read its start 2π
+    away from the schedule's centre, which is the same orientation, not an error of 2π.
+    """
+    g = np.unwrap(np.asarray(goal, dtype=float))
+    y = np.asarray(yaw, dtype=float)
+    if g.size == 0:
+        return g
+    return g + 2 * np.pi * round(float(np.mean(y - g)) / (2 * np.pi))
+
+
 def run_tracking_test(sim: HandSim, act: ActFn, waveform: str, amplitude: float, omega: float,
                       seed: int, steps: int = 250) -> TrackRun:
     """Run one tracking test (see module docstring) and return its series."""
@@ -60,7 +73,7 @@ def run_tracking_test(sim: HandSim, act: ActFn, waveform: str, amplitude: float,
         t.append((k + 1) * CONTROL_DT)
         goal.append(sched.yaw(k + 1))
         yaw.append(st.object_yaw)
-    return TrackRun(np.asarray(t), np.asarray(goal), np.asarray(yaw), dropped)
+    return TrackRun(np.asarray(t), align_branch(goal, yaw), np.asarray(yaw), dropped)
 
 
 def row_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> dict[str, float]:

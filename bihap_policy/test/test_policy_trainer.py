@@ -165,3 +165,15 @@ def test_rolling_mean_is_trailing() -> None:
     from bihap_policy.plots import rolling_mean
 
     assert np.allclose(rolling_mean([1.0, 3.0, 5.0, 7.0], 2), [1.0, 2.0, 4.0, 6.0])
+
+
+def test_align_branch_removes_a_whole_turn_only() -> None:
+    from bihap_policy.tracking import align_branch
+
+    goal = np.array([3.1, 3.14, -3.1])  # wraps across π
+    yaw = np.array([-3.18, -3.12, -3.05])  # the same orientations, read one turn lower
+    g = align_branch(goal, yaw)
+    assert np.allclose(g, [3.1 - 2 * np.pi, 3.14 - 2 * np.pi, -3.1])
+    assert np.max(np.abs(g - yaw)) < 0.1
+    # a real tracking error is kept
+    assert np.allclose(align_branch(np.zeros(3), np.full(3, 0.5)), 0.0)
