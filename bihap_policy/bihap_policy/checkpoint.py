@@ -1,6 +1,8 @@
 """Checkpoints: full training state (resume) and the small inference file (shipping)."""
 from __future__ import annotations
 
+import json
+
 import os
 import platform
 import random
@@ -48,3 +50,16 @@ def atomic_save(obj: Any, path: Path) -> None:
 def save_policy_file(path: Path, payload: dict, config: dict, metadata: dict) -> None:
     """Write the inference-only policy (actor + normaliser + config + metadata)."""
     atomic_save({"format": "bihap-policy-v1", "payload": payload, "config": config, "metadata": metadata}, path)
+
+
+CONFIG_CHANGES_FILE = "overrides.log"
+"""A run's resume-time config changes, one JSON object per line (written by ``train``)."""
+
+
+def read_config_changes(run_dir: Path) -> list[dict[str, Any]]:
+    """The run's resume-time config changes (``{env_steps, wall_time_s, overrides, utc}``), oldest first."""
+    log = Path(run_dir) / CONFIG_CHANGES_FILE
+    if not log.exists():
+        return []
+    return [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+

@@ -2,10 +2,11 @@
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
+
+from bihap_policy.checkpoint import read_config_changes
 
 BAR_01 = 0.90
 """Shipping bar: success at the last step with the 0.1 rad threshold."""
@@ -20,14 +21,6 @@ def rolling_mean(values: list[float], window: int) -> np.ndarray:
     idx = np.arange(1, a.size + 1)
     lo = np.maximum(idx - window, 0)
     return (c[idx] - c[lo]) / (idx - lo)
-
-
-def config_changes(run_dir: Path) -> list[dict]:
-    """The run's resume-time config changes (``overrides.log``), oldest first."""
-    log = Path(run_dir) / "overrides.log"
-    if not log.exists():
-        return []
-    return [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
 
 
 def plot_learning_curve(csv_path: Path, png_path: Path, title: str | None = None, window: int = 5) -> None:
@@ -47,7 +40,7 @@ def plot_learning_curve(csv_path: Path, png_path: Path, title: str | None = None
         return
     steps = [float(r["env_steps"]) / 1e6 for r in rows]
     hours = [float(r["wall_time_s"]) / 3600 for r in rows]
-    changes = config_changes(Path(csv_path).parent)
+    changes = read_config_changes(Path(csv_path).parent)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
     for ax, x, label, ckey, scale in [(axes[0], steps, "env steps (millions)", "env_steps", 1e6),
                                       (axes[1], hours, "wall time (h, 2-core CPU)", "wall_time_s", 3600)]:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import torch
 
-from bihap_policy.checkpoint import package_versions, save_policy_file
+from bihap_policy.checkpoint import package_versions, read_config_changes, save_policy_file
 from bihap_policy.policy import SHIPPED_POLICY, Policy
 
 
@@ -46,8 +46,8 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = 1_000_000, tests:
     agent = d["agent"]
     payload = {"actor": {k: v.numpy() for k, v in agent["actor"].items()}, "inputs": agent["inputs"]}
     counters = d["counters"]
-    log = Path(checkpoint).parent / "overrides.log"
-    changes = [json.loads(x) for x in log.read_text().splitlines() if x.strip()] if log.exists() else []
+    # only the changes the checkpoint was trained under (a best.pt can predate later ones)
+    changes = [c for c in read_config_changes(Path(checkpoint).parent) if c["env_steps"] <= counters["env_steps"]]
     meta = {
         "env_id": bihap_sim.ENV_ID, "env_version": bihap_sim.ENV_VERSION,
         "base_env": "gymnasium-robotics HandManipulateBlockRotateZ-v1 model",

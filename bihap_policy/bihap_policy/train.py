@@ -24,7 +24,8 @@ import numpy as np
 import torch
 
 from bihap_policy.agent import DDPGAgent
-from bihap_policy.checkpoint import atomic_save, package_versions, restore_rng_states, rng_states
+from bihap_policy.checkpoint import (CONFIG_CHANGES_FILE, atomic_save, package_versions, restore_rng_states,
+                                     rng_states)
 from bihap_policy.config import TrainConfig
 from bihap_policy.her import HerReplayBuffer
 
@@ -255,7 +256,7 @@ def _log_overrides(run_dir: Path, counters: dict, assignments: list[str], cfg: T
     """
     line = {"env_steps": counters["env_steps"], "wall_time_s": round(counters["wall_time_s"], 1),
             "overrides": assignments, "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-    with open(run_dir / "overrides.log", "a") as f:
+    with open(run_dir / CONFIG_CHANGES_FILE, "a") as f:
         f.write(json.dumps(line) + "\n")
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
 
@@ -266,7 +267,8 @@ def main(argv: list[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--run-dir", type=Path, required=True, help="run directory (created, or resumed)")
     p.add_argument("--total-steps", type=int, help="training budget in env steps (default: config)")
-    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="TrainConfig overrides (a new run, or a resumed one: logged in DIR/overrides.log)")
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="TrainConfig overrides (a new run, or a resumed one: logged in DIR/overrides.log)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     run_dir: Path = args.run_dir
