@@ -47,7 +47,8 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = 1_000_000, tests:
     payload = {"actor": {k: v.numpy() for k, v in agent["actor"].items()}, "inputs": agent["inputs"]}
     counters = d["counters"]
     # only the changes the checkpoint was trained under (a best.pt can predate later ones)
-    changes = [c for c in read_config_changes(Path(checkpoint).parent) if c["env_steps"] <= counters["env_steps"]]
+    changes = [c for c in read_config_changes(Path(checkpoint).parent)
+               if c["env_steps"] <= counters["env_steps"]]
     meta = {
         "env_id": bihap_sim.ENV_ID, "env_version": bihap_sim.ENV_VERSION,
         "base_env": "gymnasium-robotics HandManipulateBlockRotateZ-v1 model",
