@@ -27,7 +27,7 @@ class DDPGAgent:
     def __init__(self, cfg: TrainConfig, q_range: tuple[float, float]) -> None:
         self.cfg = cfg
         self.q_low, self.q_high = q_range
-        self.inputs = InputPipeline(cfg.clip_obs, cfg.norm_eps, cfg.norm_clip)
+        self.inputs = InputPipeline(cfg.clip_obs, cfg.norm_eps, cfg.norm_clip, cfg.canonical_quats)
         self.actor = Actor(INPUT_SIZE, N_ACT, cfg.hidden)
         self.critics = [Critic(INPUT_SIZE, N_ACT, cfg.hidden) for _ in range(2 if cfg.twin_critics else 1)]
         self.actor_targ = copy.deepcopy(self.actor)

@@ -63,3 +63,45 @@ def read_config_changes(run_dir: Path) -> list[dict[str, Any]]:
         return []
     return [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
 
+
+
+SESSIONS_FILE = "sessions.log"
+"""One JSON object per training (re)start: env steps, the training code's git revision and
+whether its tree was dirty (with a hash of the diff), and the time (written by ``train``)."""
+
+
+def code_revision(cwd: Path | None = None) -> dict[str, Any]:
+    """The git revision of the code that runs, whether the tree is dirty, and the diff's sha256."""
+    import hashlib
+    import subprocess
+
+    where = cwd or Path(__file__).resolve().parent
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], capture_output=True, text=True, check=True, cwd=where).stdout
+
+    try:
+        rev = git("rev-parse", "HEAD").strip()
+        diff = git("diff", "HEAD", "--", ".")
+    except (OSError, subprocess.CalledProcessError):
+        return {"revision": "unknown", "dirty": None, "diff_sha256": None}
+    return {"revision": rev, "dirty": bool(diff),
+            "diff_sha256": hashlib.sha256(diff.encode()).hexdigest() if diff else None}
+
+
+def log_session(run_dir: Path, env_steps: int) -> None:
+    """Append this training start to ``run_dir/sessions.log`` (see :data:`SESSIONS_FILE`)."""
+    import time
+
+    line = {"env_steps": int(env_steps), **code_revision(),
+            "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    with open(Path(run_dir) / SESSIONS_FILE, "a") as f:
+        f.write(json.dumps(line) + "\n")
+
+
+def read_sessions(run_dir: Path) -> list[dict[str, Any]]:
+    """The run's training starts (see :data:`SESSIONS_FILE`), oldest first."""
+    log = Path(run_dir) / SESSIONS_FILE
+    if not log.exists():
+        return []
+    return [json.loads(x) for x in log.read_text().splitlines() if x.strip()]

@@ -12,13 +12,25 @@ class TrainConfig:
     """DDPG + HER hyperparameters (defaults: openai/baselines HER for the hand tasks, see README)."""
 
     env_id: str = "BiHap/RotateZ-v0"
-    """Gymnasium id of the training environment."""
+    """Gymnasium id of the training environment: ``BiHap/RotateZ-v0`` (ours, any goal mode) or
+    Gymnasium-Robotics' ``HandManipulateBlockRotateZ-v1`` (the upstream task itself; uniform goals,
+    its own sparse reward; then use reward_type=sparse success_threshold=0.1)."""
     goal_mode: str = "mixed"
     """Goal distribution for training episodes (bihap_sim.goals): uniform, offset, sine, square, mixed."""
     reward_type: str = "paper"
     """Reward: 'paper' (Eq. 4: -d + 1[d < threshold]) or 'sparse' (0 / -1)."""
     success_threshold: float = 0.05
     """Success threshold of the reward and of the HER bonus (rad)."""
+    goal_distance: str = "upstream"
+    """Goal distance of reward, relabelling and evaluation: 'upstream' (Gymnasium-Robotics'
+    sign-sensitive d_rot, the standard task) or 'paper' (sign-invariant). Runs before session 3
+    used 'paper' (a saved config without this key loads as 'paper')."""
+    canonical_quats: bool = False
+    """Make quaternions canonical (w >= 0) in the policy inputs. Must be False for the upstream
+    task (the sign matters there); runs before session 3 used True (loads as True)."""
+    init_from: str = ""
+    """A new run's networks, optimisers and normaliser start from this checkpoint (warm start,
+    repository-relative path); its sha256 and env steps go to ``extra['init_from']``."""
     episode_steps: int = 100
     """Control steps per episode (T)."""
     total_env_steps: int = 3_000_000
@@ -81,10 +93,11 @@ class TrainConfig:
     """Learner forward/backward passes under bfloat16 autocast (fast on CPUs with AMX or
     AVX-512-BF16; about 2.7x per sample at batch 1024 here). Weights, optimiser state, the TD
     target and the critic's Q output layer stay float32; acting is always float32."""
-    eval_every_episodes: int = 200
+    eval_every_episodes: int = 500
     """Training episodes between deterministic evaluations (per worker)."""
-    eval_episodes: int = 20
-    """Episodes per periodic evaluation (uniform goals, seeds >= 10^6, never used in training)."""
+    eval_episodes: int = 100
+    """Episodes per periodic evaluation (uniform goals, the periodic-evaluation seed block of
+    :mod:`bihap_policy.seeds`, never used in training, selection or reports)."""
     checkpoint_minutes: float = 3.0
     """Wall-clock minutes between checkpoints."""
     extra: dict[str, Any] = field(default_factory=dict)
@@ -104,6 +117,10 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown TrainConfig fields: {sorted(unknown)}")
         d = dict(d)
+        # runs saved before these fields existed used the sign-invariant distance and
+        # canonical quaternions: keep their meaning
+        d.setdefault("goal_distance", "paper")
+        d.setdefault("canonical_quats", True)
         if "hidden" in d:
             d["hidden"] = tuple(int(h) for h in d["hidden"])
         return cls(**d)

@@ -1,8 +1,12 @@
 """Policy inputs: the 68 values the trainer and the policy node both build, and their normaliser.
 
 Input = [observation 61, goal 7] (Gymnasium-Robotics order, see :mod:`bihap_sim.hand_sim`),
-with both quaternions made canonical (w >= 0; q and -q are the same rotation), raw values
-clipped to +-clip_obs, then normalised by running mean/std and clipped to +-norm_clip.
+raw values clipped to +-clip_obs, then normalised by running mean/std and clipped to
++-norm_clip. Quaternions are passed as they are (``canonical_quats=False``, runs from session 3
+on): the upstream task's success test is sign-sensitive (a cube whose quaternion's w turned
+negative is 2*pi from a w >= 0 goal), so the policy must see the sign. Policies trained before
+made both quaternions canonical (w >= 0); their normaliser state has no ``canonical_quats`` key
+and loads as ``True``.
 """
 from __future__ import annotations
 
@@ -76,26 +80,36 @@ class RunningNormalizer:
 class InputPipeline:
     """Raw (obs 61, goal 7) -> normalised 68-value policy input; holds both normalisers."""
 
-    def __init__(self, clip_obs: float = 200.0, eps: float = 0.01, clip_range: float = 5.0) -> None:
+    def __init__(self, clip_obs: float = 200.0, eps: float = 0.01, clip_range: float = 5.0,
+                 canonical_quats: bool = False) -> None:
         self.clip_obs = clip_obs
+        self.canonical_quats = canonical_quats
         self.obs_norm = RunningNormalizer(OBS_SIZE, eps, clip_range)
         self.goal_norm = RunningNormalizer(GOAL_SIZE, eps, clip_range)
 
+    def _raw(self, obs: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Clipped raw inputs (quaternions made canonical for old policies)."""
+        if self.canonical_quats:
+            obs, goal = canonical_obs(obs), canonical_goal(goal)
+        return np.clip(obs, -self.clip_obs, self.clip_obs), np.clip(goal, -self.clip_obs, self.clip_obs)
+
     def update(self, obs: np.ndarray, goal: np.ndarray) -> None:
         """Update the statistics with raw (N, 61) observations and (N, 7) goals."""
-        self.obs_norm.update(np.clip(canonical_obs(obs), -self.clip_obs, self.clip_obs))
-        self.goal_norm.update(np.clip(canonical_goal(goal), -self.clip_obs, self.clip_obs))
+        o, g = self._raw(obs, goal)
+        self.obs_norm.update(o)
+        self.goal_norm.update(g)
 
     def __call__(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Normalised inputs (..., 68) as float32."""
-        o = self.obs_norm.normalize(np.clip(canonical_obs(obs), -self.clip_obs, self.clip_obs))
-        g = self.goal_norm.normalize(np.clip(canonical_goal(goal), -self.clip_obs, self.clip_obs))
-        return np.concatenate([o, g], axis=-1).astype(np.float32)
+        o, g = self._raw(obs, goal)
+        return np.concatenate([self.obs_norm.normalize(o), self.goal_norm.normalize(g)], axis=-1).astype(np.float32)
 
     def state_dict(self) -> dict:
-        return {"clip_obs": self.clip_obs, "obs": self.obs_norm.state_dict(), "goal": self.goal_norm.state_dict()}
+        return {"clip_obs": self.clip_obs, "canonical_quats": self.canonical_quats,
+                "obs": self.obs_norm.state_dict(), "goal": self.goal_norm.state_dict()}
 
     def load_state_dict(self, d: dict) -> None:
         self.clip_obs = float(d["clip_obs"])
+        self.canonical_quats = bool(d.get("canonical_quats", True))
         self.obs_norm.load_state_dict(d["obs"])
         self.goal_norm.load_state_dict(d["goal"])

@@ -2,7 +2,8 @@
 
 The 61 observation values are the message's fields in Gymnasium-Robotics order with the
 quaternion converted once from ROS (x, y, z, w) to MuJoCo (w, x, y, z); the goal is the
-object's current position (ignored by the task, as in training) + the goal yaw quaternion.
+sim's goal position (the object's position at the reset, as in training and upstream) + the
+goal yaw quaternion, built by the sim's own :func:`bihap_sim.hand_sim.make_goal`.
 """
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+
+from bihap_sim.hand_sim import make_goal
 
 
 class ObservationError(ValueError):
@@ -39,13 +42,16 @@ def build_observation(joint_position: Sequence[float], joint_velocity: Sequence[
     return np.concatenate(arrays)
 
 
-def build_goal(object_position: np.ndarray, goal_yaw: float) -> np.ndarray:
-    """7-value goal: object position (m) + quaternion (w, x, y, z) of ``goal_yaw`` rad about z."""
-    if not math.isfinite(goal_yaw):
-        raise ObservationError("goal yaw is not finite")
-    half = 0.5 * math.remainder(goal_yaw, 2.0 * math.pi)
-    return np.concatenate([np.asarray(object_position, dtype=np.float64)[:3],
-                           [math.cos(half), 0.0, 0.0, math.sin(half)]])
+def build_goal(goal_position: Sequence[float], goal_yaw: float) -> np.ndarray:
+    """7-value goal: ``goal_position`` (m; HandObservation.goal_position) + quaternion
+    (w, x, y, z) of ``goal_yaw`` rad about z, exactly as the sim and the trainer build it."""
+    p = np.asarray(goal_position, dtype=np.float64)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise ObservationError(f"goal_position must be 3 finite values, got {p.tolist()}")
+    try:
+        return make_goal(p, goal_yaw)
+    except ValueError as exc:
+        raise ObservationError(str(exc)) from exc
 
 
 def yaw_from_xyzw(x: float, y: float, z: float, w: float) -> float:

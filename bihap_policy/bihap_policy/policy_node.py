@@ -126,7 +126,7 @@ class PolicyNode(Node):
         try:
             obs = build_observation(msg.joint_position, msg.joint_velocity, msg.object_linear_velocity,
                                     msg.object_angular_velocity, msg.object_position, msg.object_orientation)
-            goal = build_goal(obs[54:57], self._goal_for(msg) if goal_yaw is None else goal_yaw)
+            goal = build_goal(msg.goal_position, self._goal_for(msg) if goal_yaw is None else goal_yaw)
         except ObservationError as exc:
             self.counters["malformed"] += 1
             self._last_error = str(exc)

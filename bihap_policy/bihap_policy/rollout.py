@@ -15,18 +15,33 @@ import numpy as np
 from bihap_policy.config import TrainConfig
 from bihap_policy.her import Episode
 
-#: Evaluation episodes use seeds from here on; training never does.
-EVAL_SEED_BASE = 1_000_000
+from bihap_policy.seeds import PERIODIC_EVAL_BASE as EVAL_SEED_BASE
+
+#: Gymnasium-Robotics' own id of the standard task.
+UPSTREAM_ENV_ID = "HandManipulateBlockRotateZ-v1"
+#: The cube counts as dropped when its centre is below this height (m; bihap_sim.hand_sim).
+DROP_HEIGHT = 0.04
 
 
 def make_env(cfg: TrainConfig, goal_mode: str | None = None):
-    """The training/evaluation environment for ``cfg`` (imports bihap_sim to register it)."""
+    """The training/evaluation environment for ``cfg``.
+
+    ``cfg.env_id`` ``BiHap/RotateZ-v0`` gets the run's goal mode, reward and distance;
+    Gymnasium-Robotics ids (``HandManipulate...``) are made as registered upstream (their own
+    goals, reward and success test), only the episode length from ``cfg``.
+    """
     import gymnasium as gym
 
+    if cfg.env_id.startswith("HandManipulate"):
+        import gymnasium_robotics
+
+        gym.register_envs(gymnasium_robotics)
+        return gym.make(cfg.env_id, max_episode_steps=cfg.episode_steps)
     import bihap_sim  # noqa: F401  (registers BiHap/RotateZ-v0)
 
     return gym.make(cfg.env_id, goal_mode=goal_mode or cfg.goal_mode, reward_type=cfg.reward_type,
-                    success_threshold=cfg.success_threshold, max_episode_steps=cfg.episode_steps)
+                    success_threshold=cfg.success_threshold, distance=cfg.goal_distance,
+                    max_episode_steps=cfg.episode_steps)
 
 
 def run_episodes(envs: list, policy_fn, rng: np.random.Generator, T: int, *, explore: bool,
@@ -61,11 +76,18 @@ def run_episodes(envs: list, policy_fn, rng: np.random.Generator, T: int, *, exp
     return [Episode(obs[i], ag[i], g[i], u[i]) for i in range(n)], infos
 
 
-def evaluate_policy(envs: list, policy_fn, n_episodes: int, T: int, seed_base: int) -> dict[str, float]:
-    """Deterministic success at the last step (0.1 and 0.05 rad) over ``n_episodes`` (uniform goals)."""
+def evaluate_policy(envs: list, policy_fn, n_episodes: int, T: int, seed_base: int,
+                    distance: str = "upstream", episodes_out: list | None = None) -> dict[str, float]:
+    """Deterministic success at the last step (0.1 and 0.05 rad) over ``n_episodes`` (uniform goals).
+
+    ``distance``: the goal distance of :func:`bihap_sim.reward.goal_distance` (``upstream`` is
+    the standard task's sign-sensitive test). Also the fraction of episodes that ended with the
+    cube dropped (centre below 0.04 m). ``episodes_out``, if given, receives the episodes.
+    """
     from bihap_sim.reward import goal_distance
 
     dists: list[float] = []
+    drops: list[bool] = []
     rng = np.random.default_rng(0)
     k = 0
     while len(dists) < n_episodes:
@@ -73,10 +95,13 @@ def evaluate_policy(envs: list, policy_fn, n_episodes: int, T: int, seed_base: i
         seeds = [seed_base + k + i for i in range(len(batch))]
         k += len(batch)
         eps, _ = run_episodes(batch, policy_fn, rng, T, explore=False, seeds=seeds)
-        dists += [float(goal_distance(e.ag[-1], e.g[-1])) for e in eps]
+        dists += [float(goal_distance(e.ag[-1], e.g[-1], distance)) for e in eps]
+        drops += [bool(e.ag[-1][2] < DROP_HEIGHT) for e in eps]
+        if episodes_out is not None:
+            episodes_out.extend(eps)
     d = np.asarray(dists)
     return {"success_rate_0.1": float(np.mean(d < 0.1)), "success_rate_0.05": float(np.mean(d < 0.05)),
-            "final_distance_mean": float(d.mean()), "episodes": int(d.size)}
+            "final_distance_mean": float(d.mean()), "drop_rate": float(np.mean(drops)), "episodes": int(d.size)}
 
 
 def worker_main(worker_id: int, cfg_dict: dict, seed: int, weights_q, out_q, stop_event) -> None:
@@ -119,7 +144,7 @@ def worker_main(worker_id: int, cfg_dict: dict, seed: int, weights_q, out_q, sto
             if episodes_done >= (eval_round + 1) * cfg.eval_every_episodes:
                 eval_round += 1
                 stats = evaluate_policy(eval_envs, policy.act, cfg.eval_episodes, cfg.episode_steps,
-                                        EVAL_SEED_BASE + 10_000 * worker_id)
+                                        EVAL_SEED_BASE + 10_000 * worker_id, cfg.goal_distance)
                 stats["policy_updates"] = int(msg["payload"].get("updates", 0))
                 out_q.put(("eval", stats))
     except Exception:  # noqa: BLE001 - report to the learner, which stops the run

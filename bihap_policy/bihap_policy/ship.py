@@ -1,7 +1,9 @@
 """Ship a trained checkpoint as the package's default policy, with measured metadata.
 
-``./bihap policy ship --checkpoint RUN/best.pt`` evaluates the checkpoint (standard RotateZ
-success over ``--episodes`` unseen seeds, and the Table I/II tracking protocol), then writes
+``./bihap policy select --candidates RUN/a.pt RUN/b.pt ... --out RUN/selection.json`` scores
+candidates on the *selection* seed block; ``./bihap policy ship --checkpoint RUN/a.pt --selection
+RUN/selection.json`` then evaluates the winner once on the *report* block (the upstream task:
+success, drops, hold, 95 % intervals) and with the Table I/II tracking protocol, and writes
 ``bihap_policy/data/rotate_z/policy.pt`` (actor + normaliser + config) and ``metadata.json``
 (env id/version, training steps and wall time, package versions, evaluation results, the
 commands that produced them, and the run's resume-time config changes from ``overrides.log``).
@@ -9,14 +11,16 @@ commands that produced them, and the run's resume-time config changes from ``ove
 from __future__ import annotations
 
 import datetime as dt
+import hashlib
 import json
 import subprocess
 from pathlib import Path
 
 import torch
 
-from bihap_policy.checkpoint import package_versions, read_config_changes, save_policy_file
+from bihap_policy.checkpoint import package_versions, read_config_changes, read_sessions, save_policy_file
 from bihap_policy.policy import SHIPPED_POLICY, Policy
+from bihap_policy.seeds import PERIODIC_EVAL_BASE, REPORT_BASE, SELECTION_BASE, TRAIN_MAX, block_of
 
 
 def _git_revision() -> str:
@@ -27,38 +31,59 @@ def _git_revision() -> str:
         return "unknown"
 
 
-def ship(checkpoint: Path, *, episodes: int = 200, seed: int = 1_000_000, tests: int = 20,
-         out: Path = SHIPPED_POLICY, note: str = "") -> dict:
-    """Evaluate ``checkpoint`` and write the shipped policy + metadata; returns the metadata."""
+def sha256_of(path: Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE, tests: int = 20,
+         out: Path = SHIPPED_POLICY, note: str = "", selection: Path | None = None) -> dict:
+    """Evaluate ``checkpoint`` once on the report block and write the shipped policy + metadata.
+
+    ``selection``: the ``policy select`` file that chose ``checkpoint`` (its candidates, their
+    selection-block scores and the reason go into the metadata); the checkpoint must be its winner.
+    The tracking tables are measured after the choice and never take part in it.
+    """
     import bihap_sim
-    from bihap_policy.config import TrainConfig
-    from bihap_policy.rollout import evaluate_policy, make_env
+    from bihap_policy.evaluation import evaluate_standard_task
     from bihap_policy.tracking import run_paper_tracking
 
     d = torch.load(checkpoint, map_location="cpu", weights_only=False)
     if "agent" not in d:
         raise ValueError(f"{checkpoint} is not a training checkpoint (no 'agent')")
+    chosen = None
+    if selection is not None:
+        chosen = json.loads(Path(selection).read_text())
+        if Path(chosen["winner"]["checkpoint"]) != Path(checkpoint):
+            raise ValueError(f"{selection} chose {chosen['winner']['checkpoint']}, not {checkpoint}")
+    if block_of(seed) in ("training", "periodic", "selection"):
+        raise ValueError(f"seed {seed} is in the {block_of(seed)} block; report numbers use the report block")
     policy = Policy.load(checkpoint)
-    cfg = TrainConfig(episode_steps=100)
-    envs = [make_env(cfg, goal_mode="uniform") for _ in range(4)]
-    success = evaluate_policy(envs, policy.act, episodes, 100, seed)
+    success = evaluate_standard_task(policy.act, "upstream", episodes, seed)
     tracking = run_paper_tracking(policy.act, tests=tests)
     agent = d["agent"]
     payload = {"actor": {k: v.numpy() for k, v in agent["actor"].items()}, "inputs": agent["inputs"]}
     counters = d["counters"]
+    run_dir = Path(checkpoint).parent
     # only the changes the checkpoint was trained under (a best.pt can predate later ones)
-    changes = [c for c in read_config_changes(Path(checkpoint).parent)
-               if c["env_steps"] <= counters["env_steps"]]
+    changes = [c for c in read_config_changes(run_dir) if c["env_steps"] <= counters["env_steps"]]
     meta = {
         "env_id": bihap_sim.ENV_ID, "env_version": bihap_sim.ENV_VERSION,
+        "train_env_id": d["config"]["env_id"],
         "base_env": "gymnasium-robotics HandManipulateBlockRotateZ-v1 model",
         "algorithm": "DDPG + HER (future, k=4)" + (" + twin critics" if d["config"].get("twin_critics") else ""),
         "env_steps": counters["env_steps"], "episodes": counters["episodes"], "updates": counters["updates"],
         "training_wall_time_s": round(counters["wall_time_s"], 1), "training_resumes": counters["resumes"],
-        "source_checkpoint": str(checkpoint), "shipped_at": dt.datetime.now(dt.timezone.utc).isoformat(),
-        "git_revision": _git_revision(), "versions": package_versions(), "note": note,
+        "source_checkpoint": str(checkpoint), "source_checkpoint_sha256": sha256_of(checkpoint),
+        "shipped_at": dt.datetime.now(dt.timezone.utc).isoformat(),
+        "git_revision": _git_revision(), "training_sessions": read_sessions(run_dir),
+        "versions": package_versions(), "note": note,
+        "seed_blocks": {"training": f"< {TRAIN_MAX}", "periodic": PERIODIC_EVAL_BASE,
+                        "selection": SELECTION_BASE, "report": seed},
+        "selection": chosen,
         "evaluation": {"standard_rotate_z": success,
-                       "command": f"./bihap policy eval --checkpoint {checkpoint} --episodes {episodes} --seed {seed} --json"},
+                       "command": f"./bihap policy eval --env upstream --checkpoint {checkpoint} "
+                                  f"--episodes {episodes} --seed {seed} --json"},
         "tracking": {"rows": tracking,
                      "command": f"./bihap policy track --checkpoint {checkpoint} --tests {tests} --json"},
         "train_config": d["config"],
@@ -67,3 +92,35 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = 1_000_000, tests:
     save_policy_file(out, payload, d["config"], meta)
     out.with_name("metadata.json").write_text(json.dumps(meta, indent=2) + "\n")
     return meta
+
+
+def select(candidates: list[Path], *, episodes: int = 200, seed: int = SELECTION_BASE) -> dict:
+    """Evaluate each candidate on the selection block and choose one (see :data:`SELECTION_RULE`)."""
+    from bihap_policy.evaluation import evaluate_standard_task
+
+    if block_of(seed) != "selection":
+        raise ValueError(f"seed {seed} is not in the selection block ({SELECTION_BASE}...)")
+    rows = []
+    for path in candidates:
+        d = torch.load(path, map_location="cpu", weights_only=False)
+        stats = evaluate_standard_task(Policy.load(path).act, "upstream", episodes, seed)
+        rows.append({"checkpoint": str(path), "sha256": sha256_of(path),
+                     "env_steps": int(d.get("counters", {}).get("env_steps", 0)), "scores": stats,
+                     "score": selection_score(stats)})
+        print(f"[select] {path}: 0.1 rad {stats['success_rate_0.1']:.3f}, 0.05 rad "
+              f"{stats['success_rate_0.05']:.3f}, hold {stats['hold_fraction']:.3f}, drops {stats['drop_rate']:.3f}")
+    winner = max(rows, key=lambda r: r["score"])
+    return {"rule": SELECTION_RULE, "episodes": episodes, "seed_first": seed, "candidates": rows,
+            "winner": {"checkpoint": winner["checkpoint"], "score": winner["score"]},
+            "reason": f"highest selection score {winner['score']:.4f} of {len(rows)} candidates",
+            "git_revision": _git_revision(), "utc": dt.datetime.now(dt.timezone.utc).isoformat()}
+
+
+#: How ``select`` ranks candidates (selection block only).
+SELECTION_RULE = "mean of success at 0.1 rad, success at 0.05 rad and hold fraction, minus the drop rate"
+
+
+def selection_score(stats: dict) -> float:
+    """The number :data:`SELECTION_RULE` describes (higher is better)."""
+    hold = stats["hold_fraction"] if stats["hold_fraction"] == stats["hold_fraction"] else 0.0
+    return (stats["success_rate_0.1"] + stats["success_rate_0.05"] + hold) / 3.0 - stats["drop_rate"]

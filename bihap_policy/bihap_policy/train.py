@@ -24,8 +24,8 @@ import numpy as np
 import torch
 
 from bihap_policy.agent import DDPGAgent
-from bihap_policy.checkpoint import (CONFIG_CHANGES_FILE, atomic_save, package_versions, restore_rng_states,
-                                     rng_states)
+from bihap_policy.checkpoint import (CONFIG_CHANGES_FILE, atomic_save, log_session, package_versions,
+                                     restore_rng_states, rng_states)
 from bihap_policy.config import TrainConfig
 from bihap_policy.her import HerReplayBuffer
 
@@ -44,7 +44,7 @@ class Trainer:
         run_dir.mkdir(parents=True, exist_ok=True)
         self.cfg = cfg
         self.quiet = quiet
-        spec = RewardSpec(cfg.reward_type, cfg.success_threshold)
+        spec = RewardSpec(cfg.reward_type, cfg.success_threshold, cfg.goal_distance)
         lo, hi = spec.reward_range
         self.agent = DDPGAgent(cfg, (lo / (1.0 - cfg.gamma), hi / (1.0 - cfg.gamma)))
         self.buffer = HerReplayBuffer(cfg.buffer_episodes, cfg.episode_steps, 61, 7, 20, cfg.replay_k,
@@ -70,6 +70,19 @@ class Trainer:
         self.evals, self.best_score = d["evals"], d["best_score"]
         restore_rng_states(d["rng"])
         self.rng.bit_generator.state = d["trainer_rng"]
+
+    def warm_start(self, path: Path) -> None:
+        """Start a new run's networks, optimisers and normaliser from checkpoint ``path``.
+
+        The input normaliser keeps its statistics but takes this run's ``canonical_quats``;
+        counters, evaluations and the replay buffer start empty (this run's own curve).
+        """
+        d = torch.load(path, map_location="cpu", weights_only=False)
+        if "agent" not in d:
+            raise ValueError(f"{path} is not a training checkpoint (no 'agent' state)")
+        self.agent.load_state_dict(d["agent"])
+        self.agent.updates = 0
+        self.agent.inputs.canonical_quats = self.cfg.canonical_quats
 
     def checkpoint(self, name: str = "last.pt") -> None:
         atomic_save(self.state(), self.run_dir / name)
@@ -234,6 +247,22 @@ class Trainer:
             print(f"[train] plot failed: {exc}", file=sys.stderr)
 
 
+def describe_init_source(path: Path) -> dict:
+    """Provenance of a warm-start checkpoint: path, sha256, env steps and its config's recipe."""
+    import hashlib
+
+    if not path.is_file():
+        raise SystemExit(f"bihap train: init_from={path} does not exist")
+    d = torch.load(path, map_location="cpu", weights_only=False)
+    counters = d.get("counters", {})
+    src = TrainConfig.from_dict(d["config"]) if "config" in d else None
+    return {"path": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            "env_steps": int(counters.get("env_steps", 0)), "updates": int(counters.get("updates", 0)),
+            "source_env_id": src.env_id if src else None,
+            "source_goal_distance": src.goal_distance if src else None,
+            "source_canonical_quats": src.canonical_quats if src else None}
+
+
 def _worker_entry(*args) -> None:
     from bihap_policy.rollout import worker_main
 
@@ -287,11 +316,19 @@ def main(argv: list[str] | None = None) -> int:
               f"{trainer.agent.updates} updates, {trainer.counters['wall_time_s']:.0f} s so far")
     else:
         cfg = TrainConfig().override(args.set)
+        if cfg.init_from:
+            cfg.extra["init_from"] = describe_init_source(Path(cfg.init_from))
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2))
         trainer = Trainer(run_dir, cfg, quiet=args.quiet)
-        print(f"[train] new run {run_dir}")
+        if cfg.init_from:
+            trainer.warm_start(Path(cfg.init_from))
+            print(f"[train] new run {run_dir}, warm start from {cfg.init_from} "
+                  f"({cfg.extra['init_from']['env_steps']} env steps)")
+        else:
+            print(f"[train] new run {run_dir}")
     total = args.total_steps or cfg.total_env_steps
+    log_session(run_dir, trainer.counters["env_steps"])
     torch.manual_seed(cfg.seed + trainer.counters["resumes"])
     result = trainer.run(total)
     print(json.dumps(result))

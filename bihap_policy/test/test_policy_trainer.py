@@ -60,8 +60,8 @@ def test_her_relabelling_uses_future_achieved_goals() -> None:
     assert calls
 
 
-def test_input_pipeline_canonicalises_quaternions() -> None:
-    p = InputPipeline()
+def test_input_pipeline_canonicalises_quaternions_for_legacy_policies() -> None:
+    p = InputPipeline(canonical_quats=True)
     obs = np.zeros(61)
     obs[57:61] = [1.0, 0, 0, 0]
     g = np.r_[np.zeros(3), -1.0, 0, 0, 0]

@@ -8,8 +8,14 @@ relabelling and the evaluation call too.
 
 Options (constructor keywords, or ``reset(options={...})`` for one episode):
 ``goal_mode`` (see :mod:`bihap_sim.goals`), ``reward_type`` (``paper`` | ``sparse``),
-``success_threshold`` (rad), ``terminate_on_drop`` (bool), and per-reset ``initial_yaw``
-(rad) and ``schedule`` (a :class:`bihap_sim.goals.GoalSchedule`).
+``success_threshold`` (rad), ``distance`` (``upstream`` | ``paper``, see
+:func:`bihap_sim.reward.goal_distance`), ``terminate_on_drop`` (bool), and per-reset
+``initial_yaw`` (rad) and ``schedule`` (a :class:`bihap_sim.goals.GoalSchedule`).
+
+With ``goal_mode="uniform"``, ``reward_type="sparse"``, ``success_threshold=0.1`` and
+``distance="upstream"`` this is Gymnasium-Robotics' ``HandManipulateBlockRotateZ-v1``: the same
+reset, the same goal (position fixed at the reset pose, uniform yaw quaternion), the same
+sign-sensitive success test (``bihap_sim/test/test_sim_parity.py`` steps both side by side).
 """
 from __future__ import annotations
 
@@ -30,12 +36,12 @@ class BiHapRotateZEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
 
     def __init__(self, goal_mode: str = "uniform", reward_type: str = "paper",
-                 success_threshold: float = 0.05, terminate_on_drop: bool = False,
+                 success_threshold: float = 0.05, distance: str = "upstream", terminate_on_drop: bool = False,
                  render_mode: str | None = None, width: int = 480, height: int = 480) -> None:
         if goal_mode not in GOAL_MODES:
             raise ValueError(f"goal_mode must be one of {GOAL_MODES}, got {goal_mode!r}")
         self.goal_mode = goal_mode
-        self.reward_spec = RewardSpec(reward_type, success_threshold)
+        self.reward_spec = RewardSpec(reward_type, success_threshold, distance)
         self.terminate_on_drop = terminate_on_drop
         self.render_mode = render_mode
         self.sim = HandSim(render_mode=render_mode, width=width, height=height)
@@ -46,6 +52,7 @@ class BiHapRotateZEnv(gym.Env):
         )
         self._schedule = GoalSchedule("constant", 0.0)
         self._state: SimState | None = None
+        self._seeded = False
 
     # GoalEnv API -------------------------------------------------------------
     def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
@@ -66,13 +73,19 @@ class BiHapRotateZEnv(gym.Env):
         options = dict(options or {})
         if "reward_type" in options or "success_threshold" in options:
             self.reward_spec = RewardSpec(options.get("reward_type", self.reward_spec.reward_type),
-                                          options.get("success_threshold", self.reward_spec.success_threshold))
+                                          options.get("success_threshold", self.reward_spec.success_threshold),
+                                          self.reward_spec.distance)
         mode = options.get("goal_mode", self.goal_mode)
-        sim_seed = int(self.np_random.integers(2**31 - 1))
-        state = self.sim.reset(seed=sim_seed, initial_yaw=options.get("initial_yaw"))
+        if seed is None and not self._seeded:
+            seed = int(self.np_random.integers(2**31 - 1))  # unseeded first reset: gym's random seed
+        self._seeded = True
+        # One generator, drawn in Gymnasium-Robotics' order: the reset's seed seeds the sim's
+        # generator (initial yaw, position noise), the goal is the next draw of the same one, so
+        # reset(seed=s) gives upstream's initial state and goal for seed s (uniform goals).
+        state = self.sim.reset(seed=seed, initial_yaw=options.get("initial_yaw"))
         schedule = options.get("schedule")
         if schedule is None:
-            schedule = sample_schedule(mode, self.np_random, state.object_yaw)
+            schedule = sample_schedule(mode, self.sim.rng, state.object_yaw)
         self._schedule = schedule
         self.sim.set_goal_yaw(schedule.yaw(0))
         self._state = self.sim.state()
@@ -108,6 +121,6 @@ class BiHapRotateZEnv(gym.Env):
                 "desired_goal": state.goal.copy()}
 
     def _info(self, state: SimState) -> dict[str, Any]:
-        d = float(goal_distance(state.achieved_goal, state.goal))
+        d = float(goal_distance(state.achieved_goal, state.goal, self.reward_spec.distance))
         return {"is_success": float(d < self.reward_spec.success_threshold), "distance": d,
                 "dropped": state.dropped, "object_yaw": state.object_yaw, "goal_yaw": state.goal_yaw}

@@ -12,8 +12,10 @@ Observation layout (61 values, float64), as Gymnasium-Robotics builds it::
     [48:51] object linear velocity (m/s)        [51:54] object angular velocity (rad/s)
     [54:57] object position (m)                 [57:61] object quaternion (w, x, y, z)
 
-Goal (7): goal position (m, = the object's position: ignored by the task) + goal quaternion
-(w, x, y, z). The policy's 68 inputs are observation + goal.
+Goal (7): goal position (m) + goal quaternion (w, x, y, z), built by :func:`make_goal`. As in
+Gymnasium-Robotics (``target_position="ignore"``), the position part is the object's position at
+the reset and stays fixed for the episode (the task ignores it; the policy sees it). The policy's
+68 inputs are observation + goal.
 """
 from __future__ import annotations
 
@@ -23,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bihap_sim.rotations import quat_from_yaw, unwrap_to, yaw_from_quat
+from bihap_sim.rotations import unwrap_to, yaw_from_quat
 
 #: Control period (s): 20 MuJoCo substeps of 2 ms.
 CONTROL_DT = 0.04
@@ -84,6 +86,31 @@ def _make_block_env(render_mode: str | None, width: int, height: int):
     )
 
 
+def make_goal(position: np.ndarray, yaw: float) -> np.ndarray:
+    """The 7-value goal: ``position`` (m, 3) + quaternion (w, x, y, z) of ``yaw`` rad about +z.
+
+    The yaw is wrapped to [-pi, pi] first, so w >= 0, as Gymnasium-Robotics'
+    ``quat_from_angle_and_axis(U(-pi, pi), z)`` gives. The one goal builder of the sim, the
+    Gymnasium env, the policy node and evaluation. Raises ``ValueError`` on a non-finite yaw.
+    """
+    yaw = float(yaw)
+    if not math.isfinite(yaw):
+        raise ValueError(f"goal yaw must be finite, got {yaw}")
+    return np.concatenate([np.asarray(position, dtype=np.float64)[:3],
+                           upstream_z_quat(math.remainder(yaw, 2.0 * math.pi))])
+
+
+def upstream_z_quat(angle: float) -> np.ndarray:
+    """Quaternion (w, x, y, z) of ``angle`` rad about +z, computed exactly (bit for bit) as
+    Gymnasium-Robotics' ``quat_from_angle_and_axis(angle, [0, 0, 1])`` (cos/sin, then normalised)."""
+    quat = np.concatenate([[np.cos(angle / 2.0)], np.sin(angle / 2.0) * _Z_AXIS])
+    quat /= np.linalg.norm(quat)
+    return quat
+
+
+_Z_AXIS = np.array([0.0, 0.0, 1.0])
+
+
 class HandSim:
     """The hand + cube simulation with an externally set goal yaw.
 
@@ -113,6 +140,7 @@ class HandSim:
         self._goal_yaw = 0.0
         self._object_yaw = 0.0
         self._goal = np.zeros(GOAL_SIZE)
+        self._goal_position = np.zeros(3)
         self.reset(seed=0)
 
     # ------------------------------------------------------------------ reset
@@ -135,6 +163,8 @@ class HandSim:
             raise RuntimeError("could not place the cube on the palm in 100 attempts")
         self._step = 0
         self._object_yaw = float(yaw_from_quat(self._data.qpos[self._obj_qpos + 3:self._obj_qpos + 7]))
+        # upstream _sample_goal (target_position="ignore"): the object's position after the reset
+        self._goal_position = self._data.qpos[self._obj_qpos:self._obj_qpos + 3].copy()
         self.set_goal_yaw(self._object_yaw if goal_yaw is None else goal_yaw)
         return self.state()
 
@@ -151,7 +181,7 @@ class HandSim:
         quat = d.qpos[self._obj_qpos + 3:self._obj_qpos + 7].copy()
         from gymnasium_robotics.utils import rotations
 
-        quat = rotations.quat_mul(quat, quat_from_yaw(yaw))
+        quat = rotations.quat_mul(quat, upstream_z_quat(yaw))
         pos = pos + self._rng.normal(size=3, scale=0.005)
         quat /= np.linalg.norm(quat)
         d.qpos[self._obj_qpos:self._obj_qpos + 3] = pos
@@ -168,14 +198,10 @@ class HandSim:
 
     # ------------------------------------------------------------------ goal
     def set_goal_yaw(self, yaw: float) -> None:
-        """Set the goal orientation to ``yaw`` rad about z (EF_t). Raises on non-finite input."""
-        yaw = float(yaw)
-        if not math.isfinite(yaw):
-            raise ValueError(f"goal yaw must be finite, got {yaw}")
-        self._goal_yaw = yaw
-        wrapped = math.remainder(yaw, 2.0 * math.pi)
-        self._goal[:3] = self._data.qpos[self._obj_qpos:self._obj_qpos + 3]
-        self._goal[3:] = quat_from_yaw(wrapped)
+        """Set the goal orientation to ``yaw`` rad about z (EF_t); the goal position stays the
+        reset's. Raises ``ValueError`` on non-finite input."""
+        self._goal = make_goal(self._goal_position, yaw)
+        self._goal_yaw = float(yaw)
         self._env.goal = self._goal.copy()
 
     # ------------------------------------------------------------------ step
@@ -194,8 +220,6 @@ class HandSim:
         self._step += 1
         quat = self._data.qpos[self._obj_qpos + 3:self._obj_qpos + 7]
         self._object_yaw = unwrap_to(self._object_yaw, float(yaw_from_quat(quat)))
-        # the goal position follows the object (position is ignored by the task)
-        self._goal[:3] = self._data.qpos[self._obj_qpos:self._obj_qpos + 3]
         return self.state()
 
     # ------------------------------------------------------------------ state
@@ -215,6 +239,12 @@ class HandSim:
         """Snapshot of the current state."""
         return SimState(self._step, self._step * CONTROL_DT, self.observation(), self._goal.copy(),
                         self._object_yaw, self._goal_yaw, self.dropped())
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The generator of resets (seeded by ``reset(seed=...)``); after a reset, the next
+        draws are the goal's, in Gymnasium-Robotics' order (initial yaw, position noise, goal)."""
+        return self._rng
 
     @property
     def step_index(self) -> int:

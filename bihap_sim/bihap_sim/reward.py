@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bihap_sim.rotations import angular_distance
+from bihap_sim.rotations import angular_distance, signed_rotation_distance
 
 #: The paper's success threshold on the angular distance (rad).
 PAPER_SUCCESS_THRESHOLD = 0.05
@@ -18,6 +18,9 @@ PAPER_SUCCESS_THRESHOLD = 0.05
 GYM_SUCCESS_THRESHOLD = 0.1
 
 REWARD_TYPES = ("paper", "sparse")
+#: ``upstream``: Gymnasium-Robotics' sign-sensitive ``d_rot`` (the standard task's success test);
+#: ``paper``: the sign-invariant 2*arccos(|<q_a, q_b>|) of Eq. 4.
+DISTANCES = ("upstream", "paper")
 
 
 @dataclass(frozen=True)
@@ -28,42 +31,57 @@ class RewardSpec:
         reward_type: ``"paper"``: r = -d + r_b with r_b = 1 when d < threshold (Eq. 4);
             ``"sparse"``: r = 0 when d < threshold else -1 (baselines HER).
         success_threshold: success when the angular distance d < this (rad).
+        distance: ``"upstream"`` (sign-sensitive, as ``HandManipulateBlockRotateZ-v1`` tests
+            success) or ``"paper"`` (sign-invariant); see :func:`goal_distance`.
     """
 
     reward_type: str = "paper"
     success_threshold: float = PAPER_SUCCESS_THRESHOLD
+    distance: str = "upstream"
 
     def __post_init__(self) -> None:
         if self.reward_type not in REWARD_TYPES:
             raise ValueError(f"reward_type must be one of {REWARD_TYPES}, got {self.reward_type!r}")
         if not 0.0 < self.success_threshold < np.pi:
             raise ValueError(f"success_threshold must be in (0, pi) rad, got {self.success_threshold}")
+        if self.distance not in DISTANCES:
+            raise ValueError(f"distance must be one of {DISTANCES}, got {self.distance!r}")
 
     @property
     def reward_range(self) -> tuple[float, float]:
         """(min, max) of one step's reward, for target-Q clipping."""
         if self.reward_type == "paper":
-            return (-np.pi, 1.0)
+            return (-np.pi if self.distance == "paper" else -2.0 * np.pi, 1.0)
         return (-1.0, 0.0)
 
 
-def goal_distance(achieved_goal: np.ndarray, desired_goal: np.ndarray) -> np.ndarray:
-    """Angular distance (rad) between (..., 7) goals [pos 3, quat (w, x, y, z) 4]; position ignored."""
+def goal_distance(achieved_goal: np.ndarray, desired_goal: np.ndarray, distance: str = "upstream") -> np.ndarray:
+    """Angular distance (rad) between (..., 7) goals [pos 3, quat (w, x, y, z) 4]; position ignored.
+
+    ``distance="upstream"``: Gymnasium-Robotics' sign-sensitive ``d_rot`` in [0, 2*pi]
+    (:func:`bihap_sim.rotations.signed_rotation_distance`), the standard task's success test;
+    ``"paper"``: the sign-invariant angle in [0, pi] (:func:`bihap_sim.rotations.angular_distance`).
+    """
     a = np.asarray(achieved_goal, dtype=np.float64)
     b = np.asarray(desired_goal, dtype=np.float64)
-    return angular_distance(a[..., 3:7], b[..., 3:7])
+    if distance == "upstream":
+        return signed_rotation_distance(a[..., 3:7], b[..., 3:7])
+    if distance == "paper":
+        return angular_distance(a[..., 3:7], b[..., 3:7])
+    raise ValueError(f"distance must be one of {DISTANCES}, got {distance!r}")
 
 
-def is_success(achieved_goal: np.ndarray, desired_goal: np.ndarray, threshold: float) -> np.ndarray:
+def is_success(achieved_goal: np.ndarray, desired_goal: np.ndarray, threshold: float,
+               distance: str = "upstream") -> np.ndarray:
     """1.0 where the angular distance is below ``threshold`` (rad), else 0.0 (batch-ready)."""
-    return (goal_distance(achieved_goal, desired_goal) < threshold).astype(np.float64)
+    return (goal_distance(achieved_goal, desired_goal, distance) < threshold).astype(np.float64)
 
 
 def compute_reward(
     achieved_goal: np.ndarray, desired_goal: np.ndarray, spec: RewardSpec = RewardSpec()
 ) -> np.ndarray:
     """Reward for (..., 7) goal arrays under ``spec`` (see :class:`RewardSpec`)."""
-    d = goal_distance(achieved_goal, desired_goal)
+    d = goal_distance(achieved_goal, desired_goal, spec.distance)
     success = (d < spec.success_threshold).astype(np.float64)
     if spec.reward_type == "paper":
         return -d + success

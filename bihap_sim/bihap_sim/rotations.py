@@ -51,6 +51,20 @@ def angular_distance(quat_a: np.ndarray, quat_b: np.ndarray) -> np.ndarray:
     return 2.0 * np.arccos(cos_half)
 
 
+def signed_rotation_distance(quat_a: np.ndarray, quat_b: np.ndarray) -> np.ndarray:
+    """Gymnasium-Robotics' rotation distance ``d_rot`` (rad, in [0, 2*pi]): sign-sensitive.
+
+    ``2 * arccos(clip(w(q_a * conj(q_b)), -1, 1))`` exactly as ``ManipulateEnv._goal_distance``
+    computes it (no normalisation); w of ``q_a * conj(q_b)`` is the dot product <q_a, q_b>. q and
+    -q are the same rotation but 2*pi apart here, so a cube that reaches its goal yaw across
+    +-pi (its quaternion's w turned negative) is *not* at the goal: this is the upstream
+    ``HandManipulateBlockRotateZ`` task's success test. Batch-ready over (..., 4).
+    """
+    a = np.asarray(quat_a, dtype=np.float64)
+    b = np.asarray(quat_b, dtype=np.float64)
+    return 2.0 * np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0))
+
+
 def canonical_quat_wxyz(quat_wxyz: np.ndarray) -> np.ndarray:
     """Return q or -q (same rotation) so that w >= 0 (batch-ready, copies)."""
     q = np.array(quat_wxyz, dtype=np.float64, copy=True)

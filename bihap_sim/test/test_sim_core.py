@@ -147,4 +147,6 @@ def test_goal_distance_matches_env_success() -> None:
     g[3:] = quat_from_yaw(1.0)
     a = np.zeros(7)
     a[3:] = -quat_from_yaw(1.0 + 0.02)  # opposite sign, same orientation + 0.02 rad
-    assert math.isclose(float(goal_distance(a, g)), 0.02, abs_tol=1e-7)
+    assert math.isclose(float(goal_distance(a, g, "paper")), 0.02, abs_tol=1e-7)
+    # the standard task's (upstream) distance is sign-sensitive: the other sign is 2*pi - 0.02 away
+    assert math.isclose(float(goal_distance(a, g)), 2 * math.pi - 0.02, abs_tol=1e-7)
