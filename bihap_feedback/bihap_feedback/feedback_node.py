@@ -7,10 +7,19 @@ Subscribes
                                                           ``goal_fallback_to_target`` (best effort)
     /bihap/device/state       bihap_msgs/DeviceState      flywheel_speed for the momentum budget
     /bihap/hand/observation   bihap_msgs/HandObservation  only its ``object_dropped`` flag
-Publishes, on a timer at ``rate_hz`` on the node clock (sim time works)
+Publishes (event-driven, see below)
     /bihap/feedback/command   bihap_msgs/FeedbackCommand
     /bihap/feedback/state     bihap_msgs/FeedbackState
     /diagnostics              diagnostic_msgs/DiagnosticArray, 1 Hz on the steady clock
+
+Event-driven (``event_driven`` true, the default): the strategy runs and the command is
+published as soon as a new object pose, task goal, end-effect target (while it is the goal) or
+device connection change arrives, so a pose is answered in one callback instead of waiting up
+to a timer period. A keep-alive timer at ``rate_hz`` (node clock) steps only when no event did
+for a period: it turns stale inputs into a zero command and keeps the device's command
+watchdog fed. The end-effect target is subscribed only while it can be the goal (no task goal
+counts and ``goal_fallback_to_target``). With ``event_driven`` false the node steps on the
+``rate_hz`` timer only (the behaviour before; kept for comparison in the loop benchmark).
 
 Input freshness is measured on the node clock from the time a message was
 received. An object pose or fallback target older than ``input_timeout``, a
@@ -25,7 +34,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import rclpy
@@ -43,7 +51,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 
-from .geometry import YawUnwrapper, is_finite, yaw_from_quaternion
+from .geometry import is_finite, yaw_from_quaternion
+from .inputs import FeedbackInputs, InputSlot
 from .params import FeedbackParams, param_specs
 from .strategy import FeedbackOutput, FeedbackStrategy
 
@@ -58,7 +67,11 @@ _GOAL_QOS = QoSProfile(
 
 # name: (default, low, high, description) -- node-level parameters (not strategy ones).
 NODE_PARAMS: dict[str, tuple[Any, float, float, str]] = {
-    "rate_hz": (25.0, 1.0, 1000.0, "control rate of the feedback timer (Hz, node clock)"),
+    "rate_hz": (25.0, 1.0, 1000.0,
+                "keep-alive rate: the command is republished at least this often (Hz, node clock); "
+                "with event_driven false, the only control rate"),
+    "event_driven": (True, 0.0, 0.0,
+                     "step on every new object pose / goal / device connection change (else only on the timer)"),
     "input_timeout": (0.2, 0.001, 10.0,
                       "object pose / fallback target / device state older than this is stale (s)"),
     "task_goal_timeout": (0.0, 0.0, 3600.0,
@@ -66,20 +79,6 @@ NODE_PARAMS: dict[str, tuple[Any, float, float, str]] = {
     "goal_fallback_to_target": (True, 0.0, 0.0,
                                 "use /bihap/end_effect_target as the goal while no task goal is known"),
 }
-
-
-@dataclass
-class _Input:
-    """Latest value of one input and when it was received (node clock, ns)."""
-
-    value: float = math.nan
-    received_ns: int | None = None
-
-    def age(self, now_ns: int) -> float:
-        """Seconds since receipt; +inf when never received or received 'in the future'."""
-        if self.received_ns is None or now_ns < self.received_ns:
-            return math.inf
-        return (now_ns - self.received_ns) * 1e-9
 
 
 def _pose_yaw(msg: PoseStamped) -> float:
@@ -115,19 +114,13 @@ class FeedbackNode(Node):
             {s.name: self.get_parameter(s.name).value for s in param_specs()})  # ValueError -> main
         self._strategy = FeedbackStrategy(params)
         self._rate_hz = float(self.get_parameter("rate_hz").value)
-        self._input_timeout = float(self.get_parameter("input_timeout").value)
-        self._task_goal_timeout = float(self.get_parameter("task_goal_timeout").value)
-        self._fallback = bool(self.get_parameter("goal_fallback_to_target").value)
-
-        self._object = _Input()
-        self._task_goal = _Input()
-        self._target = _Input()
-        self._flywheel = _Input()
-        self._flywheel_connected = False
-        self._dropped = _Input(value=0.0)
-        self._object_unwrap = YawUnwrapper()
-        self._task_goal_unwrap = YawUnwrapper()
-        self._target_unwrap = YawUnwrapper()
+        self._event_driven = bool(self.get_parameter("event_driven").value)
+        self._inputs = FeedbackInputs(
+            input_timeout=float(self.get_parameter("input_timeout").value),
+            task_goal_timeout=float(self.get_parameter("task_goal_timeout").value),
+            goal_fallback_to_target=bool(self.get_parameter("goal_fallback_to_target").value))
+        self._last_step_ns: int | None = None
+        self._target_sub = None
         self._last: FeedbackOutput | None = None
         self._last_reason = "starting"
         self._goal_source = "none"
@@ -142,7 +135,7 @@ class FeedbackNode(Node):
 
         self.create_subscription(PoseStamped, "/bihap/object/pose", self._on_object, _STREAM_QOS)
         self.create_subscription(PoseStamped, "/bihap/task/goal", self._on_task_goal, _GOAL_QOS)
-        self.create_subscription(PoseStamped, "/bihap/end_effect_target", self._on_target, _STREAM_QOS)
+        self._update_target_subscription()
         self.create_subscription(DeviceState, "/bihap/device/state", self._on_device, _STREAM_QOS)
         self.create_subscription(HandObservation, "/bihap/hand/observation", self._on_observation,
                                  _STREAM_QOS)
@@ -153,42 +146,54 @@ class FeedbackNode(Node):
         self._diag_timer = self.create_timer(
             1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
-            f"feedback_node up: {self._rate_hz:g} Hz, input_timeout {self._input_timeout:g} s, "
-            f"goal fallback to target {'on' if self._fallback else 'off'}")
+            f"feedback_node up: {'event-driven, keep-alive ' if self._event_driven else ''}{self._rate_hz:g} Hz, "
+            f"input_timeout {self._inputs.input_timeout:g} s, "
+            f"goal fallback to target {'on' if self._inputs.goal_fallback_to_target else 'off'}")
 
     # ------------------------------------------------------------------ inputs
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
-    def _store_pose(self, msg: PoseStamped, slot: _Input, unwrap: YawUnwrapper, topic: str) -> None:
-        yaw = _pose_yaw(msg)
-        if not math.isfinite(yaw):
+    def _store_pose(self, msg: PoseStamped, name: str, topic: str) -> None:
+        if not self._inputs.store_yaw(name, _pose_yaw(msg), self._now_ns()):
             self._reject(f"non-finite or zero-norm pose on {topic}")
-            slot.value = math.nan  # poisons the input until a good message arrives
-        else:
-            slot.value = unwrap(yaw)
-        slot.received_ns = self._now_ns()
 
     def _on_object(self, msg: PoseStamped) -> None:
-        self._store_pose(msg, self._object, self._object_unwrap, "/bihap/object/pose")
+        self._store_pose(msg, "object", "/bihap/object/pose")
+        if self._event_driven:
+            self._step()
 
     def _on_task_goal(self, msg: PoseStamped) -> None:
-        self._store_pose(msg, self._task_goal, self._task_goal_unwrap, "/bihap/task/goal")
+        self._store_pose(msg, "task_goal", "/bihap/task/goal")
+        self._update_target_subscription()
+        if self._event_driven:
+            self._step()
 
     def _on_target(self, msg: PoseStamped) -> None:
-        self._store_pose(msg, self._target, self._target_unwrap, "/bihap/end_effect_target")
+        self._store_pose(msg, "target", "/bihap/end_effect_target")
+        if self._event_driven:
+            self._step()
 
     def _on_device(self, msg: DeviceState) -> None:
         speed = float(msg.flywheel_speed)
         if not math.isfinite(speed):
             self._reject("non-finite flywheel_speed on /bihap/device/state")
-        self._flywheel.value = speed  # NaN is kept: it makes the next step invalid (zero output)
-        self._flywheel_connected = bool(msg.connected)
-        self._flywheel.received_ns = self._now_ns()
+        if self._inputs.store_device(speed, bool(msg.connected), self._now_ns()) and self._event_driven:
+            self._step()  # connection change: the momentum taper switches
 
     def _on_observation(self, msg: HandObservation) -> None:
-        self._dropped.value = 1.0 if msg.object_dropped else 0.0
-        self._dropped.received_ns = self._now_ns()
+        self._inputs.store_dropped(bool(msg.object_dropped), self._now_ns())
+
+    def _update_target_subscription(self) -> None:
+        """Subscribe to the end-effect target only while it can be the goal."""
+        wanted = self._inputs.wants_target(self._now_ns())
+        if wanted and self._target_sub is None:
+            self._target_sub = self.create_subscription(
+                PoseStamped, "/bihap/end_effect_target", self._on_target, _STREAM_QOS)
+        elif not wanted and self._target_sub is not None:
+            self.destroy_subscription(self._target_sub)
+            self._target_sub = None
+            self._inputs.target = InputSlot()
 
     def _reject(self, what: str) -> None:
         self._counts["rejected_messages"] += 1
@@ -196,55 +201,33 @@ class FeedbackNode(Node):
         self.get_logger().warning(what, throttle_duration_sec=1.0)
 
     # ------------------------------------------------------------------ control step
-    def _select_goal(self, now_ns: int) -> tuple[float | None, str]:
-        """(goal yaw or None, reason/source)."""
-        age = self._task_goal.age(now_ns)
-        task_ok = self._task_goal.received_ns is not None and (
-            self._task_goal_timeout <= 0.0 or age <= self._task_goal_timeout)
-        if task_ok:
-            if not math.isfinite(self._task_goal.value):
-                return None, "task goal non-finite"
-            return self._task_goal.value, "task"
-        if not self._fallback:
-            return None, "no task goal (fallback off)"
-        if self._target.received_ns is None:
-            return None, "no goal: neither task goal nor end-effect target received"
-        age = self._target.age(now_ns)
-        if age > self._input_timeout:
-            return None, f"end-effect target stale ({age:.3f} s)"
-        if not math.isfinite(self._target.value):
-            return None, "end-effect target non-finite"
-        return self._target.value, "end_effect_target"
-
     def _on_timer(self) -> None:
+        """Keep-alive (event-driven) or the control rate (timer-driven)."""
+        self._update_target_subscription()
+        now_ns = self._now_ns()
+        period_ns = int(1e9 / self._rate_hz)
+        if (not self._event_driven or self._last_step_ns is None or now_ns < self._last_step_ns
+                or now_ns - self._last_step_ns >= period_ns):
+            self._step()
+
+    def _step(self) -> None:
         now = self.get_clock().now()
         now_ns = now.nanoseconds
+        if now_ns == 0:
+            return  # use_sim_time before the first /clock: no time yet (a timer would not fire either)
         t = now_ns * 1e-9
-        goal, source = self._select_goal(now_ns)
-        obj_age = self._object.age(now_ns)
-        reason = ""
-        if self._object.received_ns is None:
-            reason = "no object pose received"
-        elif obj_age > self._input_timeout:
-            reason = f"object pose stale ({obj_age:.3f} s)"
-        elif not math.isfinite(self._object.value):
-            reason = "object pose non-finite"
-        elif goal is None:
-            reason = source
-        flywheel: float | None = None
-        if self._flywheel_connected and self._flywheel.age(now_ns) <= self._input_timeout:
-            flywheel = self._flywheel.value  # a disconnected device's speed means nothing
-        dropped = self._dropped.age(now_ns) <= self._input_timeout and self._dropped.value > 0.5
-
+        inp = self._inputs.step_inputs(now_ns)
+        reason = inp.reason
         if reason:
-            out = self._strategy.invalid(t, dropped=dropped)
+            out = self._strategy.invalid(t, dropped=inp.dropped)
         else:
-            out = self._strategy.update(t, goal, self._object.value, dropped=dropped,
-                                        flywheel_speed=flywheel)
+            out = self._strategy.update(t, inp.goal, inp.object_yaw, dropped=inp.dropped,
+                                        flywheel_speed=inp.flywheel_speed)
             if not out.inputs_valid:
                 reason = "non-finite flywheel speed"
-        self._goal_source = source if goal is not None else "none"
+        self._goal_source = inp.goal_source if inp.goal is not None else "none"
         self._last, self._last_reason = out, reason
+        self._last_step_ns = now_ns
         self._counts["updates"] += 1
         self._window_updates += 1
         if not out.inputs_valid:
@@ -310,11 +293,14 @@ class FeedbackNode(Node):
         if strategy_changes:
             self._strategy.set_params(dataclasses.replace(self._strategy.params, **strategy_changes))
         if "input_timeout" in changes:
-            self._input_timeout = float(changes["input_timeout"])
+            self._inputs.input_timeout = float(changes["input_timeout"])
         if "task_goal_timeout" in changes:
-            self._task_goal_timeout = float(changes["task_goal_timeout"])
+            self._inputs.task_goal_timeout = float(changes["task_goal_timeout"])
         if "goal_fallback_to_target" in changes:
-            self._fallback = bool(changes["goal_fallback_to_target"])
+            self._inputs.goal_fallback_to_target = bool(changes["goal_fallback_to_target"])
+            self._update_target_subscription()
+        if "event_driven" in changes:
+            self._event_driven = bool(changes["event_driven"])
         if "rate_hz" in changes and float(changes["rate_hz"]) != self._rate_hz:
             self._rate_hz = float(changes["rate_hz"])
             self.destroy_timer(self._timer)
@@ -345,18 +331,16 @@ class FeedbackNode(Node):
             status.level = DiagnosticStatus.OK
             status.message = f"ok, goal from {self._goal_source}"
 
-        def age_text(slot: _Input) -> str:
-            a = slot.age(now_ns)
-            return "never" if math.isinf(a) else f"{a:.3f}"
-
         values = {
             "state": out.state.name if out is not None else "NONE",
             "inputs_valid": str(out.inputs_valid if out is not None else False),
             "goal_source": self._goal_source,
-            "object_pose_age_s": age_text(self._object),
-            "task_goal_age_s": age_text(self._task_goal),
-            "end_effect_target_age_s": age_text(self._target),
-            "device_state_age_s": age_text(self._flywheel),
+            "object_pose_age_s": self._inputs.object.age_text(now_ns),
+            "task_goal_age_s": self._inputs.task_goal.age_text(now_ns),
+            "end_effect_target_age_s": (self._inputs.target.age_text(now_ns) if self._target_sub is not None
+                                        else "not subscribed (task goal set)"),
+            "device_state_age_s": self._inputs.flywheel.age_text(now_ns),
+            "event_driven": str(self._event_driven),
             "torque_Nm": f"{out.torque:.5f}" if out is not None else "0",
             "workload": f"{out.workload:.3f}" if out is not None else "nan",
             "momentum_scale": f"{out.momentum_scale:.3f}" if out is not None else "1",

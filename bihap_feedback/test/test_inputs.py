@@ -1,0 +1,53 @@
+"""The feedback node's input core: freshness, goal selection, zero-output reasons."""
+from __future__ import annotations
+
+import math
+
+from bihap_feedback.inputs import FeedbackInputs
+
+MS = 1_000_000  # ns
+
+
+def test_object_pose_freshness_gives_the_reason_for_a_zero_output() -> None:
+    inp = FeedbackInputs(input_timeout=0.2)
+    assert inp.step_inputs(0).reason == "no object pose received"
+    inp.store_yaw("task_goal", 0.5, 0)
+    inp.store_yaw("object", 0.1, 10 * MS)
+    s = inp.step_inputs(100 * MS)
+    assert s.reason == "" and s.goal == 0.5 and s.goal_source == "task" and s.object_yaw == 0.1
+    assert inp.step_inputs(211 * MS).reason.startswith("object pose stale (0.201")
+    assert not inp.store_yaw("object", math.nan, 220 * MS)
+    assert inp.step_inputs(221 * MS).reason == "object pose non-finite"  # poisoned until a good one
+    assert inp.store_yaw("object", 0.2, 230 * MS) and inp.step_inputs(231 * MS).reason == ""
+
+
+def test_task_goal_beats_the_target_and_the_target_is_wanted_only_without_one() -> None:
+    inp = FeedbackInputs(input_timeout=0.2, task_goal_timeout=1.0)
+    inp.store_yaw("object", 0.0, 0)
+    assert inp.wants_target(0)
+    inp.store_yaw("target", -0.3, 0)
+    assert inp.select_goal(50 * MS) == (-0.3, "end_effect_target")
+    assert inp.select_goal(300 * MS)[1].startswith("end-effect target stale")
+    inp.store_yaw("task_goal", 0.7, 400 * MS)
+    assert not inp.wants_target(400 * MS) and inp.select_goal(450 * MS) == (0.7, "task")
+    # the task goal times out after task_goal_timeout: the target is wanted again
+    assert inp.wants_target(1_401 * MS)
+    inp.goal_fallback_to_target = False
+    assert not inp.wants_target(1_401 * MS)
+    assert inp.select_goal(1_401 * MS) == (None, "no task goal (fallback off)")
+
+
+def test_yaws_are_unwrapped_per_input_and_device_state_is_optional() -> None:
+    inp = FeedbackInputs(input_timeout=0.2)
+    inp.store_yaw("object", 3.1, 0)
+    inp.store_yaw("object", -3.1, MS)  # crossed +-pi: continuous
+    assert math.isclose(inp.object.value, 2 * math.pi - 3.1, abs_tol=1e-12)
+    inp.store_yaw("task_goal", 0.0, MS)
+    assert inp.step_inputs(2 * MS).flywheel_speed is None           # never received
+    assert inp.store_device(12.0, True, 2 * MS)                      # connection change reported
+    assert not inp.store_device(13.0, True, 3 * MS)
+    assert inp.step_inputs(4 * MS).flywheel_speed == 13.0
+    inp.store_device(14.0, False, 5 * MS)
+    assert inp.step_inputs(6 * MS).flywheel_speed is None            # disconnected: meaningless
+    inp.store_dropped(True, 6 * MS)
+    assert inp.step_inputs(7 * MS).dropped and not inp.step_inputs(300 * MS).dropped  # stale flag
