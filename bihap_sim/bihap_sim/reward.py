@@ -17,7 +17,9 @@ PAPER_SUCCESS_THRESHOLD = 0.05
 #: Gymnasium-Robotics' default rotation threshold (rad).
 GYM_SUCCESS_THRESHOLD = 0.1
 
-REWARD_TYPES = ("paper", "sparse")
+REWARD_TYPES = ("paper", "sparse", "tiered")
+#: rad: the bands of the ``tiered`` reward (Gymnasium-Robotics' 0.1, the paper's 0.05, the game's 1.6 deg).
+TIERS = (0.1, 0.05, 0.028)
 #: ``upstream``: Gymnasium-Robotics' sign-sensitive ``d_rot`` (the standard task's success test);
 #: ``paper``: the sign-invariant 2*arccos(|<q_a, q_b>|) of Eq. 4.
 DISTANCES = ("upstream", "paper")
@@ -29,7 +31,11 @@ class RewardSpec:
 
     Attributes:
         reward_type: ``"paper"``: r = -d + r_b with r_b = 1 when d < threshold (Eq. 4);
-            ``"sparse"``: r = 0 when d < threshold else -1 (baselines HER).
+            ``"sparse"``: r = 0 when d < threshold else -1 (baselines HER);
+            ``"tiered"``: r = -1 + (number of the :data:`TIERS` bands d lies in) / 3, in
+            [-1, 0]: sparse at every precision level at once (0.1, 0.05 and 0.028 rad), so a
+            policy that already reaches 0.1 rad keeps a signal to get and stay closer.
+            ``success_threshold`` still defines success.
         success_threshold: success when the angular distance d < this (rad).
         distance: ``"upstream"`` (sign-sensitive, as ``HandManipulateBlockRotateZ-v1`` tests
             success) or ``"paper"`` (sign-invariant); see :func:`goal_distance`.
@@ -82,6 +88,8 @@ def compute_reward(
 ) -> np.ndarray:
     """Reward for (..., 7) goal arrays under ``spec`` (see :class:`RewardSpec`)."""
     d = goal_distance(achieved_goal, desired_goal, spec.distance)
+    if spec.reward_type == "tiered":
+        return sum((d < t).astype(np.float64) for t in TIERS) / len(TIERS) - 1.0
     success = (d < spec.success_threshold).astype(np.float64)
     if spec.reward_type == "paper":
         return -d + success

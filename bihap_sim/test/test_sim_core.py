@@ -150,3 +150,16 @@ def test_goal_distance_matches_env_success() -> None:
     assert math.isclose(float(goal_distance(a, g, "paper")), 0.02, abs_tol=1e-7)
     # the standard task's (upstream) distance is sign-sensitive: the other sign is 2*pi - 0.02 away
     assert math.isclose(float(goal_distance(a, g)), 2 * math.pi - 0.02, abs_tol=1e-7)
+
+
+def test_tiered_reward_counts_the_precision_bands() -> None:
+    from bihap_sim.reward import TIERS
+
+    g = np.zeros((4, 7))
+    g[:, 3:] = quat_from_yaw(0.0)
+    a = np.zeros((4, 7))
+    for i, d in enumerate((0.2, 0.07, 0.04, 0.01)):
+        a[i, 3:] = quat_from_yaw(d)
+    r = compute_reward(a, g, RewardSpec("tiered", 0.05))
+    assert np.allclose(r, [-1.0, -2 / 3, -1 / 3, 0.0])
+    assert RewardSpec("tiered").reward_range == (-1.0, 0.0) and TIERS == (0.1, 0.05, 0.028)
