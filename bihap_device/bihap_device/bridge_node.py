@@ -5,14 +5,22 @@ frame in a fixed, recentred frame; angular velocity rad/s and specific force m/s
 device frame), ``/bihap/end_effect_target`` (geometry_msgs/PoseStamped: pure yaw of the
 device relative to the recentred zero), ``/bihap/device/state`` (bihap_msgs/DeviceState,
 ``state_rate`` Hz), ``/bihap/device/torque_sensor`` (geometry_msgs/WrenchStamped, torque
-about z, N*m) and ``/diagnostics`` (1 Hz: link ERROR while lost; orientation WARN when
-yaw comes from gyro integration). Subscribes ``/bihap/feedback/command``
-(bihap_msgs/FeedbackCommand). Service ``/bihap/device/recentre`` (std_srvs/Trigger).
+about z, N*m) and ``/diagnostics`` (1 Hz: link ERROR while down, with why and since when;
+WARN for device faults, a refused configuration or an unauthenticated TCP link;
+orientation WARN when yaw comes from gyro integration). ``DeviceState.connected`` is
+true only while a session (a handshake the device answered) is up and frames arrive.
+Subscribes ``/bihap/feedback/command`` (bihap_msgs/FeedbackCommand). Service
+``/bihap/device/recentre`` (std_srvs/Trigger).
+
+Bad parameters: one line on stderr, exit 2. SIGINT/SIGTERM: the core (and its link
+thread) stops before the ROS context goes, so a clean stop logs no link loss and no
+publisher error.
 """
 
 from __future__ import annotations
 
 import math
+import signal
 import sys
 import time
 
@@ -21,8 +29,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
@@ -32,18 +42,29 @@ from bihap_msgs.msg import DeviceState, FeedbackCommand
 from . import protocol as p
 from . import quaternion as qt
 from .bridge_core import BridgeConfig, BridgeCore
-from .firmware import DEFAULT_GAINS, FirmwareConfig
+from .firmware import DEFAULT_GAINS, HARD_LIMITS, ConfigRejected, FirmwareConfig
+from .params import exit_bad_parameters
+from .session import load_key
+
+_MAX = {name: float(f"{v:.6g}") for name, v in HARD_LIMITS.maximum.items()}  # 0.2, not 0.2000000030
+_MIN = {name: float(f"{v:.6g}") for name, v in HARD_LIMITS.minimum.items()}
 
 # name: (default, description, range (lo, hi) or None, read_only)
 PARAMETERS: dict[str, tuple] = {
     "url": ("/tmp/bihap_device", "device link for serial_for_url: /dev/ttyUSB0, a pty path or symlink, "
             "socket://HOST:PORT, loop://", None, True),
     "baudrate": (921600, "serial baud rate (real UARTs only)", (1200, 12000000), True),
-    "torque_limit": (0.05, "host-side |torque| limit forwarded to the device (N*m)", (0.0, 0.2), False),
+    "torque_limit": (0.05, "host-side |torque| limit forwarded to the device (N*m)",
+                     (0.0, _MAX["torque_limit"]), False),
     "torque_rate_limit": (5.0, "host-side torque slew limit (N*m/s)", (0.0, 1000.0), False),
     "max_vibration_frequency": (400.0, "vibration frequency clamp (Hz)", (1.0, 1000.0), False),
     "keepalive_period": (0.05, "ping period; must stay below the device watchdog 0.2 s (s)", (0.005, 0.19), True),
     "link_timeout": (0.5, "device silence that counts as link loss (s)", (0.05, 10.0), True),
+    "handshake_timeout": (1.0, "longest wait for the device's announce and handshake answers before the port "
+                          "is reopened (s)", (0.05, 30.0), True),
+    "device_id": ("", "the device to talk to (its handshake id); '' = any Bi-Hap device", None, True),
+    "key_file": ("", "shared key file (hex or raw bytes, chmod 600) for an authenticated link; '' = none "
+                 "(then only devices that need no key)", None, True),
     "command_timeout": (0.5, "age after which the last feedback command is replaced by zero (s)", (0.01, 60.0), True),
     "backoff_initial": (0.05, "first reconnect delay (s)", (0.001, 10.0), True),
     "backoff_max": (1.0, "longest reconnect delay (s)", (0.001, 60.0), True),
@@ -53,13 +74,19 @@ PARAMETERS: dict[str, tuple] = {
     "pid_gains_velocity_pid": (list(DEFAULT_GAINS[0]), "velocity PID [P V/(rad/s), I V/rad, D V*s/rad], mode 0",
                                None, False),
     "pid_gains_feedforward": (list(DEFAULT_GAINS[1]), "correction PID [P, I, D], mode 1", None, False),
-    "voltage_limit": (6.0, "firmware phase-voltage limit (V)", (0.5, 12.0), False),
-    "output_ramp": (1000.0, "firmware PID output ramp (V/s)", (0.0, 100000.0), False),
-    "lpf_tf": (0.01, "firmware velocity low-pass time constant (s)", (0.0001, 1.0), False),
-    "device_torque_limit": (0.05, "firmware torque clamp (N*m)", (0.001, 0.2), False),
-    "speed_limit": (120.0, "firmware flywheel speed-target limit (rad/s)", (1.0, 1000.0), False),
-    "washout_tau": (0.5, "firmware momentum desaturation time constant (s)", (0.01, 100.0), False),
-    "washout_deadband": (50.0, "flywheel speed below which no desaturation acts (rad/s)", (0.0, 1000.0), False),
+    # firmware values: ranges = the firmware's hard limits (compared in float32 on both ends)
+    "voltage_limit": (6.0, "firmware phase-voltage limit (V)", (_MIN["voltage_limit"], _MAX["voltage_limit"]),
+                      False),
+    "output_ramp": (1000.0, "firmware PID output ramp (V/s)", (_MIN["output_ramp"], _MAX["output_ramp"]), False),
+    "lpf_tf": (0.01, "firmware velocity low-pass time constant (s)", (_MIN["lpf_tf"], _MAX["lpf_tf"]), False),
+    "device_torque_limit": (0.05, "firmware torque clamp (N*m)", (_MIN["torque_limit"], _MAX["torque_limit"]),
+                            False),
+    "speed_limit": (120.0, "firmware flywheel speed-target limit (rad/s)",
+                    (_MIN["speed_limit"], _MAX["speed_limit"]), False),
+    "washout_tau": (0.5, "firmware momentum desaturation time constant (s)",
+                    (_MIN["washout_tau"], _MAX["washout_tau"]), False),
+    "washout_deadband": (50.0, "flywheel speed below which no desaturation acts (rad/s)",
+                         (_MIN["washout_deadband"], _MAX["washout_deadband"]), False),
     "frame_id": ("bihap_device", "frame of the IMU and torque-sensor messages", None, True),
     "target_frame_id": ("bihap_device_origin", "fixed frame of /bihap/end_effect_target and the IMU orientation",
                         None, True),
@@ -77,23 +104,42 @@ def _descriptor(name: str) -> ParameterDescriptor:
     return d
 
 
+def _ranges_text() -> dict[str, str]:
+    return {name: f"[{rng[0]:g}, {rng[1]:g}]" for name, (_d, _t, rng, _ro) in PARAMETERS.items() if rng}
+
+
+_GAIN_FIELDS = ("vel_p", "vel_i", "vel_d")
+_PARAM_OF_FIELD = {"mode": "rendering_mode", "torque_limit": "device_torque_limit"}
+
+
 def firmware_config(values: dict) -> FirmwareConfig:
-    """The FirmwareConfig that the parameter ``values`` describe (not validated)."""
+    """The FirmwareConfig that the parameter ``values`` describe, validated against the
+    firmware's hard limits exactly as the device will (ValueError naming the parameter)."""
     mode = int(values["rendering_mode"])
     for name in ("pid_gains_velocity_pid", "pid_gains_feedforward"):  # both, so a later switch is valid
-        g = values[name]
-        if len(g) != 3 or not all(math.isfinite(float(x)) and float(x) >= 0.0 for x in g):
-            raise ValueError(f"{name} must be [P, I, D], finite and >= 0")
+        g = list(values[name])
+        allowed = ", ".join(f"{_MIN[f]:g}..{_MAX[f]:g}" for f in _GAIN_FIELDS)
+        if len(g) != 3:
+            raise ValueError(f"{name} = {g}: needs [P, I, D] within [{allowed}]")
+        try:
+            FirmwareConfig(**dict(zip(_GAIN_FIELDS, (float(x) for x in g)))).validate()
+        except ConfigRejected as exc:
+            raise ValueError(f"{name} = {g}: {exc}") from None
     gains = values["pid_gains_feedforward" if mode == p.MODE_FEEDFORWARD else "pid_gains_velocity_pid"]
-    return FirmwareConfig(mode=mode, vel_p=float(gains[0]), vel_i=float(gains[1]), vel_d=float(gains[2]),
-                          voltage_limit=float(values["voltage_limit"]), output_ramp=float(values["output_ramp"]),
-                          lpf_tf=float(values["lpf_tf"]), torque_limit=float(values["device_torque_limit"]),
-                          speed_limit=float(values["speed_limit"]), washout_tau=float(values["washout_tau"]),
-                          washout_deadband=float(values["washout_deadband"]))
+    cfg = FirmwareConfig(mode=mode, vel_p=float(gains[0]), vel_i=float(gains[1]), vel_d=float(gains[2]),
+                         voltage_limit=float(values["voltage_limit"]), output_ramp=float(values["output_ramp"]),
+                         lpf_tf=float(values["lpf_tf"]), torque_limit=float(values["device_torque_limit"]),
+                         speed_limit=float(values["speed_limit"]), washout_tau=float(values["washout_tau"]),
+                         washout_deadband=float(values["washout_deadband"]))
+    try:
+        cfg.validate()
+    except ConfigRejected as exc:
+        raise ValueError(f"{_PARAM_OF_FIELD.get(exc.field, exc.field)}: {exc}") from None
+    return cfg
 
 
-def bridge_config(values: dict) -> BridgeConfig:
-    """The BridgeConfig that the parameter ``values`` describe (validated)."""
+def bridge_config(values: dict, key: bytes | None = None) -> BridgeConfig:
+    """The BridgeConfig that the parameter ``values`` describe (validated); ``key`` from ``key_file``."""
     cfg = BridgeConfig(
         url=str(values["url"]), baudrate=int(values["baudrate"]), torque_limit=float(values["torque_limit"]),
         torque_rate_limit=float(values["torque_rate_limit"]),
@@ -101,7 +147,8 @@ def bridge_config(values: dict) -> BridgeConfig:
         keepalive_period=float(values["keepalive_period"]), link_timeout=float(values["link_timeout"]),
         command_timeout=float(values["command_timeout"]), backoff_initial=float(values["backoff_initial"]),
         backoff_max=float(values["backoff_max"]), send_config=bool(values["send_config"]),
-        device_config=firmware_config(values), calibration_time=float(values["calibration_time"]))
+        device_config=firmware_config(values), calibration_time=float(values["calibration_time"]),
+        device_id=str(values["device_id"]), key=key, handshake_timeout=float(values["handshake_timeout"]))
     cfg.validate()
     return cfg
 
@@ -114,6 +161,8 @@ class DeviceBridgeNode(Node):
         for name, (default, *_rest) in PARAMETERS.items():
             self.declare_parameter(name, default, _descriptor(name))
         self._values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self._key = load_key(self._values["key_file"]) if self._values["key_file"] else None  # ValueError
+        cfg = bridge_config(self._values, self._key)  # ValueError -> main: one line, exit 2
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.frame_id = self._values["frame_id"]
         self.target_frame_id = self._values["target_frame_id"]
@@ -124,8 +173,8 @@ class DeviceBridgeNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(FeedbackCommand, "/bihap/feedback/command", self._on_command, 10)
         self.create_service(Trigger, "/bihap/device/recentre", self._on_recentre)
-        self.core = BridgeCore(bridge_config(self._values), on_imu=self._on_imu, on_torque=self._on_torque,
-                               on_link=self._on_link)
+        self.core = BridgeCore(cfg, on_imu=self._on_imu, on_torque=self._on_torque, on_link=self._on_link,
+                               on_config_result=self._on_config_result)
         self.create_timer(1.0 / float(self._values["state_rate"]), self._publish_state)
         self.create_timer(1.0, self._publish_diagnostics)
         self._diag_prev = (time.monotonic(), 0, 0)
@@ -140,7 +189,7 @@ class DeviceBridgeNode(Node):
             if prm.name in values:
                 values[prm.name] = prm.value
         try:
-            cfg = bridge_config(values)
+            cfg = bridge_config(values, self._key)
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self._values = values
@@ -196,11 +245,15 @@ class DeviceBridgeNode(Node):
         msg.wrench.torque.z = float(sample.torque_z)
         self.pub_torque.publish(msg)
 
-    def _on_link(self, up: bool) -> None:
+    def _on_link(self, up: bool, reason: str) -> None:
         if up:
-            self.get_logger().info("device link up")
+            self.get_logger().info(f"device link up: {reason}")
         else:
-            self.get_logger().error(f"device link lost ({self.core.link.last_error}); reconnecting")
+            self.get_logger().error(f"device link lost: {reason}; reconnecting")
+
+    def _on_config_result(self, msg: p.ConfigResult) -> None:
+        if not msg.ok:
+            self.get_logger().error(self.core.config_error)
 
     def _publish_state(self) -> None:
         s = self.core.snapshot()
@@ -225,15 +278,20 @@ class DeviceBridgeNode(Node):
         dt = max(t - t0, 1e-6)
         link = DiagnosticStatus(name="bihap_device: link", hardware_id=str(self._values["url"]))
         if s["connected"]:
-            link.level = DiagnosticStatus.OK
-            link.message = "connected"
+            warnings = []
             if s["faults"]:
-                link.level = DiagnosticStatus.WARN
-                names = [k for k, bit in p.FAULT_BITS.items() if s["faults"] & bit]
-                link.message = "device faults: " + ",".join(names)
+                warnings.append("device faults: " + ",".join(k for k, bit in p.FAULT_BITS.items()
+                                                              if s["faults"] & bit))
+            if s["config_error"]:
+                warnings.append(s["config_error"])
+            if not s["authenticated"] and str(self._values["url"]).startswith("socket://"):
+                warnings.append("unauthenticated TCP link: any local process can reach this device (set key_file)")
+            link.level = DiagnosticStatus.WARN if warnings else DiagnosticStatus.OK
+            link.message = "; ".join([s["link_reason"], *warnings])
         else:
             link.level = DiagnosticStatus.ERROR
-            link.message = f"link lost, reconnecting: {s['last_error'] or 'no device'}"
+            detail = "" if s["link_reason"] == s["down_cause"] else f"; now {s['link_state']}: {s['link_reason']}"
+            link.message = f"link down for {s['down_for_s']:.1f} s: {s['down_cause']}{detail}"
         values = dict(s)
         values["imu_rate_hz"] = f"{(n_imu - i0) / dt:.1f}"
         values["torque_sensor_rate_hz"] = f"{(n_torque - q0) / dt:.1f}"
@@ -270,9 +328,16 @@ class DeviceBridgeNode(Node):
         self.core.stop()
 
 
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
 def main(args: list[str] | None = None) -> int:
-    """Entry point of ``device_bridge``."""
-    rclpy.init(args=args)
+    """Entry point of ``device_bridge``: 0 after SIGINT/SIGTERM, 2 for bad parameters."""
+    # our own signal handling: the ROS context must outlive the core's link thread, which
+    # publishes; rclpy's handler would shut the context down under it
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     node = None
     code = 0
     try:
@@ -280,18 +345,14 @@ def main(args: list[str] | None = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:
-        print(f"device_bridge: {exc}", file=sys.stderr)
-        code = 2
-    except Exception:  # noqa: BLE001 - rclpy may raise from a spin interrupted by SIGINT (shutdown race)
-        if rclpy.ok():
-            raise
+    except (ValueError, ParameterException) as exc:
+        code = exit_bad_parameters("device_bridge", exc, _ranges_text())
     finally:
         if node is not None:
-            node.close()
+            node.close()  # link thread joined: nothing publishes after this
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rclpy.try_shutdown()
+        signal.signal(signal.SIGTERM, previous)
     return code
 
 

@@ -9,6 +9,11 @@ Python allows; nothing in it reads the wall clock. Host bytes go in with
 Output streams (device clock): IMU 200 Hz, torque sensor 500 Hz (when the rig is
 mounted), motor state 100 Hz, status 10 Hz, Pong on each Ping, Status on each Config.
 
+Who may command it: :meth:`receive` / :meth:`handle` are the device's *trusted* inputs
+(in-process experiments, like a debug cable). Over a pty or TCP the transports of
+:mod:`bihap_device.emulator_server` put :class:`~bihap_device.session.DeviceSessions` in
+front: only the session's host reaches :meth:`handle`, and device frames go to it alone.
+
 How the operator's hand holds the device: :meth:`set_hand_orientation` (a setter) or the
 ``operator`` callback ``f(t) -> (yaw, pitch, roll)`` in rad, evaluated at every IMU sample.
 The body's own angular acceleration is not fed back into the wheel dynamics (the body
@@ -25,7 +30,7 @@ from typing import Callable
 
 from . import protocol as p
 from . import quaternion as qt
-from .firmware import Firmware, FirmwareConfig, FirmwareConstants
+from .firmware import HARD_LIMITS, Firmware, FirmwareConfig, FirmwareConstants, HardLimits
 from .physics import FlywheelMotor, MotorParams
 from .sensors import Encoder, ImuModel, ImuParams, TorqueSensorModel, TorqueSensorParams
 
@@ -52,6 +57,7 @@ class EmulatorOptions:
     divide it. torque_sensor: emit rig torque-sensor samples. plant: the emulated motor;
     firmware_model: the model the firmware uses (feed-forward, torque estimate).
     outbox_limit: frames kept for a reader before the oldest are dropped (counted).
+    limits: the firmware's compiled-in hard limits.
     """
 
     firmware_rate: float = 1000.0
@@ -66,6 +72,7 @@ class EmulatorOptions:
     config: FirmwareConfig = field(default_factory=FirmwareConfig)
     constants: FirmwareConstants = field(default_factory=FirmwareConstants)
     outbox_limit: int = 20000
+    limits: HardLimits = field(default_factory=lambda: HARD_LIMITS)
 
     def divisor(self, rate: float) -> int:
         """Ticks between two samples of a stream at ``rate`` Hz."""
@@ -83,6 +90,7 @@ class EmulatorStats:
     ticks: int = 0
     frames_out: int = 0
     outbox_dropped: int = 0
+    hand_rejected: int = 0  # hand orientations refused (non-finite, zero or overflowing norm)
 
 
 class DeviceEmulator:
@@ -106,7 +114,7 @@ class DeviceEmulator:
         rng = random.Random(seed)
         self.motor = FlywheelMotor(o.plant)
         self.encoder = Encoder(o.encoder_bits)
-        self.firmware = Firmware(o.config, o.firmware_model, o.constants)
+        self.firmware = Firmware(o.config, o.firmware_model, o.constants, limits=o.limits)
         self.imu = ImuModel(o.imu, random.Random(rng.getrandbits(64)))
         self.torque_sensor = TorqueSensorModel(o.torque_sensor_params, random.Random(rng.getrandbits(64)))
         self.decoder = p.StreamDecoder(accept=p.HOST_TO_DEVICE)
@@ -118,6 +126,9 @@ class DeviceEmulator:
         self._hand = qt.IDENTITY
         self.on_message: Callable[[p.Message], None] | None = None
         """Optional hook called with every device message as it is produced."""
+        self.link = None
+        """The :class:`~bihap_device.session.DeviceSessions` serving this device, if any (its
+        counters go into the Status)."""
 
     # ------------------------------------------------------------------ time
 
@@ -158,6 +169,14 @@ class DeviceEmulator:
             self.firmware.recentre_requested = False
             self.imu.recentre(self._hand_orientation())
 
+    def stamp(self, msg: p.Message) -> p.Message:
+        """``msg`` with the device's next sequence number and the present device time."""
+        return self._sequencer.stamp(msg, self.stamp_us)
+
+    def end_session(self) -> None:
+        """The host's session ended: the firmware stops rendering (see Firmware.end_session)."""
+        self.firmware.end_session()
+
     def read(self) -> bytes:
         """All queued device frames, encoded and concatenated (drains the queue)."""
         out = b"".join(p.encode(m) for m in self._outbox)
@@ -177,10 +196,15 @@ class DeviceEmulator:
         if p.is_finite(yaw, pitch, roll):
             self._hand = qt.from_euler(yaw, pitch, roll)
 
-    def set_hand_quaternion(self, q: qt.Quat) -> None:
-        """Hold the device at orientation ``q`` (x, y, z, w) until changed."""
-        if p.is_finite(*q):
-            self._hand = qt.normalize(q)
+    def set_hand_quaternion(self, q: qt.Quat) -> bool:
+        """Hold the device at orientation ``q`` (x, y, z, w) until changed. False (counted in
+        ``stats.hand_rejected``, orientation kept) when ``q`` has no finite, non-zero norm."""
+        unit = qt.normalized_or_none(q)
+        if unit is None:
+            self.stats.hand_rejected += 1
+            return False
+        self._hand = unit
+        return True
 
     def _hand_orientation(self) -> qt.Quat:
         if self.operator is not None:
@@ -201,7 +225,15 @@ class DeviceEmulator:
 
     def _status(self) -> p.Status:
         vb = self.motor.battery_voltage(self.firmware.voltage)
-        msg = self.firmware.status(vb, rx_corrupt=self.decoder.stats.dropped)
+        link = self.link
+        if link is None:
+            msg = self.firmware.status(vb, rx_corrupt=self.decoder.stats.dropped)
+        else:
+            s = link.stats
+            msg = self.firmware.status(vb, rx_corrupt=self.decoder.stats.dropped + s.rx_corrupt,
+                                       auth_failures=s.auth_failures, rx_unauthenticated=s.rx_unauthenticated,
+                                       session=p.AUTH_HMAC_SHA256 if link.session is not None
+                                       and link.session.authenticated else p.AUTH_NONE)
         self.firmware.clear_latched()
         return msg
 

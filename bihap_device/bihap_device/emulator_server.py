@@ -3,12 +3,17 @@
 * :class:`PtyTransport`: ``os.openpty()``; the slave side is put in raw mode (no echo,
   no line discipline) and kept open by the emulator, so a bridge may close and reopen
   it at will. Optionally a symlink (like socat's ``link=``) points at the slave so a
-  bridge configured with that path finds a restarted emulator's new pty.
-* :class:`TcpTransport`: listens on HOST:PORT (0 = any free port), one client at a time
-  (a new client replaces the old), TCP_NODELAY.
-* :class:`EmulatorServer`: a thread that pumps bytes both ways and advances the
-  emulator either with the wall clock (``realtime``) or to a time set from outside
-  (``lockstep``, e.g. from ``/clock``).
+  bridge configured with that path finds a restarted emulator's new pty; the link is
+  replaced at start (a stale one from a killed emulator included) and removed on close.
+  A pty has one peer (the process that opened the slave).
+* :class:`TcpTransport`: listens on HOST:PORT (0 = any free port), TCP_NODELAY, up to
+  ``max_clients`` peers at once. A new client never evicts the present one: every peer
+  goes through the device's handshake, and only the session's host may command.
+* :class:`EmulatorServer`: a thread that pumps bytes both ways through
+  :class:`~bihap_device.session.DeviceSessions` (handshake, authentication, the one
+  session that may command) and advances the emulator either with the wall clock
+  (``realtime``) or to a time set from outside (``lockstep``, e.g. from ``/clock``).
+  Device telemetry goes to the session's host only.
 
 Writes never block the device: what the reader does not take is dropped and counted,
 as a UART would.
@@ -25,27 +30,40 @@ import tty
 from dataclasses import dataclass
 from typing import Protocol
 
+from . import protocol as p
 from .emulator import DeviceEmulator
+from .session import DeviceSessions
+
+Polled = tuple[list[int], list[int], list[tuple[int, bytes]]]
+"""(peers opened, peers closed, (peer, bytes) received) since the last poll."""
 
 
 @dataclass
 class TransportStats:
-    """bytes_in/bytes_out: bytes moved. bytes_dropped: output nobody took. clients: connections seen."""
+    """bytes_in/bytes_out: bytes moved. bytes_dropped: output nobody took. clients: connections
+    seen. refused: connections closed at once because ``max_clients`` peers were connected."""
 
     bytes_in: int = 0
     bytes_out: int = 0
     bytes_dropped: int = 0
     clients: int = 0
+    refused: int = 0
 
 
 class Transport(Protocol):
-    """Non-blocking byte transport of the emulator."""
+    """Non-blocking byte transport of the emulator, with numbered peers."""
 
     stats: TransportStats
+    single_peer: bool
 
-    def read(self) -> bytes: ...
+    @property
+    def peers(self) -> "list[int] | tuple[int, ...]": ...
 
-    def write(self, data: bytes) -> None: ...
+    def poll(self) -> Polled: ...
+
+    def send(self, peer: int, data: bytes) -> None: ...
+
+    def hangup(self, peer: int) -> None: ...
 
     def close(self) -> None: ...
 
@@ -53,12 +71,15 @@ class Transport(Protocol):
 
 
 class PtyTransport:
-    """Pseudo-terminal device; ``path`` is the slave (what the bridge opens).
+    """Pseudo-terminal device; ``path`` is the slave (what the bridge opens); one peer, 0.
 
     Args:
-        link: optional symlink path made to point at the slave (replaced atomically;
-            removed on close when it still points here).
+        link: optional symlink path made to point at the slave (replaced atomically, so a
+            stale link left by a killed emulator is replaced too; removed on close when it
+            still points here).
     """
+
+    single_peer = True
 
     def __init__(self, link: str = "") -> None:
         self.stats = TransportStats()
@@ -67,6 +88,7 @@ class PtyTransport:
         os.set_blocking(self._master, False)
         self.path = os.ttyname(self._slave)
         self.link = link
+        self._closed = False
         if link:
             tmp = f"{link}.{os.getpid()}.tmp"
             try:
@@ -75,6 +97,13 @@ class PtyTransport:
                 pass
             os.symlink(self.path, tmp)
             os.replace(tmp, link)
+
+    peers = (0,)
+    """The one peer (whoever has the slave open); there from the start, never closes."""
+
+    def poll(self) -> Polled:
+        data = self.read()
+        return [], [], [(0, data)] if data else []
 
     def read(self) -> bytes:
         try:
@@ -87,6 +116,9 @@ class PtyTransport:
             raise
         self.stats.bytes_in += len(data)
         return data
+
+    def send(self, peer: int, data: bytes) -> None:
+        self.write(data)
 
     def write(self, data: bytes) -> None:
         view = memoryview(data)
@@ -103,13 +135,23 @@ class PtyTransport:
             view = view[n:]
         self.stats.bytes_dropped += len(view)
 
-    def close(self) -> None:
+    def hangup(self, peer: int) -> None:
+        """A pty cannot hang up on its one peer."""
+
+    def remove_link(self) -> None:
+        """Remove the symlink if it still points at this pty (idempotent)."""
         if self.link:
             try:
                 if os.readlink(self.link) == self.path:
                     os.unlink(self.link)
             except OSError:
                 pass
+
+    def close(self) -> None:
+        self.remove_link()
+        if self._closed:
+            return
+        self._closed = True
         for fd in (self._master, self._slave):
             try:
                 os.close(fd)
@@ -121,75 +163,99 @@ class PtyTransport:
 
 
 class TcpTransport:
-    """TCP server for one client at a time (the device's Wi-Fi socket)."""
+    """TCP server of the device's Wi-Fi socket: up to ``max_clients`` peers at once (numbered
+    from 1); one more is accepted and closed at once (counted in ``stats.refused``)."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
+    single_peer = False
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0, max_clients: int = 4) -> None:
         self.stats = TransportStats()
+        self.max_clients = max_clients
         self._server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self._server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self._server.bind((host, port))
-        self._server.listen(1)
+        self._server.listen(8)
         self._server.setblocking(False)
         self.host, self.port = self._server.getsockname()[:2]
-        self._client: socket.socket | None = None
+        self._clients: dict[int, socket.socket] = {}
+        self._next_id = 1
 
     @property
     def client_connected(self) -> bool:
-        """True while a bridge is connected."""
-        return self._client is not None
+        """True while at least one peer is connected."""
+        return bool(self._clients)
 
-    def _accept(self) -> None:
-        try:
-            client, _ = self._server.accept()
-        except (BlockingIOError, InterruptedError):
-            return
-        client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        client.setblocking(False)
-        self._drop_client()
-        self._client = client
-        self.stats.clients += 1
+    @property
+    def peers(self) -> list[int]:
+        """Connected peers."""
+        return list(self._clients)
 
-    def _drop_client(self) -> None:
-        if self._client is not None:
+    def poll(self) -> Polled:
+        opened: list[int] = []
+        closed: list[int] = []
+        chunks: list[tuple[int, bytes]] = []
+        while True:
             try:
-                self._client.close()
+                client, _ = self._server.accept()
+            except (BlockingIOError, InterruptedError):
+                break
             except OSError:
-                pass
-            self._client = None
+                break
+            if len(self._clients) >= self.max_clients:
+                self.stats.refused += 1
+                client.close()
+                continue
+            client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            client.setblocking(False)
+            peer, self._next_id = self._next_id, self._next_id + 1
+            self._clients[peer] = client
+            self.stats.clients += 1
+            opened.append(peer)
+        for peer, client in list(self._clients.items()):
+            try:
+                data = client.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except OSError:
+                data = b""
+            if not data:  # EOF or error: the peer is gone
+                self._drop(peer)
+                closed.append(peer)
+                continue
+            self.stats.bytes_in += len(data)
+            chunks.append((peer, data))
+        return opened, closed, chunks
 
-    def read(self) -> bytes:
-        self._accept()
-        if self._client is None:
-            return b""
-        try:
-            data = self._client.recv(65536)
-        except (BlockingIOError, InterruptedError):
-            return b""
-        except OSError:
-            self._drop_client()
-            return b""
-        if not data:
-            self._drop_client()
-            return b""
-        self.stats.bytes_in += len(data)
-        return data
-
-    def write(self, data: bytes) -> None:
-        if self._client is None:
+    def send(self, peer: int, data: bytes) -> None:
+        client = self._clients.get(peer)
+        if client is None:
             self.stats.bytes_dropped += len(data)
             return
         try:
-            n = self._client.send(data)
+            n = client.send(data)
         except (BlockingIOError, InterruptedError):
             n = 0
         except OSError:
-            self._drop_client()
+            self._drop(peer)
             n = 0
         self.stats.bytes_out += n
         self.stats.bytes_dropped += len(data) - n
 
+    def hangup(self, peer: int) -> None:
+        """Disconnect ``peer`` (not reported by a later poll)."""
+        self._drop(peer)
+
+    def _drop(self, peer: int) -> None:
+        client = self._clients.pop(peer, None)
+        if client is not None:
+            try:
+                client.close()
+            except OSError:
+                pass
+
     def close(self) -> None:
-        self._drop_client()
+        for peer in list(self._clients):
+            self._drop(peer)
         self._server.close()
 
     def describe(self) -> str:
@@ -204,14 +270,26 @@ class EmulatorServer:
         transport: where the host is.
         lockstep: advance only to :meth:`set_time` (device s) instead of the wall clock.
         period: pump period, s.
+        device_id: the device's id (answered in the handshake).
+        key: shared key; None = an unauthenticated device (any host that opens the port may
+            command it; say so where it matters).
+        session_timeout: host silence that ends its session, s (wall clock).
     """
 
     def __init__(self, emulator: DeviceEmulator, transport: Transport, *, lockstep: bool = False,
-                 period: float = 0.001) -> None:
+                 period: float = 0.001, device_id: str = "bihap-emulator", key: bytes | None = None,
+                 session_timeout: float = 1.0) -> None:
         self.emulator = emulator
         self.transport = transport
         self.lockstep = lockstep
         self.period = period
+        self.sessions = DeviceSessions(
+            device_id, key, deliver=emulator.handle, stamp=emulator.stamp,
+            on_refused=emulator.firmware.refused, on_session_end=emulator.end_session,
+            session_timeout=session_timeout, hangup_idle=not getattr(transport, "single_peer", False))
+        emulator.link = self.sessions
+        self.frames_unsent = 0
+        """Device frames produced while no host held a session (not sent anywhere)."""
         self._target_time = 0.0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -251,23 +329,50 @@ class EmulatorServer:
 
     def _run(self) -> None:
         self.t0 = t0 = time.monotonic() - self.emulator.time
+        sessions, transport = self.sessions, self.transport
+        with self._lock:
+            for peer in transport.peers:  # peers already there (the pty's one) are announced to
+                sessions.open(peer, time.monotonic())
         try:
             while not self._stop.is_set():
+                opened, closed, chunks = transport.poll()
+                now = time.monotonic()
                 with self._lock:
-                    data = self.transport.read()
-                    if data:
-                        if not self.lockstep:
-                            # bytes that waited out a pump stall act from now, never from the
-                            # stale device time before the stall (that would render commands
-                            # before they were sent: a negative-latency artefact)
-                            self.emulator.advance_to(time.monotonic() - t0)
-                        self.emulator.receive(data)
+                    for peer in opened:
+                        sessions.open(peer, now)
+                    for peer in closed:
+                        sessions.close(peer)
+                    before = sessions.active
+                    if chunks and not self.lockstep:
+                        # bytes that waited out a pump stall act from now, never from the
+                        # stale device time before the stall (that would render commands
+                        # before they were sent: a negative-latency artefact)
+                        self.emulator.advance_to(now - t0)
+                    earlier = self.emulator.pop_messages()  # stamped before this data acted
+                    for peer, data in chunks:
+                        sessions.receive(peer, data, now)
+                    sessions.poll(now)
                     target = self._target_time if self.lockstep else time.monotonic() - t0
                     self.emulator.advance_to(target)
-                    out = self.emulator.read()
-                if out:
-                    self.transport.write(out)
-                if not data:
+                    later = self.emulator.pop_messages()
+                    replies = {peer: sessions.take_output(peer) for peer in list(sessions.peers)}
+                    active = sessions.active
+                    hangups = sessions.take_hangups()
+                # each peer gets its frames in the order they were stamped (no false seq gaps)
+                for peer, msgs in replies.items():
+                    frames = (earlier if peer == active == before else []) + msgs + \
+                        (later if peer == active else [])
+                    if frames:
+                        transport.send(peer, b"".join(p.encode(m) for m in frames))
+                if active is None or active != before:
+                    self.frames_unsent += len(earlier)
+                if active is None:
+                    self.frames_unsent += len(later)
+                for peer in hangups:
+                    transport.hangup(peer)
+                    with self._lock:
+                        sessions.close(peer)
+                if not chunks:
                     self._stop.wait(self.period)
         except BaseException as exc:  # reported by the caller; the device "crashed"
             self.error = exc

@@ -31,12 +31,21 @@ Per loop iteration (``dt`` ~ 1 ms):
 7. Uq clamped to +-voltage_limit (SimpleFOC ``move()``), applied to the motor.
 
 Host frames with NaN/Inf or out-of-range values are rejected and counted (never applied).
+
+**Hard limits.** :data:`HARD_LIMITS` are compiled into the firmware: a Config may set any
+limit or gain up to them, never beyond. A Config with a value above a hard limit (or
+non-finite, or not positive where it must be) is refused whole, counted (``rx_rejected``,
+``config_rejected``) and answered with a ConfigResult naming the field, never clamped.
+The firmware stores float32, so every comparison is made on float32 values
+(:func:`f32`): a host that validates with the same function and the same limits agrees
+with the device on every value, including the limits themselves (``f32(0.2) <= f32(0.2)``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import struct
 from dataclasses import dataclass, field
 
 from . import protocol as p
@@ -49,6 +58,56 @@ DEFAULT_GAINS: dict[int, tuple[float, float, float]] = {
     p.MODE_FEEDFORWARD: (0.2, 2.0, 0.0),  # correction loop only: I/P = 10 rad/s, well damped
 }
 """Velocity-PID gains (P V/(rad/s), I V/rad, D V*s/rad) per rendering mode."""
+
+_F32 = struct.Struct("<f")
+
+
+def f32(x: float) -> float:
+    """``x`` rounded to the nearest float32 (what the wire and the firmware hold); +-inf past float32's range."""
+    try:
+        return _F32.unpack(_F32.pack(x))[0]
+    except OverflowError:
+        return math.copysign(math.inf, x)
+
+
+@dataclass(frozen=True)
+class HardLimits:
+    """Compiled-in bounds of every Config value (float32, as the firmware stores them).
+
+    A Config value must be finite, within [``minimum``, ``maximum``] of its field (compared
+    in float32), and ``voltage_limit`` at most the supply voltage.
+    """
+
+    maximum: dict[str, float] = field(default_factory=lambda: {
+        "vel_p": f32(2.0), "vel_i": f32(200.0), "vel_d": f32(0.05), "voltage_limit": f32(12.0),
+        "output_ramp": f32(1.0e5), "lpf_tf": f32(1.0), "torque_limit": f32(0.2), "speed_limit": f32(250.0),
+        "washout_tau": f32(100.0), "washout_deadband": f32(250.0)})
+    minimum: dict[str, float] = field(default_factory=lambda: {
+        "vel_p": 0.0, "vel_i": 0.0, "vel_d": 0.0, "voltage_limit": f32(0.5), "output_ramp": 0.0,
+        "lpf_tf": f32(1e-4), "torque_limit": f32(1e-3), "speed_limit": f32(1.0), "washout_tau": f32(0.01),
+        "washout_deadband": 0.0})
+
+    def range_text(self, name: str) -> str:
+        """``[lo, hi]`` of a field, for messages."""
+        return f"[{self.minimum[name]:.6g}, {self.maximum[name]:.6g}]"
+
+
+HARD_LIMITS = HardLimits()
+"""The firmware's hard limits (a Config can lower a limit, never raise it past these)."""
+
+
+class ConfigRejected(ValueError):
+    """A configuration the firmware refuses. field: Config field name ('' none); reason: CONFIG_REASONS code."""
+
+    def __init__(self, name: str, reason: int, text: str) -> None:
+        super().__init__(text)
+        self.field = name
+        self.reason = reason
+
+    @property
+    def field_index(self) -> int:
+        """Index of the field in :attr:`Config.FIELDS` (255 = none)."""
+        return p.Config.FIELDS.index(self.field) if self.field in p.Config.FIELDS else 255
 
 
 @dataclass(frozen=True)
@@ -80,24 +139,26 @@ class FirmwareConfig:
         values.update(overrides)
         return cls(**values)
 
-    def validate(self, supply_voltage: float = 12.0) -> None:
-        """Raise ValueError unless every value is finite and in range."""
-        if self.mode not in (p.MODE_VELOCITY_PID, p.MODE_FEEDFORWARD):
-            raise ValueError(f"unknown rendering mode {self.mode}")
-        values = dataclasses.asdict(self)
-        for name, value in values.items():
-            if not math.isfinite(value):
-                raise ValueError(f"{name} is not finite")
-        for name in ("vel_p", "vel_i", "vel_d", "output_ramp", "washout_deadband"):
-            if values[name] < 0.0:
-                raise ValueError(f"{name} must be >= 0")
-        for name in ("lpf_tf", "torque_limit", "speed_limit", "washout_tau", "voltage_limit"):
-            if values[name] <= 0.0:
-                raise ValueError(f"{name} must be > 0")
-        if self.voltage_limit > supply_voltage:
-            raise ValueError(f"voltage_limit {self.voltage_limit} V > supply {supply_voltage} V")
-        if self.torque_limit > 0.2:
-            raise ValueError("torque_limit above 0.2 N*m is beyond this device")
+    def validate(self, supply_voltage: float = 12.0, limits: HardLimits = HARD_LIMITS) -> None:
+        """Raise :class:`ConfigRejected` (a ValueError) unless every value, as float32, is finite
+        and within ``limits`` (and ``voltage_limit`` within the supply)."""
+        if self.mode not in p.RENDERING_MODES:
+            raise ConfigRejected("mode", 4, f"mode = {self.mode}: unknown rendering mode (0 or 1)")
+        for name, value in dataclasses.asdict(self).items():
+            if name == "mode":
+                continue
+            v = f32(value)
+            if math.isnan(v) or (math.isinf(v) and math.isinf(value)):
+                raise ConfigRejected(name, 1, f"{name} = {value}: not finite")
+            if v > limits.maximum[name]:
+                raise ConfigRejected(name, 2, f"{name} = {value:.6g}: above the firmware's hard limit "
+                                              f"{limits.maximum[name]:.6g} (allowed {limits.range_text(name)})")
+            if v < limits.minimum[name]:
+                raise ConfigRejected(name, 3, f"{name} = {value:.6g}: below the minimum "
+                                              f"(allowed {limits.range_text(name)})")
+        if f32(self.voltage_limit) > f32(supply_voltage):
+            raise ConfigRejected("voltage_limit", 5, f"voltage_limit = {self.voltage_limit:.6g} V: above the "
+                                                     f"supply {supply_voltage:.6g} V")
 
     @classmethod
     def from_message(cls, msg: p.Config) -> "FirmwareConfig":
@@ -135,6 +196,7 @@ class Firmware:
     config: FirmwareConfig = field(default_factory=FirmwareConfig)
     model: MotorParams = field(default_factory=MotorParams)
     constants: FirmwareConstants = field(default_factory=FirmwareConstants)
+    limits: HardLimits = field(default_factory=lambda: HARD_LIMITS)
     # command state
     torque_request: float = 0.0
     vibration_amplitude: float = 0.0
@@ -145,6 +207,8 @@ class Firmware:
     watchdog_trip_time: float | None = None  # device time of the last trip (s)
     commands_received: int = 0
     rx_rejected: int = 0
+    config_rejected: int = 0  # Configs refused (also counted in rx_rejected)
+    last_config_error: str = ""
     # loop state
     speed_target: float = 0.0
     speed_filtered: float = 0.0
@@ -160,7 +224,7 @@ class Firmware:
     _lpf_ref: LowPassFilter = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self.config.validate(self.model.supply_voltage)
+        self.config.validate(self.model.supply_voltage, self.limits)
         self._build_controllers()
 
     def _build_controllers(self) -> None:
@@ -192,13 +256,16 @@ class Firmware:
         if isinstance(msg, p.Config):
             try:
                 config = FirmwareConfig.from_message(msg)
-                config.validate(self.model.supply_voltage)
-            except (ValueError, TypeError):
+                config.validate(self.model.supply_voltage, self.limits)
+            except ConfigRejected as exc:
                 self._reject()
-                return [self.status()]
+                self.config_rejected += 1
+                self.last_config_error = str(exc)
+                return [p.ConfigResult(ok=0, field=exc.field_index, reason=exc.reason, config_seq=msg.seq),
+                        self.status()]
             self._feed(now)
             self.apply_config(config)
-            return [self.status()]
+            return [p.ConfigResult(ok=1, config_seq=msg.seq), self.status()]
         if isinstance(msg, p.Recentre):
             self._feed(now)
             self.recentre_requested = True
@@ -207,9 +274,15 @@ class Firmware:
 
     def apply_config(self, config: FirmwareConfig) -> None:
         """Switch to ``config`` (validated), keeping the wheel state; controllers restart."""
-        config.validate(self.model.supply_voltage)
+        config.validate(self.model.supply_voltage, self.limits)
         self.config = config
         self._build_controllers()
+
+    def end_session(self) -> None:
+        """The host's session ended (closed, silent, replaced): stop rendering at once."""
+        self.torque_request = 0.0
+        self.vibration_amplitude = 0.0
+        self.vibration_frequency = 0.0
 
     def _feed(self, now: float) -> None:
         self.commands_received += 1
@@ -281,13 +354,20 @@ class Firmware:
             bits |= p.FAULT_BITS["LOW_BATTERY"]
         return bits
 
-    def status(self, battery_voltage: float | None = None, rx_corrupt: int = 0) -> p.Status:
-        """A Status message (unstamped). Latched fault bits stay until :meth:`clear_latched`."""
+    def status(self, battery_voltage: float | None = None, rx_corrupt: int = 0, auth_failures: int = 0,
+               rx_unauthenticated: int = 0, session: int = p.AUTH_NONE) -> p.Status:
+        """A Status message (unstamped). Latched fault bits stay until :meth:`clear_latched`.
+        The link counters and session kind come from the device's link layer."""
         vb = self.model.supply_voltage if battery_voltage is None else battery_voltage
         msg = p.Status(battery_voltage=vb, faults=self.faults(vb), watchdog_trips=self.watchdog_trips,
                        commands_received=self.commands_received, rx_corrupt=rx_corrupt,
-                       rx_rejected=self.rx_rejected, mode=self.config.mode)
+                       rx_rejected=self.rx_rejected, auth_failures=auth_failures,
+                       rx_unauthenticated=rx_unauthenticated, mode=self.config.mode, session=session)
         return msg
+
+    def refused(self) -> None:
+        """The link layer refused a peer or a frame: latch AUTH_REFUSED for the next status."""
+        self.faults_latched |= p.FAULT_BITS["AUTH_REFUSED"]
 
     def clear_latched(self) -> None:
         """Forget latched fault bits (after they were reported in a Status)."""

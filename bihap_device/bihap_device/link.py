@@ -7,6 +7,10 @@ switched off after connecting) and ``loop://``.
 A reader thread owns the port: it (re)opens it with exponential backoff, reads whatever
 arrives and hands it to ``on_bytes``; any I/O error, EOF or :meth:`SerialLink.drop`
 closes the port and the thread reconnects. The link never raises into its user.
+
+A path is resolved (symlinks followed) once per connection, when the port is opened;
+:attr:`SerialLink.resolved` names what this connection opened. The link itself sends
+nothing: an open port is not a device (the bridge speaks only after the device did).
 """
 
 from __future__ import annotations
@@ -52,7 +56,8 @@ class SerialLink:
 
     Args:
         url: anything ``serial.serial_for_url`` opens; a filesystem path is resolved
-            (symlinks followed) at every attempt, so a restarted emulator's new pty is found.
+            (symlinks followed) once per connection attempt, so a restarted emulator's new
+            pty is found, and one connection never changes port under its user.
         on_bytes: called from the reader thread with each chunk received.
         on_state: called from the reader thread with True after connecting, False after a loss.
         on_connect: returns bytes to send right after each (re)connection (e.g. a Config).
@@ -78,10 +83,15 @@ class SerialLink:
         self._on_connect = on_connect
         self.stats = LinkStats()
         self.last_error: str = ""
+        self.last_error_time = float("-inf")
+        """``time.monotonic()`` of :attr:`last_error`."""
+        self.resolved: str = ""
+        """What the present (or last) connection opened: the resolved path, or the URL."""
         self._port: serial.SerialBase | None = None
         self._write_lock = threading.Lock()
         self._stop = threading.Event()
         self._drop = threading.Event()
+        self._retry_after: float | None = None
         self._thread: threading.Thread | None = None
 
     # ------------------------------------------------------------------ public
@@ -105,8 +115,10 @@ class SerialLink:
             self._thread.join(timeout)
         self._close()
 
-    def drop(self) -> None:
-        """Declare the link lost (e.g. the device went silent): close and reconnect."""
+    def drop(self, retry_after: float | None = None) -> None:
+        """Declare the link lost (e.g. the device went silent): close and reconnect, after
+        ``retry_after`` s instead of ``backoff_initial`` when given (e.g. a refused handshake)."""
+        self._retry_after = retry_after
         self._drop.set()
 
     def write(self, data: bytes) -> bool:
@@ -120,7 +132,7 @@ class SerialLink:
                 port.write(data)
             except (serial.SerialException, OSError, ValueError) as exc:
                 self.stats.write_failures += 1
-                self.last_error = f"write: {exc}"
+                self._error(f"write to {self.resolved}: {exc}")
                 self._drop.set()
                 return False
             self.stats.bytes_tx += len(data)
@@ -128,14 +140,23 @@ class SerialLink:
 
     # ------------------------------------------------------------------ thread
 
+    def _error(self, text: str) -> None:
+        self.last_error, self.last_error_time = text, time.monotonic()
+
     def _resolve(self) -> str:
         if "://" in self.url:
             return self.url
         return os.path.realpath(self.url)
 
     def _open(self) -> serial.SerialBase:
-        port = serial.serial_for_url(self._resolve(), baudrate=self.baudrate,
-                                     timeout=self.read_timeout, write_timeout=0.5)
+        target = self._resolve()
+        shown = target if target == self.url else f"{self.url} -> {target}"
+        try:
+            port = serial.serial_for_url(target, baudrate=self.baudrate,
+                                         timeout=self.read_timeout, write_timeout=0.5)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise serial.SerialException(f"open {shown}: {exc}") from exc
+        self.resolved = shown
         if self.url.startswith("socket://"):
             _disable_nagle(port)
         try:
@@ -160,7 +181,7 @@ class SerialLink:
                 port = self._open()
             except (serial.SerialException, OSError, ValueError) as exc:
                 self.stats.open_failures += 1
-                self.last_error = f"open {self.url}: {exc}"
+                self._error(str(exc))
                 self._stop.wait(delay)
                 delay = min(delay * 2.0, self.backoff_max)
                 continue
@@ -181,7 +202,8 @@ class SerialLink:
             if self._on_state is not None:
                 self._safe(self._on_state, False)
             if not self._stop.is_set():
-                self._stop.wait(self.backoff_initial)
+                wait, self._retry_after = self._retry_after, None
+                self._stop.wait(self.backoff_initial if wait is None else wait)
 
     def _read_until_lost(self, port: serial.SerialBase) -> None:
         while not (self._stop.is_set() or self._drop.is_set()):
@@ -189,7 +211,7 @@ class SerialLink:
                 waiting = port.in_waiting
                 data = port.read(max(1, min(waiting, 65536)))
             except (serial.SerialException, OSError, TypeError, ValueError) as exc:
-                self.last_error = f"read: {exc}"
+                self._error(f"read from {self.resolved}: {exc}")
                 return
             if data:
                 self.stats.bytes_rx += len(data)

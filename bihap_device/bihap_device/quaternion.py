@@ -37,6 +37,16 @@ def normalize(q: Quat) -> Quat:
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
+def normalized_or_none(q: Quat) -> Quat | None:
+    """Unit quaternion along ``q``, or None when its norm is not finite (a NaN/Inf component,
+    or squares that overflow: (0, 0, 1e200, 1e200)) or below 1e-9: such input is rejected,
+    never read as the identity or as yaw 0."""
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if not (math.isfinite(n) and n > 1e-9):
+        return None
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
 def from_euler(yaw: float, pitch: float = 0.0, roll: float = 0.0) -> Quat:
     """Quaternion of intrinsic z-y'-x'' rotations (yaw, pitch, roll), rad (REP-103)."""
     cy, sy = math.cos(yaw * 0.5), math.sin(yaw * 0.5)

@@ -47,8 +47,8 @@ class Recorder:
         with self.lock:
             self.torque.append((t, sample.torque_z))
 
-    def on_link(self, up):
-        self.links.append((time.monotonic(), up))
+    def on_link(self, up, reason):
+        self.links.append((time.monotonic(), up, reason))
 
 
 def _core(url, rec, **kw):
@@ -115,16 +115,31 @@ def test_link_loss_zeroes_the_command_and_reconnects_to_a_restarted_device(link_
         dev.close()
 
 
-def test_silent_device_counts_as_link_loss(link_path):
+def test_silent_device_counts_as_link_loss_and_reopening_the_port_does_not_bring_it_back(link_path):
     dev = Device(link_path)
     rec = Recorder()
-    core = _core(link_path, rec, link_timeout=0.2)
+    core = _core(link_path, rec, link_timeout=0.2, handshake_timeout=0.2)
     core.start()
     try:
         assert wait_for(lambda: core.connected and len(rec.imu) > 5, 5.0)
         dev.server.stop()  # pty stays open, nothing arrives any more
         assert wait_for(lambda: core.stats.silent_losses >= 1, 2.0)
-        assert wait_for(lambda: any(up is False for _, up in rec.links), 1.0)
+        assert wait_for(lambda: any(up is False for _, up, _r in rec.links), 1.0)
+        assert "device silent" in [r for _, up, r in rec.links if not up][0]
+        opens = core.link.stats.connects
+        # the port reopens again and again (the pty is there) but nobody answers: down throughout
+        deadline = time.monotonic() + 10.0
+        while core.link.stats.connects < opens + 3 and time.monotonic() < deadline:
+            assert not core.connected
+            time.sleep(0.01)
+        assert core.link.stats.connects >= opens + 3 and not core.connected
+        state, detail, cause, down_for = core.link_report()
+        assert state != "up" and "device silent" in cause and down_for > 0.4
+        assert [up for _, up, _r in rec.links] == [True, False]
+        dev.server = EmulatorServer(dev.emu, dev.transport)
+        dev.server.start()  # the device talks again: a new handshake, and the reason clears
+        assert wait_for(lambda: core.connected, 5.0)
+        assert core.link_report()[2] == "" and core.stats.handshakes == 2
     finally:
         core.stop()
         dev.close()
@@ -215,15 +230,17 @@ def test_tcp_transport_with_nagle_off():
         transport.close()
 
 
-def test_loop_url_hears_only_its_own_host_frames():
+def test_a_port_without_a_device_is_never_written_to():
     rec = Recorder()
-    core = _core("loop://", rec)
+    core = _core("loop://", rec, handshake_timeout=0.2)  # loop:// would echo anything sent
     core.start()
     try:
-        assert wait_for(lambda: core.connected, 2.0)
-        core.set_command(0.01)
-        assert wait_for(lambda: core.decoder.stats.unknown_type >= 3, 2.0)  # its own frames echo back
-        assert not rec.imu and core.decoder.stats.frames == 0
+        assert wait_for(lambda: core.link.stats.connects >= 3, 5.0)  # opened, nobody announced, reopened
+        assert core.set_command(0.01)  # accepted, but there is no session to send it on
+        assert core.link.stats.bytes_tx == 0 and core.decoder.stats.frames == 0
+        assert not core.connected and not rec.imu and not rec.links
+        assert core.stats.commands_sent == 0 and core.stats.writes_refused >= 1
+        assert "no Bi-Hap device announced itself" in core.link_report()[2]
     finally:
         core.stop()
 

@@ -1,5 +1,6 @@
 """Fuzz: >= 1e5 random and mutated frames; nothing escapes, every bad frame is counted,
-and the valid frame after it is decoded."""
+and the valid frame after it is decoded. (The residual rate of multi-byte corruptions that
+pass CRC-32C and field validation is measured by scripts/bench_frame_check.py, not here.)"""
 
 import random
 import struct
@@ -26,7 +27,20 @@ def _raw_messages(rng):
         p.Pong(nonce=rng.getrandbits(32), ping_stamp_us=rng.getrandbits(50)),
         p.TorqueCommand(torque=rng.uniform(-0.05, 0.05), vibration_amplitude=0.5, vibration_frequency=200),
         p.Config(), p.Ping(nonce=rng.getrandbits(32)), p.Recentre(),
+        p.Announce(device_id=p.encode_device_id("cube-01"), auth=1),
+        p.HelloAck(host_nonce=rng.randbytes(16), device_id=p.encode_device_id("cube-01"), auth=1,
+                   challenge=rng.randbytes(16), proof=rng.randbytes(16)),
+        p.AuthResult(ok=1), p.ConfigResult(ok=0, field=7, reason=2, config_seq=9),
+        p.Hello(host_nonce=rng.randbytes(16)), p.Auth(challenge=rng.randbytes(16), proof=rng.randbytes(16)),
     ]
+
+
+def _frames(pool):
+    """Every pool message encoded plainly, host messages also with the authentication trailer."""
+    out = [p.encode(m) for m in pool]
+    out += [p.encode(m, mac_key=bytes(range(32)), counter=k + 1) for k, m in enumerate(pool)
+            if isinstance(m, p.HOST_TO_DEVICE)]
+    return out
 
 
 def _mutate(rng, frame: bytes) -> bytes:
@@ -48,15 +62,15 @@ def _mutate(rng, frame: bytes) -> bytes:
         i = rng.randrange(len(body))
         body[i] = (body[i] + rng.randrange(1, 256)) % 256
     else:  # well-formed CRC but bad header/length
-        raw = bytearray(cobs.decode(bytes(body))[:-2])
         choice = rng.randrange(3)
+        raw = bytearray(cobs.decode(bytes(body))[:-4])
         if choice == 0:
-            raw[0] = rng.choice([0, 2, 3, 255])
+            raw[0] = rng.choice([0, 1, 3, 255])
         elif choice == 1:
-            raw[1] = rng.choice([0x00, 0x06, 0x40, 0x45, 0xFF])
+            raw[1] = rng.choice([0x00, 0x0F, 0x40, 0x4F, 0x7F, 0xFF])
         else:
             raw += b"\x01"
-        raw += struct.pack("<H", p.crc16(bytes(raw)))
+        raw += struct.pack("<I", p.crc32c(bytes(raw)))
         return cobs.encode(bytes(raw)) + b"\x00"
     return bytes(body) + b"\x00"
 
@@ -65,7 +79,8 @@ def test_fuzz_random_and_mutated_frames():
     rng = random.Random(20240611)
     dec = p.StreamDecoder()
     pool = _valid_messages(rng)
-    frames = [p.encode(m) for m in pool]
+    frames = _frames(pool)
+    pool = [p.decode_frame(f) for f in frames]
     undetected = 0
     for case in range(N_CASES):
         k = rng.randrange(len(pool))
@@ -82,7 +97,7 @@ def test_fuzz_random_and_mutated_frames():
         undetected += len(out) - 1  # a mutation that happens to pass CRC, header and length checks
         assert dec.stats.dropped - before + (len(out) - 1) == expected_fragments, f"case {case}"
     assert dec.stats.frames == N_CASES + undetected
-    assert undetected <= 3  # CRC-16: ~1/65536 of random corruptions pass
+    assert undetected == 0  # CRC-32C (+ field checks): ~2**-32 of random corruptions pass
     assert dec.pending == 0
 
 
