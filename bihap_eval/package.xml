@@ -21,11 +21,13 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-aiohttp</exec_depend>  <!-- the operator station's HTTP + WebSocket server -->
   <!-- From pip (no rosdep key, or a version the distro does not ship):
        rosbags, mcap, mcap-ros2-support, statsmodels
        (see requirements.in and the README "Full ROS 2 installs" section) -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-selenium</test_depend>  <!-- the station's browser test (with chromium, chromium-driver) -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -14,6 +14,9 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+        # the operator station's page (plain HTML/JS/CSS, no build step)
+        ('share/' + package_name + '/station', glob('station/*.html') + glob('station/*.js')
+         + glob('station/*.css')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -28,6 +31,7 @@ setup(
             'player = bihap_eval.player_node:main',
             'game = bihap_eval.game_node:main',
             'simulated_operator = bihap_eval.operator_node:main',
+            'operator_station = bihap_eval.station.node:main',
         ],
     },
 )

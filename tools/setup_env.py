@@ -65,7 +65,7 @@ BUILD_INPUT_FILES = ("package.xml", "setup.py", "setup.cfg", "CMakeLists.txt")
 #: Interface definition folders (content hashed).
 INTERFACE_DIRS = ("msg", "srv", "action")
 #: Folders whose *file list* matters (content is symlinked into share/).
-LISTED_DIRS = ("config", "launch", "resource")
+LISTED_DIRS = ("config", "launch", "resource", "station")
 
 IN_HELP = ("-h", "--help", "help")
 
@@ -100,7 +100,7 @@ def build_stamp() -> str:
 
     Hashed by content: package.xml, setup.py, setup.cfg, CMakeLists.txt and the
     msg/srv/action files of each package, colcon.meta. Hashed by name only: the files
-    under config/, launch/ and resource/ (symlink-install links their content).
+    under config/, launch/, resource/ and station/ (symlink-install links their content).
     Python sources are not inputs: the develop install points at the source tree.
     """
     h = hashlib.sha256()
@@ -278,23 +278,39 @@ def fix_wheel_cmake_paths() -> int:
     return fixed
 
 
-def ensure_osmesa() -> None:
-    """Install Debian's libosmesa6 (MuJoCo offscreen rendering) when root and missing."""
-    if glob.glob("/usr/lib/*/libOSMesa.so*") or glob.glob("/usr/lib/libOSMesa.so*"):
+#: Debian packages that setup installs with apt-get when it runs as root and they are missing:
+#: (package, glob patterns of a file that shows it is installed, what it is for).
+DEBIAN_PACKAGES: tuple[tuple[str, tuple[str, ...], str], ...] = (
+    ("libosmesa6", ("/usr/lib/*/libOSMesa.so*", "/usr/lib/libOSMesa.so*"), "headless MuJoCo pictures"),
+    ("chromium", ("/usr/bin/chromium",), "the operator station's browser test (headless)"),
+    ("chromium-driver", ("/usr/bin/chromedriver",), "Selenium's driver for that chromium"),
+)
+
+
+def missing_debian_packages() -> list[tuple[str, str]]:
+    """``(package, why)`` of :data:`DEBIAN_PACKAGES` whose marker files are absent."""
+    return [(name, why) for name, patterns, why in DEBIAN_PACKAGES
+            if not any(glob.glob(pat) for pat in patterns)]
+
+
+def ensure_debian_packages() -> None:
+    """Install the missing :data:`DEBIAN_PACKAGES` with one apt-get run (root only; else say how)."""
+    missing = missing_debian_packages()
+    if not missing:
         return
+    names = [name for name, _ in missing]
+    what = "; ".join(f"{name}: {why}" for name, why in missing)
     if os.geteuid() != 0 or not shutil.which("apt-get"):
-        say("libosmesa6 is not installed (needed only for headless MuJoCo pictures); "
-            "install it with: sudo apt-get install libosmesa6")
+        say(f"not installed ({what}); install with: sudo apt-get install {' '.join(names)}")
         return
-    say("installing libosmesa6 for headless MuJoCo rendering (apt-get) ...")
+    say(f"installing {' '.join(names)} with apt-get ({what}) ...")
     env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
     ok = subprocess.call(["apt-get", "update", "-qq"], env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) == 0
-    ok = ok and subprocess.call(["apt-get", "install", "-y", "-qq", "--no-install-recommends",
-                                 "libosmesa6"], env=env, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL) == 0
+    ok = ok and subprocess.call(["apt-get", "install", "-y", "-qq", "--no-install-recommends", *names],
+                                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) == 0
     if not ok:
-        say("could not install libosmesa6 with apt-get; continuing (headless rendering unavailable)")
+        say(f"could not install {' '.join(names)} with apt-get; continuing without them ({what})")
 
 
 def make_venv() -> None:
@@ -324,7 +340,7 @@ def make_venv() -> None:
         raise SetupError("requirements.lock is not a complete set of packages "
                          "(regenerate it with tools/lock.py):\n" + check.stdout + check.stderr)
     fixed = fix_wheel_cmake_paths()
-    ensure_osmesa()
+    ensure_debian_packages()
     VENV_STAMP.write_text(venv_stamp() + "\n")
     say(f"environment ready in {time.monotonic() - t0:.0f} s ({fixed} ROS CMake files re-pointed)")
 

@@ -56,6 +56,7 @@ __all__ = [
     'find_mcap',
     'make_qos',
     'read_bag',
+    'read_custom_data',
     'read_bag_decoded',
     'reindex',
 ]
@@ -282,6 +283,12 @@ class BagWriter:
                 topic, msgtype, msgdef=msgdef, rihs01=rihs01, offered_qos_profiles=list(offered_qos)
             )
 
+    def set_custom_data(self, key: str, value: str) -> None:
+        """Set (or replace) one ``metadata.yaml`` ``custom_data`` entry; written at :meth:`close`."""
+        with self._lock:
+            self._check_open()
+            self._writer.set_custom_data(str(key), str(value))
+
     def write(self, topic: str, timestamp: int, data: bytes | memoryview) -> None:
         """Write one serialized (CDR) message received at ``timestamp`` (ns).
 
@@ -387,6 +394,21 @@ def find_mcap(path: Path | str) -> Path:
     if not found:
         raise BagError(f'no .mcap file in {p}')
     raise BagError(f'several .mcap files in {p} and no metadata.yaml naming one: {[f.name for f in found]}')
+
+
+def read_custom_data(path: Path | str) -> dict[str, str]:
+    """The ``custom_data`` of a bag's ``metadata.yaml`` (empty without one or without entries)."""
+    import yaml  # noqa: PLC0415
+
+    p = Path(path)
+    meta = (p if p.is_dir() else p.parent) / 'metadata.yaml'
+    try:
+        doc = yaml.safe_load(meta.read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return {}
+    info = doc.get('rosbag2_bagfile_information') or {}
+    data = info.get('custom_data') or {}
+    return {str(k): str(v) for k, v in data.items()} if isinstance(data, dict) else {}
 
 
 def _has_footer(mcap: Path) -> bool:
