@@ -54,7 +54,9 @@ def test_bridge_publishes_imu_at_200hz_and_the_commanded_torque_reaches_the_sens
     imu_log = probe.subscribe("/bihap/device/imu", Imu, qos=1000)
     torque_log = probe.subscribe("/bihap/device/torque_sensor", WrenchStamped, qos=1000)
     target_log = probe.subscribe("/bihap/end_effect_target", PoseStamped)
-    imu_log.wait_for(1, timeout=30.0)
+    # 1 s first: the device-to-host clock mapping follows the least-delayed frames, and the
+    # first frames of a session on a busy machine are late
+    imu_log.wait_for(200, timeout=30.0)
     n0, t0 = len(imu_log), time.monotonic()
     imu = imu_log.wait_for(n0 + 400, timeout=10.0)[n0:]
     wall_rate = (len(imu_log) - n0) / (time.monotonic() - t0)
@@ -71,16 +73,22 @@ def test_bridge_publishes_imu_at_200hz_and_the_commanded_torque_reaches_the_sens
     assert target_log.wait_for(10, timeout=5.0)[-1].header.frame_id
 
     # 5 mN*m spins the wheel up at 104 rad/s^2: ~0.5 s of full torque before desaturation
+    from bihap_device.link import wait_for
+
+    n_before = len(torque_log)
     timer = _command_publisher(probe, 0.005)
     seen = []
 
-    def settled(_msg) -> bool:
-        recent = [m.wrench.torque.z for m in torque_log.snapshot()[-50:]]
-        if len(recent) == 50 and abs(float(np.mean(recent)) - 0.005) < 0.001:
-            seen.append(float(np.mean(recent)))
-            return True
-        return False
-    torque_log.wait_for(1, timeout=10.0, predicate=settled)
+    def plateau() -> bool:  # any 0.1 s of the sensor record since the command at 5 +- 1 mN*m
+        x = np.array([m.wrench.torque.z for m in torque_log.snapshot()[n_before:]])
+        if x.size < 50:
+            return False
+        means = np.convolve(x, np.ones(50) / 50.0, mode="valid")
+        hit = np.flatnonzero(np.abs(means - 0.005) < 0.001)
+        if hit.size:
+            seen.append(float(means[hit[0]]))
+        return bool(hit.size)
+    assert wait_for(plateau, 10.0, poll=0.05), "the commanded torque never showed on the sensor"
     print(f"torque sensor: mean {seen[0]:.4f} N*m over 0.1 s for 0.0050 commanded")
     timer.cancel()
 

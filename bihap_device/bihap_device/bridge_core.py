@@ -533,7 +533,8 @@ class BridgeCore:
             "frames_lost": self.decoder.stats.lost,
             "commands_sent": self.stats.commands_sent,
             "commands_rejected": self.stats.commands_rejected,
-            "reconnects": max(0, self.link.stats.connects - 1),
+            "reconnects": max(0, self.stats.handshakes - 1),  # sessions re-established, not port reopens
+            "port_opens": self.link.stats.connects,
             "link_losses": self.stats.link_losses,
             "rtt_s": self.stats.rtt_s,
             "imu_samples": self.stats.imu_samples,
