@@ -51,6 +51,8 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "metrics": Subcommand("bihap_eval.metrics_cli:main", "compute metrics offline from a bag"),
     "experiment": Subcommand("bihap_eval.experiments:main", "run the paper's experiments over the ROS graph"),
     "report": Subcommand("bihap_eval.report:main", "write a report beside the paper's numbers"),
+    "station": Subcommand("bihap_eval.station.cli:main",
+                          "a person plays the game in a browser [--device none|emulated|serial://...]; prints the URL"),
 }
 
 

@@ -79,14 +79,27 @@ def mixed_model(rows: list[dict]) -> dict:
         "scene": [1 if r["scene"] == "discrete" else 0 for r in rows],
         "subject": [str(r["subject"]) for r in rows],
     })
+    # only the factors that vary (one scene, or one condition, makes a singular design)
+    terms = [t for t in ("feedback", "scene") if df[t].nunique() > 1]
+    formula = "score ~ " + (" + ".join(terms) if terms else "1")
+    out: dict[str, Any] = {"formula": formula + " + (1 | subject)",
+                           "coding": "feedback: 1 = on; scene: 1 = discrete", "n": int(len(df))}
+    nan = {"beta": math.nan, "se": math.nan, "p": math.nan}
+    if df["subject"].nunique() < 2:
+        out.update(error="the mixed model needs at least 2 subjects", intercept=nan, feedback=nan, scene=nan,
+                   subject_variance=math.nan, converged=False, warnings=[])
+        return out
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        fit = smf.mixedlm("score ~ feedback + scene", df, groups=df["subject"]).fit(reml=True)
-    out: dict[str, Any] = {"formula": "score ~ feedback + scene + (1 | subject)",
-                           "coding": "feedback: 1 = on; scene: 1 = discrete", "n": int(len(df))}
+        try:
+            fit = smf.mixedlm(formula, df, groups=df["subject"]).fit(reml=True)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            out.update(error=f"MixedLM failed: {exc}", intercept=nan, feedback=nan, scene=nan,
+                       subject_variance=math.nan, converged=False, warnings=[])
+            return out
     for name in ("Intercept", "feedback", "scene"):
-        out[name.lower()] = {"beta": float(fit.params[name]), "se": float(fit.bse[name]),
-                             "p": float(fit.pvalues[name])}
+        out[name.lower()] = ({"beta": float(fit.params[name]), "se": float(fit.bse[name]),
+                              "p": float(fit.pvalues[name])} if name in fit.params.index else dict(nan))
     out["subject_variance"] = float(fit.cov_re.iloc[0, 0])
     out["converged"] = bool(getattr(fit, "converged", True))
     out["warnings"] = sorted({str(w.message).splitlines()[0] for w in caught})[:5]
@@ -122,9 +135,46 @@ def in_process_requested(opts: Any) -> bool:
 
 def run(opts: Any) -> dict:
     """Run the game experiment (over the ROS graph, or in-process when asked); the JSON result."""
+    if getattr(opts, "from_bags", None):
+        return run_from_bags(opts)
     if in_process_requested(opts):
         return run_in_process(opts)
     return run_over_graph(opts)
+
+
+def run_from_bags(opts: Any) -> dict:
+    """Table III and the model from recorded trials (people at the station or simulated operators).
+
+    The same replay as :func:`run_over_graph` (:mod:`bihap_eval.exp_game_bags`); who played is
+    what the bags' metadata says.
+    """
+    from bihap_eval.exp_game_bags import analyse, operators_label  # noqa: PLC0415
+
+    root = Path(opts.from_bags)
+    t0 = time.monotonic()
+    a = analyse(root)
+    rows = a["rows"]
+    if not rows:
+        raise RuntimeError(f"no scored game trial in {root} ({a['bags']} bag(s); skipped: "
+                           f"{[s['reason'] for s in a['skipped']][:5]})")
+    who = operators_label(a["operators"])
+    durations = sorted({r["trial_duration_s"] for r in rows})
+    return {
+        "experiment": NAME, "tables": ["III"], "operators": who,
+        "source": f"{who} (recorded trials in {root}, metadata bihap.operators)",
+        "rows": table_iii(rows), "trials": rows, "model": mixed_model(rows), "paper_model": PAPER_MODEL,
+        "over_ros_graph": True, "mode": "from bags", "from_bags": str(root), "bags": a["bags"],
+        "skipped": a["skipped"],
+        "how": "recorded bags replayed: per trial, the poses from its first /bihap/game/score to its final one "
+               "through bihap_eval.game.play (bihap_eval.exp_game_graph.replay_trial), cross-checked with the "
+               "node's final score",
+        "metrics_source": f"bags under {root}",
+        "cross_check": {"node_matches_bag": int(sum(r["node_matches_bag"] for r in rows)), "trials": len(rows),
+                        "goal_max_abs_diff": max((r["goal_max_abs_diff"] or 0.0) for r in rows)},
+        "trial_duration_s": durations[0] if len(durations) == 1 else durations,
+        "trials_per_cell": None, "seed": None, "quick": False, "checkpoint": getattr(opts, "checkpoint", None),
+        "plot": None, "run_s": round(time.monotonic() - t0, 1),
+    }
 
 
 def run_over_graph(opts: Any) -> dict:
@@ -146,7 +196,7 @@ def run_over_graph(opts: Any) -> dict:
                    **({} if warmup is None else {"warmup": warmup}))
     plot = _plot_from_bag(Path(info["bag"]), plans, rows)
     return {
-        "experiment": NAME, "tables": ["III"], "source": SOURCE_NOTE,
+        "experiment": NAME, "tables": ["III"], "source": SOURCE_NOTE, "operators": "simulated operators",
         "rows": table_iii(rows), "trials": rows, "model": model, "paper_model": PAPER_MODEL,
         "over_ros_graph": True, "mode": "lockstep",
         "how": "ROS graph in lockstep (bihap_eval.exp_game_graph): simulated_operator -> device_emulator (pty, "
@@ -235,7 +285,7 @@ def run_in_process(opts: Any) -> dict:
     model = mixed_model(rows)
     game_cfg = GameConfig(scene="discrete")
     return {
-        "experiment": NAME, "tables": ["III"], "source": SOURCE_NOTE,
+        "experiment": NAME, "tables": ["III"], "source": SOURCE_NOTE, "operators": "simulated operators",
         "rows": table_iii(rows), "trials": rows, "model": model, "paper_model": PAPER_MODEL,
         "over_ros_graph": False,
         "how": "in-process closed loop (bihap_eval.closed_loop.run_trial): simulated operator, device emulator "
@@ -250,23 +300,53 @@ def run_in_process(opts: Any) -> dict:
 
 def table_lines(result: dict) -> list[str]:
     """Table III and the model as Markdown."""
+    who = result.get("operators", "simulated operators")
+    dur = result["trial_duration_s"]
+    dur_text = f"{dur:g} s" if isinstance(dur, (int, float)) else ", ".join(f"{d:g}" for d in dur) + " s"
+    subjects = sorted({s for r in result["rows"] for s in r["ours"]})
+    paper_cols = set(subjects) <= set(SUBJECTS)   # simulated subjects A-E sit beside the paper's A-E
+    if who == "people":
+        note = "All numbers below come from people at the operator station (the bags' metadata)."
+    elif who == "simulated operators":
+        note = "All numbers below come from simulated operators, not from people."
+    else:
+        note = f"The numbers below come from {who} (the bags' metadata)."
     lines = [f"Table III: fit count per trial ({result['source']}; over the ROS graph: "
-             f"{result['over_ros_graph']}; {result['trial_duration_s']:g} s trials)", "",
-             "All numbers below come from simulated operators, not from people.", "",
-             "| scene | feedback | " + " | ".join(f"{s} ours / paper" for s in SUBJECTS)
-             + " | mean ours | mean paper | ratio |",
-             "|---|---|" + "---|" * (len(SUBJECTS) + 3)]
+             f"{result['over_ros_graph']}; {dur_text} trials)", "", note, ""]
+    if paper_cols:
+        lines += ["| scene | feedback | " + " | ".join(f"{s} ours / paper" for s in SUBJECTS)
+                  + " | mean ours | mean paper | ratio |", "|---|---|" + "---|" * (len(SUBJECTS) + 3)]
+    else:
+        lines += ["| scene | feedback | " + " | ".join(subjects) + " | mean ours | trials | mean paper | ratio |",
+                  "|---|---|" + "---|" * (len(subjects) + 4)]
     for r in result["rows"]:
-        cells = [f"{r['ours'][s]:.0f} / {r['paper'][s]}" if s in r["ours"] else f"– / {r['paper'][s]}"
-                 for s in SUBJECTS]
-        lines.append(f"| {r['scene']} | {r['feedback']} | " + " | ".join(cells)
-                     + f" | {r['ours_mean']:.0f} | {r['paper_mean']:.0f} | {r['ratio_mean']:.2f} |")
+        if paper_cols:
+            cells = [f"{r['ours'][s]:.0f} / {r['paper'][s]}" if s in r["ours"] else f"– / {r['paper'][s]}"
+                     for s in SUBJECTS]
+            lines.append(f"| {r['scene']} | {r['feedback']} | " + " | ".join(cells)
+                         + f" | {r['ours_mean']:.0f} | {r['paper_mean']:.0f} | {r['ratio_mean']:.2f} |")
+        else:
+            cells = [f"{r['ours'][s]:.0f}" if s in r["ours"] else "–" for s in subjects]
+            lines.append(f"| {r['scene']} | {r['feedback']} | " + " | ".join(cells)
+                         + f" | {r['ours_mean']:.0f} | {r['trials']} | {r['paper_mean']:.0f} | "
+                         f"{r['ratio_mean']:.2f} |")
     m = result["model"]
     f = m["feedback"]
-    lines += ["", f"MixedLM {m['formula']} (n = {m['n']}): feedback β = {f['beta']:.2f} ± {f['se']:.2f}, "
-              f"p = {_p(f['p'])}; scene β = {m['scene']['beta']:.2f} ± {m['scene']['se']:.2f}, "
-              f"p = {_p(m['scene']['p'])} (paper: feedback β = 26.98 ± 12.46, p = 0.030)", ""]
+    if m.get("error"):
+        lines += ["", f"MixedLM {m['formula']} (n = {m['n']}): not fitted: {m['error']} "
+                  "(paper: feedback β = 26.98 ± 12.46, p = 0.030)", ""]
+    else:
+        lines += ["", f"MixedLM {m['formula']} (n = {m['n']}): feedback β = {_num(f['beta'])} ± {_num(f['se'])}, "
+                  f"p = {_p(f['p'])}; scene β = {_num(m['scene']['beta'])} ± {_num(m['scene']['se'])}, "
+                  f"p = {_p(m['scene']['p'])} (paper: feedback β = 26.98 ± 12.46, p = 0.030)", ""]
+    if result.get("skipped"):
+        lines += [f"Skipped: {len(result['skipped'])} trial(s)/bag(s): "
+                  + "; ".join(sorted({s['reason'] for s in result['skipped']})), ""]
     return lines
+
+
+def _num(x: Any) -> str:
+    return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.2f}"
 
 
 def _p(p: Any) -> str:
@@ -288,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 __all__ = ["NAME", "PAPER_TABLE_III", "QUICK_GRAPH", "in_process_requested", "main", "mixed_model", "run",
-           "run_in_process", "run_over_graph", "table_iii", "table_lines"]
+           "run_from_bags", "run_in_process", "run_over_graph", "table_iii", "table_lines"]
 
 
 if __name__ == "__main__":

@@ -288,13 +288,28 @@ class GameConductor:
 
 
 # ------------------------------------------------------------------ graph
-def graph_specs(work: Path, bag: Path, checkpoint: str, seed: int) -> list:
-    """The experiment's nodes (recorder first, so it stops last)."""
+def bag_metadata(plans: list[TrialPlan], duration: float | None, warmup: float | None) -> dict[str, str]:
+    """The bag's ``custom_data``: who played and every trial's plan, so that
+    ``./bihap experiment game --from-bags`` can replay it (:mod:`bihap_eval.exp_game_bags`)."""
+    import json  # noqa: PLC0415
+
+    return {"bihap.operators": "simulated operators",
+            "bihap.game.plans": json.dumps([{"index": p.index, "scene": p.scene, "subject": p.subject,
+                                             "feedback": "on" if p.feedback else "off", "trial": p.rep,
+                                             "seed": p.seed} for p in plans]),
+            "bihap.game.config": json.dumps({"trial_duration": duration, "warmup": warmup})}
+
+
+def graph_specs(work: Path, bag: Path, checkpoint: str, seed: int, metadata: dict[str, str] | None = None) -> list:
+    """The experiment's nodes (recorder first, so it stops last); ``metadata`` goes into the bag."""
+    import json  # noqa: PLC0415
+
     from bihap_eval.graph_runner import NodeSpec  # noqa: PLC0415
 
     link = work / "device.pty"
     return [
-        NodeSpec("bihap_eval", "recorder", params={"output": str(bag), "poll_period": 0.1, "topics": RECORDED}),
+        NodeSpec("bihap_eval", "recorder", params={"output": str(bag), "poll_period": 0.1, "topics": RECORDED,
+                                                   "metadata": json.dumps(metadata or {})}),
         NodeSpec("bihap_sim", "sim_node", params={
             "mode": "lockstep", "seed": int(seed), "lockstep_timeout": 30.0, "max_steps": 0,
             "wait_for_commander": True, "reset_on_drop": False, "initial_yaw": 0.0}),
@@ -343,7 +358,8 @@ def run_graph(opts: Any, plans: list[TrialPlan], duration: float | None, warmup:
     info: dict[str, Any] = {"bag": str(bag)}
     t_start = time.monotonic()
     with Graph(work, verbose=not opts.quiet) as graph:
-        graph.start_all(graph_specs(work.resolve(), bag, opts.checkpoint, base))
+        graph.start_all(graph_specs(work.resolve(), bag, opts.checkpoint, base,
+                                    bag_metadata(plans, duration, warmup)))
         client = GraphClient("bihap_game_experiment")
         try:
             cond = GameConductor(client)
@@ -431,10 +447,20 @@ def run_graph(opts: Any, plans: list[TrialPlan], duration: float | None, warmup:
 
 
 # ------------------------------------------------------------------ analysis (bag only)
-def analyse_bag(bag: Path, plans: list[TrialPlan], duration: float | None, warmup: float | None) -> list[dict]:
-    """Per trial: the fit count replayed from the bag's poses, and the cross-checks."""
+@dataclass
+class GameTopics:
+    """The game's topics of one bag, by header stamp (ns): what every trial is replayed from."""
+
+    poses: dict[int, float]       #: object yaw per pose stamp
+    goals: dict[int, float]       #: the first goal per stamp (the step's own goal)
+    firsts: dict[int, int]        #: GameScore.trial -> its first score's stamp (the trial's t0)
+    finals: dict[int, Any]        #: GameScore.trial -> its first finished score
+    stamps: np.ndarray            #: the pose stamps, sorted
+
+
+def read_game_topics(bag: Path) -> GameTopics:
+    """Poses, goals and scores of a bag (any number of trials, told apart by GameScore.trial)."""
     from bihap_eval.bagio import read_bag_decoded  # noqa: PLC0415
-    from bihap_eval.game import play, wrap_angle  # noqa: PLC0415
     from bihap_eval.game_node import yaw_of  # noqa: PLC0415
 
     def ns(stamp: Any) -> int:
@@ -456,34 +482,54 @@ def analyse_bag(bag: Path, plans: list[TrialPlan], duration: float | None, warmu
             firsts[k] = min(firsts.get(k, s), s)
             if m.msg.finished and k not in finals:
                 finals[k] = m.msg
-    stamps = np.asarray(sorted(poses), dtype=np.int64)
+    return GameTopics(poses, goals, firsts, finals, np.asarray(sorted(poses), dtype=np.int64))
+
+
+def replay_trial(topics: GameTopics, index: int, cfg: Any, seed: int) -> dict:
+    """Trial ``index`` (GameScore.trial) replayed through a fresh game (``cfg``, ``seed``), and its cross-checks.
+
+    The trial's steps are the poses stamped from its first score (t0) to its final one;
+    their Eq. 10 count is the fit count. ``node_matches_bag``: the node's final score
+    equals it; ``goal_max_abs_diff``: the replayed goal against the recorded one.
+    """
+    from bihap_eval.game import play, wrap_angle  # noqa: PLC0415
+
+    final = topics.finals.get(index)
+    t0 = topics.firsts.get(index, -1)
+    t1 = int(final.header.stamp.sec) * 1_000_000_000 + int(final.header.stamp.nanosec) if final is not None else -1
+    st = topics.stamps
+    sel = st[(st >= t0) & (st <= t1)] if t0 >= 0 and t1 >= 0 else st[:0]
+    steps = play(cfg, seed, [s * 1e-9 for s in sel], [topics.poses[int(s)] for s in sel])
+    last = steps[-1] if steps else None
+    scored = [s for s in steps if s.scoring]
+    err = np.asarray([s.error for s in scored if math.isfinite(s.error)])
+    diffs = [abs(wrap_angle(topics.goals[int(round(s.t * 1e9))] - s.next_goal)) for s in steps
+             if int(round(s.t * 1e9)) in topics.goals]
+    return {
+        "t0_ns": t0, "t0_s": t0 * 1e-9,
+        "fit_count": int(last.fit_count) if last is not None else 0,
+        "targets_completed": int(last.targets_completed) if last is not None else 0,
+        "scored_steps": len(scored), "finished": bool(last is not None and last.finished),
+        "rmse_error": float(np.sqrt(np.mean(err ** 2))) if err.size else math.nan,
+        "node_fit_count": int(final.fit_count) if final is not None else None,
+        "node_matches_bag": bool(final is not None and last is not None
+                                 and int(final.fit_count) == int(last.fit_count)),
+        "goal_steps_checked": len(diffs),
+        "goal_max_abs_diff": float(max(diffs)) if diffs else None,
+    }
+
+
+def analyse_bag(bag: Path, plans: list[TrialPlan], duration: float | None, warmup: float | None) -> list[dict]:
+    """Per trial: the fit count replayed from the bag's poses, and the cross-checks."""
+    topics = read_game_topics(bag)
     rows = []
     for p in plans:
-        cfg = _game_config(p.scene, duration, warmup)
-        final = finals.get(p.index)
-        # the trial's steps in the bag: its first score (t0) to its final one (trial index in GameScore)
-        t0 = firsts.get(p.index, -1)
-        t1 = ns(final.header.stamp) if final is not None else -1
-        sel = stamps[(stamps >= t0) & (stamps <= t1)] if t0 >= 0 and t1 >= 0 else stamps[:0]
-        steps = play(cfg, p.seed, [s * 1e-9 for s in sel], [poses[int(s)] for s in sel])
-        last = steps[-1] if steps else None
-        scored = [s for s in steps if s.scoring]
-        err = np.asarray([s.error for s in scored if math.isfinite(s.error)])
-        diffs = [abs(wrap_angle(goals[int(round(s.t * 1e9))] - s.next_goal)) for s in steps
-                 if int(round(s.t * 1e9)) in goals]
+        r = replay_trial(topics, p.index, _game_config(p.scene, duration, warmup), p.seed)
+        t0 = r.pop("t0_ns")
         rows.append({
             "scene": p.scene, "subject": p.subject, "feedback": "on" if p.feedback else "off", "trial": p.rep,
-            "seed": p.seed, "episode": p.episode, "t0_s": t0 * 1e-9, "t0_is_reset_observation": t0 == p.t0_ns,
-            "fit_count": int(last.fit_count) if last is not None else 0,
-            "targets_completed": int(last.targets_completed) if last is not None else 0,
-            "scored_steps": len(scored), "finished": bool(last is not None and last.finished),
-            "rmse_error": float(np.sqrt(np.mean(err ** 2))) if err.size else math.nan,
-            "node_fit_count": int(final.fit_count) if final is not None else None,
-            "node_matches_bag": bool(final is not None and last is not None
-                                     and int(final.fit_count) == int(last.fit_count)),
-            "goal_steps_checked": len(diffs),
-            "goal_max_abs_diff": float(max(diffs)) if diffs else None,
-            "dropped": p.dropped, "wall_s": p.wall_s,
+            "seed": p.seed, "episode": p.episode, "t0_s": r.pop("t0_s"), "t0_is_reset_observation": t0 == p.t0_ns,
+            **r, "dropped": p.dropped, "wall_s": p.wall_s,
             "source": "simulated operator, ROS graph in lockstep (MuJoCo hand + policy), from the bag",
         })
     return rows
@@ -500,5 +546,5 @@ def make_plans(subjects: str, scenes: tuple[str, ...], trials: int, seed: int) -
     return plans
 
 
-__all__ = ["EF_PER_STEP", "GameConductor", "RECORDED", "TrialPlan", "analyse_bag", "graph_specs", "make_plans",
-           "run_graph"]
+__all__ = ["EF_PER_STEP", "GameConductor", "GameTopics", "RECORDED", "TrialPlan", "analyse_bag", "bag_metadata",
+           "graph_specs", "make_plans", "read_game_topics", "replay_trial", "run_graph"]

@@ -5,7 +5,8 @@ NAME is one of :data:`EXPERIMENTS`; each lives in its own module with
 
 - ``policy-tracking`` (:mod:`bihap_eval.exp_policy_tracking`): Tables I and II;
 - ``device-torque`` (:mod:`bihap_eval.exp_device_torque`): Tables IV and V;
-- ``game`` (:mod:`bihap_eval.exp_game`): Table III and the mixed-effects model.
+- ``game`` (:mod:`bihap_eval.exp_game`): Table III and the mixed-effects model
+  (``--from-bags DIR``: from recorded trials, e.g. people at the operator station).
 
 The result is written to ``DIR/<name>.json`` (default DIR ``out/experiments``), with
 the command line, git revision, checkpoint, seed and date, for ``./bihap report DIR``;
@@ -52,6 +53,8 @@ class Options:
     argv: tuple[str, ...] = ()
     in_process: bool = False
     """Run the in-process version instead of the ROS graph (labelled over_ros_graph: false)."""
+    from_bags: Path | None = None
+    """game: analyse the trials recorded under this folder instead of running (people or simulated operators)."""
 
 
 def default_checkpoint() -> str:
@@ -84,6 +87,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
     ap.add_argument("--in-process", action="store_true",
                     help="device-torque / game: the in-process version instead of the ROS graph (labelled as such)")
+    ap.add_argument("--from-bags", type=Path, default=None, metavar="DIR",
+                    help="game: Table III and the mixed model from the trials recorded under DIR (operator "
+                         "station or a previous run); the report says who played, from the bags' metadata")
     return ap.parse_args(argv)
 
 
@@ -124,12 +130,19 @@ def main(argv: list[str] | None = None) -> int:
             print(f"bihap experiment: --{opt} must be >= 1", file=sys.stderr)
             return 2
     ckpt = args.checkpoint if args.checkpoint is not None else default_checkpoint()
-    if args.name in ("policy-tracking", "game") and not (ckpt and Path(ckpt).is_file()):
+    if args.from_bags is not None and args.name != "game":
+        print("bihap experiment: --from-bags is for the game experiment", file=sys.stderr)
+        return 2
+    if args.from_bags is not None and not args.from_bags.is_dir():
+        print(f"bihap experiment: --from-bags {args.from_bags}: no such folder", file=sys.stderr)
+        return 2
+    if args.name in ("policy-tracking", "game") and args.from_bags is None and not (ckpt and Path(ckpt).is_file()):
         print(f"bihap experiment: no policy checkpoint at {ckpt!r} (use --checkpoint PATH)", file=sys.stderr)
         return 2
     opts = Options(args.name, args.quick, args.out.resolve(), args.json,
                    str(Path(ckpt).resolve()) if ckpt else "", args.seed, args.tests, args.steps,
-                   args.quiet, tuple(argv), args.in_process)
+                   args.quiet, tuple(argv), args.in_process,
+                   args.from_bags.resolve() if args.from_bags is not None else None)
     opts.out.mkdir(parents=True, exist_ok=True)
     module = importlib.import_module(EXPERIMENTS[args.name])
     from bihap_eval.graph_runner import GraphError, sigterm_as_interrupt  # noqa: PLC0415

@@ -18,12 +18,14 @@ A thin ROS shell over :class:`bihap_eval.bagio.BagWriter`:
 Parameters: ``output`` (bag directory; default ``bihap_<date>-<time>`` in the
 working directory), ``topics`` (patterns: ``*`` within a name segment, ``**``
 across), ``poll_period`` (s), ``flush_period`` (s), ``fsync``, ``qos_depth``,
-``executor`` (``single`` or ``events``).
+``executor`` (``single`` or ``events``), ``metadata`` (a JSON object of extra
+``metadata.yaml`` ``custom_data`` entries, e.g. who the operators were).
 Publishes ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` at 1 Hz.
 """
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from collections.abc import Sequence
@@ -88,6 +90,9 @@ class RecorderNode(Node):
         self.declare_parameter('executor', 'events', ParameterDescriptor(
             description="'single' (SingleThreadedExecutor) or 'events' (rclpy.experimental.EventsExecutor)",
             read_only=True))  # fmt: skip
+        self.declare_parameter('metadata', '', ParameterDescriptor(
+            description="JSON object of extra metadata.yaml custom_data entries ('' = none), e.g. "
+                        '{"bihap.operators": "simulated operators"}', read_only=True))  # fmt: skip
         self.declare_parameter('qos_depth', 1000, ParameterDescriptor(
             description='keep-last depth of the subscriptions (messages)', read_only=True,
             integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))  # fmt: skip
@@ -110,7 +115,7 @@ class RecorderNode(Node):
             types=MessageTypes(),
             flush_period=float(self.get_parameter('flush_period').value),
             fsync=bool(self.get_parameter('fsync').value),
-            custom_data={'bihap.recorder.topics': ' '.join(patterns)},
+            custom_data={'bihap.recorder.topics': ' '.join(patterns), **self._metadata()},
         )
         self.output = output
         self._subs: dict[str, Any] = {}
@@ -127,6 +132,19 @@ class RecorderNode(Node):
         self.poll_graph()
 
     # ---------------------------------------------------------------- parameters
+    def _metadata(self) -> dict[str, str]:
+        """The ``metadata`` parameter as custom_data entries (ValueError unless a JSON object)."""
+        text = str(self.get_parameter('metadata').value).strip()
+        if not text:
+            return {}
+        try:
+            data = json.loads(text)
+        except ValueError as err:
+            raise ValueError(f'metadata must be a JSON object: {err}') from None
+        if not isinstance(data, dict):
+            raise ValueError('metadata must be a JSON object')
+        return {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in data.items()}
+
     @staticmethod
     def _check_range(name: str, value: float) -> None:
         lo, hi = {'poll_period': (0.05, 10.0), 'flush_period': (0.0, 5.0)}[name]
