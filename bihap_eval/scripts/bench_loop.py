@@ -1,0 +1,409 @@
+#!/usr/bin/env python3
+"""Haptic-loop latency benchmark: every path of the loop in one run, as ratios to a bare hop.
+
+    ./bihap python bihap_eval/scripts/bench_loop.py [--reversals 300] [--event-driven true|false]
+        [--rate-hz 25] [--json out/bench_loop.json]
+
+Real node processes (``feedback_node``, ``device_bridge``) on their own ROS domain; this
+process is the test side (an rclpy node) *and* the device: a pty speaking the wire protocol
+(:class:`bihap_device.emulator_server.PtyTransport` + the device's handshake,
+:class:`bihap_device.session.DeviceSessions`) that streams IMU 200 Hz, motor state 100 Hz and
+torque-sensor 500 Hz frames like the device, and time-stamps every torque frame the bridge
+writes. All times are ``time.monotonic()`` of this machine (one clock for every process).
+
+Paths (p50 / p99 over the samples, ms, and as a ratio to the bare hop's p50 / p99):
+
+1. ``bare hop``: one rclpy publish -> receive between two processes (an echo process;
+   round trip / 2), same QoS as the loop's streams.
+2. ``command -> frame``: a FeedbackCommand published -> the TorqueCommand frame on the link
+   (the bridge alone; torque reversals +-0.02 N*m at 50 Hz).
+3. ``pose -> torque frame``: an object pose published -> the first torque frame on the link
+   that changed (feedback node + bridge). The goal is fixed at yaw 0 and the cube pose jumps
+   between +-0.3 rad every 4 poses at 25 Hz, so each jump reverses the torque; also reported:
+   ``reversal sign``, from that first changed frame to the first frame of the new sign (the
+   bridge's slew limit).
+4. ``IMU frame -> EF_t``: an IMU frame written on the link -> the ``/bihap/end_effect_target``
+   carrying it received (the device's yaw steps by 0.2 rad every 40 samples).
+
+CPU: each node process's CPU over the run (% of one core, from /proc), and the bridge's
+per-thread CPU. This is a benchmark, not a test: numbers depend on the machine and its load.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from ament_index_python.packages import get_package_prefix
+from bihap_msgs.msg import FeedbackCommand
+from geometry_msgs.msg import PoseStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from bihap_device import protocol as p
+from bihap_device.emulator_server import PtyTransport
+from bihap_device.session import DeviceSessions
+
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
+GOAL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DEVICE_ID = "bench-device"
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+ECHO = r'''
+import sys, rclpy
+from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy
+from geometry_msgs.msg import PoseStamped
+qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                 durability=DurabilityPolicy.VOLATILE)
+rclpy.init()
+n = rclpy.create_node("bench_echo")
+pub = n.create_publisher(PoseStamped, "/bench/pong", qos)
+n.create_subscription(PoseStamped, "/bench/ping", pub.publish, qos)
+try:
+    rclpy.spin(n)
+except BaseException:
+    pass
+'''
+
+
+def _yaw_quat(yaw: float) -> tuple[float, float, float, float]:
+    return (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+
+
+def _pose(yaw: float) -> PoseStamped:
+    m = PoseStamped()
+    m.header.frame_id = "world"
+    q = _yaw_quat(yaw)
+    m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = q
+    return m
+
+
+def _yaw_of(m: PoseStamped) -> float:
+    q = m.pose.orientation
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def _cpu_seconds(pid: int, task: str | None = None) -> float:
+    path = f"/proc/{pid}/stat" if task is None else f"/proc/{pid}/task/{task}/stat"
+    fields = Path(path).read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def _thread_cpu(pid: int) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for task in os.listdir(f"/proc/{pid}/task"):
+        try:
+            name = Path(f"/proc/{pid}/task/{task}/comm").read_text().strip()
+            out[f"{name}:{task}"] = _cpu_seconds(pid, task)
+        except OSError:
+            pass
+    return out
+
+
+def _pct(values: list[float]) -> dict[str, float]:
+    a = np.asarray(values) * 1e3
+    return {"n": int(a.size), "p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99))}
+
+
+class BenchDevice:
+    """A device on a pty: the handshake, a device-like stream, time-stamped torque frames."""
+
+    def __init__(self, link: str) -> None:
+        self.transport = PtyTransport(link=link)
+        self.torque_frames: list[tuple[float, float]] = []  # (monotonic s, torque N*m)
+        self.imu_steps: list[tuple[float, float]] = []      # (monotonic s when written, new yaw)
+        self.yaw = 0.0
+        self._replies: list[p.Message] = []
+        self._seq = p.Sequencer()
+        self.sessions = DeviceSessions(DEVICE_ID, None, deliver=self._deliver,
+                                       stamp=lambda m: self._seq.stamp(m, int(time.monotonic() * 1e6)),
+                                       hangup_idle=False)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="bench-device", daemon=True)
+
+    def _deliver(self, msg: p.Message) -> None:
+        if isinstance(msg, p.TorqueCommand):
+            self.torque_frames.append((time.monotonic(), float(msg.torque)))
+        elif isinstance(msg, p.Ping):
+            self._replies.append(p.Pong(nonce=msg.nonce, ping_stamp_us=msg.stamp_us))
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.transport.close()
+
+    def _run(self) -> None:
+        s, tr = self.sessions, self.transport
+        for peer in tr.peers:
+            s.open(peer, time.monotonic())
+        t0 = time.monotonic()
+        k = 0  # 2 kHz ticks: IMU every 10th, motor state every 20th, torque sensor every 4th
+        while not self._stop.is_set():
+            opened, closed, chunks = tr.poll()
+            now = time.monotonic()
+            for peer in opened:
+                s.open(peer, now)
+            for peer in closed:
+                s.close(peer)
+            for peer, data in chunks:
+                s.receive(peer, data, now)
+            s.poll(now)
+            out = {peer: s.take_output(peer) for peer in list(s.peers)}
+            stream: list[p.Message] = self._replies
+            self._replies = []
+            step = None
+            while t0 + k * 0.0005 <= now:
+                if k % 10 == 0:
+                    if (k // 10) % 40 == 0:
+                        self.yaw = 0.2 if self.yaw == 0.0 else 0.0
+                        step = self.yaw
+                    qx, qy, qz, qw = _yaw_quat(self.yaw)
+                    stream.append(p.ImuSample(accel_z=9.81, quat_x=qx, quat_y=qy, quat_z=qz, quat_w=qw,
+                                              flags=p.IMU_FLAG_QUAT_VALID))
+                if k % 20 == 0:
+                    stream.append(p.MotorState())
+                if k % 4 == 0:
+                    stream.append(p.TorqueSensorSample())
+                k += 1
+            if s.active is not None and stream:
+                out.setdefault(s.active, []).extend(
+                    self._seq.stamp(m, int(now * 1e6)) for m in stream)
+            for peer, msgs in out.items():
+                if msgs:
+                    tr.send(peer, b"".join(p.encode(m) for m in msgs))
+                    if step is not None and peer == s.active:
+                        self.imu_steps.append((time.monotonic(), step))
+            for peer in s.take_hangups():
+                tr.hangup(peer)
+                s.close(peer)
+            self._stop.wait(0.0005)
+
+
+class Graph:
+    """The node processes of the benchmark, on their own ROS domain."""
+
+    def __init__(self, domain: int) -> None:
+        self.env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+                    "PYTHONUNBUFFERED": "1"}
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, package: str, executable: str, params: dict) -> subprocess.Popen:
+        exe = Path(get_package_prefix(package)) / "lib" / package / executable
+        args = [sys.executable, str(exe), "--ros-args"]
+        for k, v in params.items():
+            args += ["-p", f"{k}:={json.dumps(v) if isinstance(v, (bool, list)) else v}"]
+        self.procs[name] = subprocess.Popen(args, env=self.env, stdout=subprocess.DEVNULL,
+                                            stderr=subprocess.DEVNULL)
+        return self.procs[name]
+
+    def start_echo(self) -> None:
+        self.procs["echo"] = subprocess.Popen([sys.executable, "-c", ECHO], env=self.env,
+                                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def stop(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for proc in self.procs.values():
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def _wait(cond, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise SystemExit(f"bench_loop: {what} did not happen within {timeout} s")
+        time.sleep(0.01)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reversals", type=int, default=300, help="samples per path (pose jumps, command flips, IMU steps)")
+    ap.add_argument("--event-driven", choices=("true", "false"), default="true", help="feedback_node event_driven")
+    ap.add_argument("--rate-hz", type=float, default=25.0, help="feedback_node rate_hz")
+    ap.add_argument("--torque-rate-limit", type=float, default=None, help="device_bridge torque_rate_limit (N*m/s)")
+    ap.add_argument("--json", type=Path, help="write the results here")
+    args = ap.parse_args(argv)
+    domain = random.Random(os.getpid()).randrange(120, 200)
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    rclpy.init()
+    node = rclpy.create_node("bench_loop")
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    spin = threading.Thread(target=ex.spin, daemon=True)
+    spin.start()
+    graph = Graph(domain)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_loop_"))
+    device = BenchDevice(str(tmp / "device"))
+    device.start()
+    results: dict = {"domain": domain, "event_driven": args.event_driven == "true", "rate_hz": args.rate_hz}
+    try:
+        # 1. bare hop ---------------------------------------------------------------
+        graph.start_echo()
+        pongs: dict[int, float] = {}
+        ping = node.create_publisher(PoseStamped, "/bench/ping", STREAM_QOS)
+        node.create_subscription(PoseStamped, "/bench/pong",
+                                 lambda m: pongs.setdefault(m.header.stamp.nanosec, time.monotonic()), STREAM_QOS)
+        _wait(lambda: node.count_subscribers("/bench/ping") and node.count_publishers("/bench/pong"), 30, "echo discovery")
+        sent: dict[int, float] = {}
+        for i in range(1, args.reversals + 50):
+            m = _pose(0.0)
+            m.header.stamp.nanosec = i
+            sent[i] = time.monotonic()
+            ping.publish(m)
+            time.sleep(0.01)
+        time.sleep(0.2)
+        hops = [(pongs[i] - sent[i]) / 2 for i in sent if i in pongs and i > 50]
+        results["bare_hop"] = _pct(hops)
+        print(f"[bench] bare hop: {results['bare_hop']}", flush=True)
+
+        # 2. bridge only: command -> frame ------------------------------------------------
+        bridge_params = {"url": str(tmp / "device"), "device_id": DEVICE_ID, "send_config": False}
+        if args.torque_rate_limit is not None:
+            bridge_params["torque_rate_limit"] = args.torque_rate_limit
+        bridge = graph.start("bridge", "bihap_device", "device_bridge", bridge_params)
+        cmd_pub = node.create_publisher(FeedbackCommand, "/bihap/feedback/command", 10)
+        _wait(lambda: node.count_subscribers("/bihap/feedback/command") > 0 and device.sessions.active is not None,
+              30, "bridge connection")
+        cpu0 = {"bridge": _cpu_seconds(bridge.pid)}
+        threads0 = _thread_cpu(bridge.pid)
+        t_cpu0 = time.monotonic()
+        flips: list[float] = []
+        torque = 0.02
+        for _ in range(args.reversals):
+            torque = -torque
+            cmd = FeedbackCommand()
+            cmd.torque = torque
+            flips.append(time.monotonic())
+            cmd_pub.publish(cmd)
+            time.sleep(0.02)
+        time.sleep(0.2)
+        results["command_to_frame"] = _pct(_first_change_latencies(flips, device.torque_frames)[0])
+        print(f"[bench] command -> frame: {results['command_to_frame']}", flush=True)
+        node.destroy_publisher(cmd_pub)
+
+        # 3. feedback + bridge: pose -> torque frame ----------------------------------------
+        fb = graph.start("feedback", "bihap_feedback", "feedback_node",
+                         {"event_driven": args.event_driven == "true", "rate_hz": args.rate_hz})
+        goal_pub = node.create_publisher(PoseStamped, "/bihap/task/goal", GOAL_QOS)
+        pose_pub = node.create_publisher(PoseStamped, "/bihap/object/pose", STREAM_QOS)
+        _wait(lambda: node.count_subscribers("/bihap/object/pose") > 0, 30, "feedback node discovery")
+        goal_pub.publish(_pose(0.0))
+        cpu0["feedback"] = _cpu_seconds(fb.pid)
+        t_fb0 = time.monotonic()
+        jumps: list[float] = []
+        yaw = 0.3
+        for i in range(args.reversals * 4):
+            if i % 4 == 0:
+                yaw = -yaw
+                jumps.append(time.monotonic())
+            pose_pub.publish(_pose(yaw))
+            time.sleep(0.04)
+        time.sleep(0.3)
+        lat, sign = _first_change_latencies(jumps, device.torque_frames)
+        results["pose_to_torque_frame"] = _pct(lat)
+        results["reversal_sign_after_first_change"] = _pct(sign)
+        print(f"[bench] pose -> torque frame: {results['pose_to_torque_frame']}; "
+              f"sign reversal after the first changed frame: {results['reversal_sign_after_first_change']}", flush=True)
+
+        # 4. IMU frame -> EF_t (all along; collected here) -----------------------------------
+        ef: list[tuple[float, float]] = []
+        node.create_subscription(PoseStamped, "/bihap/end_effect_target",
+                                 lambda m: ef.append((time.monotonic(), _yaw_of(m))), STREAM_QOS)
+        time.sleep(0.5)
+        n_steps0 = len(device.imu_steps)
+        _wait(lambda: len(device.imu_steps) >= n_steps0 + min(args.reversals, 100), 120, "IMU steps")
+        results["imu_frame_to_ef_t"] = _pct(_imu_latencies(device.imu_steps[n_steps0:], ef))
+        print(f"[bench] IMU frame -> EF_t: {results['imu_frame_to_ef_t']}", flush=True)
+
+        t_end = time.monotonic()
+        results["cpu_percent_of_one_core"] = {
+            "device_bridge": 100 * (_cpu_seconds(bridge.pid) - cpu0["bridge"]) / (t_end - t_cpu0),
+            "feedback_node": 100 * (_cpu_seconds(fb.pid) - cpu0["feedback"]) / (t_end - t_fb0)}
+        threads1 = _thread_cpu(bridge.pid)
+        results["device_bridge_threads_percent"] = {
+            k: round(100 * (v - threads0.get(k, 0.0)) / (t_end - t_cpu0), 2) for k, v in threads1.items()}
+        hop50, hop99 = results["bare_hop"]["p50_ms"], results["bare_hop"]["p99_ms"]
+        for key in ("command_to_frame", "pose_to_torque_frame", "imu_frame_to_ef_t"):
+            r = results[key]
+            r["p50_ratio_to_bare_hop"] = r["p50_ms"] / hop50
+            r["p99_ratio_to_bare_hop"] = r["p99_ms"] / hop99
+    finally:
+        graph.stop()
+        device.stop()
+        ex.shutdown(timeout_sec=2.0)
+        spin.join(5.0)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    print(json.dumps(results, indent=2))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+    return 0
+
+
+def _first_change_latencies(events: list[float], frames: list[tuple[float, float]]) -> tuple[list[float], list[float]]:
+    """For each event time: delay to the first later frame whose torque differs from the frame
+    before it, and from there to the first frame whose sign differs from that earlier frame's."""
+    t = np.array([f[0] for f in frames])
+    tau = np.array([f[1] for f in frames])
+    lat, sign = [], []
+    for k, e in enumerate(events):
+        end = events[k + 1] if k + 1 < len(events) else math.inf
+        i = int(np.searchsorted(t, e))
+        if i == 0 or i >= t.size:
+            continue
+        before = tau[i - 1]
+        j = i
+        while j < t.size and t[j] < end and tau[j] == before:
+            j += 1
+        if j >= t.size or t[j] >= end:
+            continue
+        lat.append(t[j] - e)
+        m = j
+        while m < t.size and t[m] < end and np.sign(tau[m]) == np.sign(before):
+            m += 1
+        if m < t.size and t[m] < end:
+            sign.append(t[m] - t[j])
+    return lat, sign
+
+
+def _imu_latencies(steps: list[tuple[float, float]], ef: list[tuple[float, float]]) -> list[float]:
+    """Delay from each yaw step written on the link to the first EF_t showing it (|dyaw| > 0.1)."""
+    t = np.array([e[0] for e in ef])
+    yaw = np.array([e[1] for e in ef])
+    out = []
+    for ts, _ in steps:
+        i = int(np.searchsorted(t, ts))
+        if i == 0 or i >= t.size:
+            continue
+        j = i
+        while j < t.size and abs(yaw[j] - yaw[i - 1]) < 0.1:
+            j += 1
+        if j < t.size and t[j] - ts < 0.15:
+            out.append(t[j] - ts)
+    return out
+
+
+if __name__ == "__main__":
+    sys.exit(main())
