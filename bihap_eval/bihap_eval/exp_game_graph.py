@@ -485,6 +485,10 @@ def read_game_topics(bag: Path) -> GameTopics:
     return GameTopics(poses, goals, firsts, finals, np.asarray(sorted(poses), dtype=np.int64))
 
 
+#: how far a GameScore's stamp may lie from its pose's stamp (ns): float rounding of wall-clock times
+STAMP_TOLERANCE_NS = 2_000
+
+
 def replay_trial(topics: GameTopics, index: int, cfg: Any, seed: int) -> dict:
     """Trial ``index`` (GameScore.trial) replayed through a fresh game (``cfg``, ``seed``), and its cross-checks.
 
@@ -498,8 +502,13 @@ def replay_trial(topics: GameTopics, index: int, cfg: Any, seed: int) -> dict:
     t0 = topics.firsts.get(index, -1)
     t1 = int(final.header.stamp.sec) * 1_000_000_000 + int(final.header.stamp.nanosec) if final is not None else -1
     st = topics.stamps
-    sel = st[(st >= t0) & (st <= t1)] if t0 >= 0 and t1 >= 0 else st[:0]
-    steps = play(cfg, seed, [s * 1e-9 for s in sel], [topics.poses[int(s)] for s in sel])
+    # a score's stamp is the game's float step time rounded to ns: on wall-clock stamps (~1.8e9 s, a
+    # double's step there is ~240 ns) it can miss its pose's stamp by that much (poses are 40 ms apart)
+    tol = STAMP_TOLERANCE_NS
+    sel = st[(st >= t0 - tol) & (st <= t1 + tol)] if t0 >= 0 and t1 >= 0 else st[:0]
+    # step times exactly as the game node computes them (sec + nanosec * 1e-9), so the replay decides alike
+    times = [int(s) // 1_000_000_000 + (int(s) % 1_000_000_000) * 1e-9 for s in sel]
+    steps = play(cfg, seed, times, [topics.poses[int(s)] for s in sel])
     last = steps[-1] if steps else None
     scored = [s for s in steps if s.scoring]
     err = np.asarray([s.error for s in scored if math.isfinite(s.error)])

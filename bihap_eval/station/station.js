@@ -40,7 +40,16 @@
     if (first && !watchOnly) send({ type: "claim" });
   }
 
+  let formFilled = false;
+  function fillForm(st) {   // the session's settings into the form, once (then the experimenter edits)
+    if (formFilled || !st || !st.subject) return;
+    formFilled = true;
+    $("subject").value = st.subject; $("condition").value = st.condition; $("scene-select").value = st.scene;
+    $("trials").value = st.trials; $("trial-duration").value = st.trial_duration;
+  }
+
   function onState(msg) {
+    fillForm(msg.study);
     state = msg;
     if (msg.control) control = msg.control;
     if (msg.page_yaw !== null && !control.you) ef = msg.page_yaw;   // watchers follow the controller
@@ -180,7 +189,7 @@
     $("targets").textContent = sc ? sc.targets_completed : "0";
     $("region").textContent = s.dot ? s.dot.label : "-"; $("region").dataset.region = s.dot && s.dot.region ? s.dot.region : "";
     if (sc && config) {
-      const dur = config.game.trial_duration;
+      const dur = st.trial_duration || config.game.trial_duration;
       $("timer").textContent = sc.finished ? `finished (${dur.toFixed(0)} s)` :
         sc.elapsed < 0 ? `warm-up ${(-sc.elapsed).toFixed(1)} s` : `${sc.elapsed.toFixed(1)} / ${dur.toFixed(0)} s`;
     }
@@ -214,7 +223,8 @@
 
   // ------------------------------------------------------------------ study controls
   $("apply").onclick = () => send({ type: "study", action: "configure", subject: $("subject").value,
-    condition: $("condition").value, scene: $("scene-select").value, trials: parseInt($("trials").value, 10) });
+    condition: $("condition").value, scene: $("scene-select").value, trials: parseInt($("trials").value, 10),
+    trial_duration: parseFloat($("trial-duration").value) });
   $("start").onclick = () => send({ type: "study", action: "start" });
   $("next").onclick = () => send({ type: "study", action: "next" });
   $("stop").onclick = () => send({ type: "study", action: "stop" });

@@ -47,6 +47,9 @@ def test_valid_messages_are_returned_as_plain_values():
     ('{"type": "study", "action": "configure", "trials": 101}', "out_of_range"),
     ('{"type": "study", "action": "configure", "condition": "maybe"}', "out_of_range"),
     ('{"type": "ping"}', "schema"),
+    ('{"type": "study", "action": "configure", "trial_duration": 0.5}', "out_of_range"),
+    ('{"type": "study", "action": "configure", "trial_duration": NaN}', "non_finite"),
+    ('{"type": "study", "action": "configure", "trial_duration": "60"}', "schema"),
 ])
 def test_bad_messages_are_rejected_with_a_reason(raw, why):
     assert reason(raw) == why
@@ -144,7 +147,7 @@ def test_page_state_is_strict_json_even_without_data():
 
 # ------------------------------------------------------------------ the study
 def make_study(trials=2, countdown=3.0):
-    return Study(StudySettings("S07", "off", "continuous", trials), GameConfig(trial_duration=5.0),
+    return Study(StudySettings("S07", "off", "continuous", trials, trial_duration=5.0), GameConfig(),
                  countdown=countdown, seed_base=100, first_game_trial=40)
 
 
@@ -194,8 +197,8 @@ def test_stop_aborts_a_trial_and_configure_waits_for_the_session():
     acts = s.stop(1.0)
     assert kinds(acts) == ["close_bag"] and acts[0].args["outcome"] == "aborted" and s.phase == core.DONE
     assert s.current.outcome == "aborted"
-    s.configure(subject="S08", trials=1)
-    assert s.phase == core.IDLE and s.settings.subject == "S08"
+    s.configure(subject="S08", trials=1, trial_duration=12.5)
+    assert s.phase == core.IDLE and s.settings.subject == "S08" and s.game_config().trial_duration == 12.5
     with pytest.raises(ValueError):
         s.configure(subject="no/slash")
     with pytest.raises(ValueError):

@@ -234,16 +234,21 @@ def play_trial(client: StationClient, style: OperatorStyle, done: Callable[[dict
 
 
 def run_session(client: StationClient, *, subject: str, condition: str, scene: str, trials: int,
-                style: OperatorStyle, timeout_per_trial: float, seed: int = 0) -> list[dict]:
+                style: OperatorStyle, timeout_per_trial: float, seed: int = 0,
+                trial_duration: float | None = None) -> list[dict]:
     """Configure, start and play a whole session through the page protocol; the trials as the page lists them."""
     client.send({"type": "claim"})
     client.wait_for(lambda m: m.get("type") == "control" and m.get("granted"), 10.0, "control not granted",
                     since=0)
     client.wait_state(lambda s: s["study"]["phase"] in ("idle", "done"), 30.0, "the station is busy")
-    client.send({"type": "study", "action": "configure", "subject": subject, "condition": condition,
-                 "scene": scene, "trials": int(trials)})
+    cfg = {"type": "study", "action": "configure", "subject": subject, "condition": condition,
+           "scene": scene, "trials": int(trials)}
+    if trial_duration is not None:
+        cfg["trial_duration"] = float(trial_duration)
+    client.send(cfg)
     client.wait_state(lambda s: s["study"]["subject"] == subject and s["study"]["condition"] == condition
-                      and s["study"]["scene"] == scene and s["study"]["trials"] == trials, 10.0,
+                      and s["study"]["scene"] == scene and s["study"]["trials"] == trials
+                      and (trial_duration is None or s["study"]["trial_duration"] == trial_duration), 10.0,
                       "the session was not configured")
     for k in range(1, trials + 1):
         client.send({"type": "study", "action": "start" if k == 1 else "next"})

@@ -13,7 +13,7 @@ no other keys than listed)::
     {"type": "input", "yaw": 0.12, "seq": 7} the operator's device yaw EF_t (rad, |yaw| <= yaw_limit);
                                              "seq" (int >= 0) optional, echoed in the state
     {"type": "study", "action": "configure", "subject": "S01", "condition": "on",
-     "scene": "discrete", "trials": 5}       every field but action optional
+     "scene": "discrete", "trials": 5, "trial_duration": 60}   every field but action optional
     {"type": "study", "action": "start" | "next" | "stop"}
     {"type": "ping", "t": 123.4}             answered with {"type": "pong", "t": ...}
 
@@ -96,6 +96,7 @@ class Limits:
     max_message_bytes: int = 1024     #: larger messages are dropped (``oversized``)
     yaw_limit: float = math.pi / 2    #: |EF_t yaw| bound (rad): a wrist turns about +-90 deg
     max_trials: int = 100             #: trials per study session
+    max_trial_duration: float = 3600.0  #: scored length of a trial (s)
     max_seq: int = 2**53              #: "seq" bound (exact in a JSON double)
 
 
@@ -168,7 +169,7 @@ def parse_message(raw: str | bytes, limits: Limits = Limits()) -> dict[str, Any]
         _keys(msg, ("t",))
         return {"type": kind, "t": _finite_number(msg, "t", -1e15, 1e15)}
     if kind == "study":
-        _keys(msg, ("action",), ("subject", "condition", "scene", "trials"))
+        _keys(msg, ("action",), ("subject", "condition", "scene", "trials", "trial_duration"))
         action = _choice(msg, "action", STUDY_ACTIONS)
         out = {"type": kind, "action": action}
         if action != "configure" and len(msg) > 2:
@@ -186,6 +187,8 @@ def parse_message(raw: str | bytes, limits: Limits = Limits()) -> dict[str, Any]
             out["scene"] = _choice(msg, "scene", SCENES)
         if "trials" in msg:
             out["trials"] = _integer(msg, "trials", 1, limits.max_trials)
+        if "trial_duration" in msg:
+            out["trial_duration"] = _finite_number(msg, "trial_duration", 1.0, limits.max_trial_duration)
         return out
     raise Rejected("schema", f"unknown type {kind[:32]!r}")
 
@@ -364,12 +367,13 @@ IDLE, COUNTDOWN, RUNNING, FINISHING, TRIAL_DONE, DONE = (
 
 @dataclass
 class StudySettings:
-    """One session: a subject, a condition, a scene, ``trials`` trials."""
+    """One session: a subject, a condition, a scene, ``trials`` trials of ``trial_duration`` s."""
 
     subject: str = "S01"
     condition: str = "on"
     scene: str = "discrete"
     trials: int = 5
+    trial_duration: float = 60.0
 
     def validate(self, limits: Limits = Limits()) -> None:
         """ValueError naming a bad field."""
@@ -381,6 +385,9 @@ class StudySettings:
             raise ValueError(f"scene must be one of {SCENES}, got {self.scene!r}")
         if not 1 <= int(self.trials) <= limits.max_trials:
             raise ValueError(f"trials must be in [1, {limits.max_trials}], got {self.trials!r}")
+        if not (math.isfinite(self.trial_duration) and 0.04 <= self.trial_duration <= limits.max_trial_duration):
+            raise ValueError(f"trial_duration must be in [0.04, {limits.max_trial_duration:g}] s, "
+                             f"got {self.trial_duration!r}")
 
 
 @dataclass
@@ -446,7 +453,7 @@ class Study:
 
     def game_config(self) -> GameConfig:
         """The game config of this session's trials."""
-        return self.game_base.replace(scene=self.settings.scene)
+        return self.game_base.replace(scene=self.settings.scene, trial_duration=float(self.settings.trial_duration))
 
     def metadata(self, run: TrialRun, git_revision: str) -> dict[str, Any]:
         """The trial's metadata, stored in its bag (``bihap.station.trial``)."""
@@ -461,7 +468,7 @@ class Study:
         st, cur = self.settings, self.current
         left = self.countdown_end - now if self.phase == COUNTDOWN else None
         return {"phase": self.phase, "subject": st.subject, "condition": st.condition, "scene": st.scene,
-                "trials": st.trials, "trial": cur.session_trial if cur else 0,
+                "trials": st.trials, "trial_duration": st.trial_duration, "trial": cur.session_trial if cur else 0,
                 "game_trial": cur.game_trial if cur else None,
                 "countdown": _r(max(left, 0.0), 2) if left is not None else None,
                 "bag": cur.bag if cur else "", "message": self.message,
@@ -478,7 +485,8 @@ class Study:
         self.settings = new
         if self.phase == DONE:
             self.phase, self.runs = IDLE, []
-        self.message = f"session: subject {new.subject}, feedback {new.condition}, {new.scene}, {new.trials} trials"
+        self.message = (f"session: subject {new.subject}, feedback {new.condition}, {new.scene}, {new.trials} trials "
+                        f"of {new.trial_duration:g} s")
 
     def start(self, now: float) -> list[Action]:
         """Start the session's first trial (idle / done: a new session with the same settings)."""

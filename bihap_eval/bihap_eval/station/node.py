@@ -58,7 +58,7 @@ from bihap_msgs.msg import DeviceState, FeedbackCommand, FeedbackState, GameScor
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
-from rcl_interfaces.srv import GetParameters, SetParameters
+from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -137,7 +137,8 @@ PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
     "condition": ("on", _s("study: feedback on or off", CONDITIONS)),
     "scene": ("discrete", _s("study: game scene", SCENES)),
     "trials": (5, _i("study: trials per session", 1, 100)),
-    "trial_duration": (_G.trial_duration, _d("study: scored length of a trial (s)", 0.04, 3600.0)),
+    "trial_duration": (_G.trial_duration, _d("study: scored length of a trial (s; the page can change it)",
+                                             0.04, 3600.0)),
     "warmup": (_G.warmup, _d("study: unscored lead-in of a trial (s)", 0.0, 600.0)),
     "countdown": (3.0, _d("study: countdown before a trial (s)", 0.0, 60.0)),
     "seed": (0, _i("study: trial k of a session has game seed seed + k - 1", 0, 2**31 - 1000)),
@@ -173,7 +174,7 @@ def check_values(v: dict[str, Any]) -> None:
         raise ConfigError(f"host {v['host']!r} is not a loopback address: anyone who can reach it could "
                           "drive the robot; set allow_remote:=true to allow it")
     try:
-        StudySettings(v["subject"], v["condition"], v["scene"], int(v["trials"])).validate()
+        StudySettings(v["subject"], v["condition"], v["scene"], int(v["trials"]), float(v["trial_duration"])).validate()
         GameConfig(scene=v["scene"], trial_duration=v["trial_duration"], warmup=v["warmup"])
     except (ValueError, GameError) as exc:
         raise ConfigError(str(exc)) from None
@@ -232,7 +233,8 @@ class OperatorStation(Node):
                       "socket_errors": 0, "display_errors": 0, "handler_errors": 0}
         self.game_config = GameConfig(scene=v["scene"], trial_duration=v["trial_duration"], warmup=v["warmup"])
         self._game_params_known = False
-        self.study = Study(StudySettings(v["subject"], v["condition"], v["scene"], int(v["trials"])),
+        self.study = Study(StudySettings(v["subject"], v["condition"], v["scene"], int(v["trials"]),
+                                         float(v["trial_duration"])),
                            self.game_config, countdown=float(v["countdown"]), seed_base=int(v["seed"]),
                            limits=self.limits, operators=v["operators"])
         self.study_dir = Path(v["study_dir"]).expanduser().resolve()
@@ -265,7 +267,7 @@ class OperatorStation(Node):
         self._srv_clients: dict[tuple[str, str], Any] = {}
         self._get_game_params = self._client(GetParameters, v["game_node"])
         for name in (v["game_node"], v["bridge_node"], v["feedback_node"]):   # discovered from now on
-            self._client(SetParameters, name)
+            self._client(SetParametersAtomically, name)
             self._client(GetParameters, name)
         self._game_query_pending = False
         self.server: Any = None
@@ -378,7 +380,8 @@ class OperatorStation(Node):
                 source = self.source
             else:   # study
                 if msg["action"] == "configure":
-                    changes = {k: msg[k] for k in ("subject", "condition", "scene", "trials") if k in msg}
+                    changes = {k: msg[k] for k in ("subject", "condition", "scene", "trials", "trial_duration")
+                               if k in msg}
                     try:
                         self.study.configure(**changes)
                     except ValueError as exc:
@@ -662,22 +665,23 @@ class OperatorStation(Node):
         """A kept service client (discovered once, reused for every trial)."""
         key = (srv.__name__, node_name)
         if key not in self._srv_clients:
-            suffix = "set_parameters" if srv is SetParameters else "get_parameters"
+            suffix = "set_parameters_atomically" if srv is SetParametersAtomically else "get_parameters"
             self._srv_clients[key] = self.create_client(srv, f"/{node_name}/{suffix}")
         return self._srv_clients[key]
 
     def _set_remote(self, node_name: str, values: dict[str, Any], done: Any) -> None:
-        client = self._client(SetParameters, node_name)
+        """All of ``values`` at once (one parameter event: the game restarts its trial once)."""
+        client = self._client(SetParametersAtomically, node_name)
         if not client.service_is_ready():
-            done(False, f"/{node_name}/set_parameters is not available")
+            done(False, f"/{node_name}/set_parameters_atomically is not available")
             return
-        req = SetParameters.Request(parameters=[Parameter(k, value=x).to_parameter_msg() for k, x in values.items()])
+        req = SetParametersAtomically.Request(
+            parameters=[Parameter(k, value=x).to_parameter_msg() for k, x in values.items()])
 
         def finished(f: Any) -> None:
             try:
-                res = f.result().results
-                bad = [f"{k}: {r.reason}" for k, r in zip(values, res) if not r.successful]
-                done(not bad, "; ".join(bad))
+                res = f.result().result
+                done(bool(res.successful), res.reason)
             except Exception as exc:  # noqa: BLE001
                 done(False, str(exc))
 
