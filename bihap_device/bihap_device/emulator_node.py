@@ -301,7 +301,8 @@ def _run_ros(args: list[str]) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, OSError, ParameterException) as exc:
-        return exit_bad_parameters("device_emulator", exc)
+        return exit_bad_parameters("device_emulator", exc, {"tcp_port": "[0, 65535]", "rendering_mode": "[0, 1]",
+                                                            "session_timeout": "[0.1, 60.0]"})
     finally:
         if node is not None:
             node.close()

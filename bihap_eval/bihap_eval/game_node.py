@@ -41,7 +41,6 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
-from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.task import Future
 from rclpy.parameter import Parameter
@@ -50,6 +49,7 @@ from std_srvs.srv import Trigger
 
 from bihap_msgs.msg import GameScore
 from bihap_eval.param_change import change_error, merged
+from bihap_eval.param_error import exit_bad_parameters
 from bihap_eval.game import FIT_TOLERANCE_RAD, SCENES, Game, GameConfig, GameError, GameStep
 
 NODE_NAME = "game"
@@ -382,8 +382,7 @@ def main(args: list[str] | None = None) -> int:
         try:
             node = GameNode()
         except (ConfigError, ParameterException) as exc:
-            get_logger(NODE_NAME).error(f"invalid parameters: {exc}")
-            return 2
+            return exit_bad_parameters(NODE_NAME, exc)
         rclpy.spin_until_future_complete(node, node.done)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

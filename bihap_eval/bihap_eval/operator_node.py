@@ -47,7 +47,6 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
-from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -57,6 +56,7 @@ from std_srvs.srv import Trigger
 
 from bihap_msgs.msg import FeedbackCommand
 from bihap_eval.param_change import change_error, merged
+from bihap_eval.param_error import exit_bad_parameters
 from bihap_eval.operator import (SUBJECTS, OperatorError, SimulatedOperator, SubjectParams,
                                  params_from_mapping, subject)
 
@@ -347,8 +347,7 @@ def main(args: list[str] | None = None) -> int:
         try:
             node = OperatorNode()
         except (ConfigError, ParameterException) as exc:
-            get_logger(NODE_NAME).error(f"invalid parameters: {exc}")
-            return 2
+            return exit_bad_parameters(NODE_NAME, exc)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -33,6 +33,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -42,6 +43,7 @@ from rosgraph_msgs.msg import Clock
 from .bag_player import Playback, PlaybackOptions
 from .bag_ros import StopSignals, compile_patterns, get_message, publisher_qos, spin_until_signal
 from .bagio import BagError, BagMessage, BagReader
+from .param_error import exit_bad_parameters
 
 CLOCK_MODES = ('none', 'bag', 'playback')
 
@@ -194,16 +196,19 @@ class PlayerNode(Node):
 
 
 def main(args: Sequence[str] | None = None, *, parameter_overrides: list[Parameter] | None = None) -> int:
-    """Play the bag; 0 when it finished or was interrupted, 1 when it cannot start."""
+    """Play the bag; 0 when it finished or was interrupted, 1 when it cannot start (the bag), 2 for bad
+    parameters (one line on stderr)."""
     stop = StopSignals().install()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: PlayerNode | None = None
     try:
         try:
             node = PlayerNode(parameter_overrides=parameter_overrides)
-        except (BagError, ValueError) as err:
+        except BagError as err:
             print(f'player: {err}', file=sys.stderr)
             return 1
+        except (ValueError, ParameterException) as err:
+            return exit_bad_parameters('player', err)
         node.start()
         spin_until_signal(node, stop, until=node.finished.is_set)
         return 0

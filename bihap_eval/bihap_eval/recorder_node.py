@@ -40,6 +40,7 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -54,6 +55,7 @@ from .bag_ros import (
 )
 from .bag_types import MessageDefinitionError, MessageTypes
 from .bagio import BagError, BagExistsError, BagWriter
+from .param_error import exit_bad_parameters
 
 DEFAULT_TOPICS = ['/bihap/**', '/diagnostics', '/clock']
 
@@ -242,16 +244,19 @@ class RecorderNode(Node):
 
 
 def main(args: Sequence[str] | None = None, *, parameter_overrides: list[Parameter] | None = None) -> int:
-    """Run the recorder until SIGINT/SIGTERM; 0 on a clean finish, 1 when it cannot start."""
+    """Run the recorder until SIGINT/SIGTERM; 0 on a clean finish, 1 when it cannot start (the bag),
+    2 for bad parameters (one line on stderr)."""
     stop = StopSignals().install()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: RecorderNode | None = None
     try:
         try:
             node = RecorderNode(parameter_overrides=parameter_overrides)
-        except (BagExistsError, BagError, ValueError) as err:
+        except (BagExistsError, BagError) as err:
             print(f'recorder: {err}', file=sys.stderr)
             return 1
+        except (ValueError, ParameterException) as err:
+            return exit_bad_parameters('recorder', err)
         spin_until_signal(node, stop, executor_kind=node.executor_kind)
         return 0
     finally:

@@ -34,14 +34,14 @@ from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
-                              ParameterUninitializedException)
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from bihap_eval.param_change import change_error, merged
+from bihap_eval.param_error import exit_bad_parameters
 from bihap_eval.reference import (TIME_BASES, WAVEFORMS, ReferenceConfig, ReferenceError,
                                   reference_yaw, yaw_to_quaternion)
 
@@ -217,9 +217,8 @@ def main(args: list[str] | None = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ConfigError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
-        print(f"{NODE_NAME}: invalid parameters: {exc}", file=sys.stderr)
-        return 2
+    except (ValueError, ParameterException) as exc:  # ConfigError is a ValueError
+        return exit_bad_parameters(NODE_NAME, exc)
     except Exception:  # noqa: BLE001 - rclpy may raise from a spin interrupted by SIGINT (shutdown race)
         if rclpy.ok():
             raise

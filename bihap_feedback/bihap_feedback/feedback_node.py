@@ -34,6 +34,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
+import sys
 from typing import Any, Callable
 
 import rclpy
@@ -45,7 +47,6 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, Paramete
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
-from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -356,6 +357,18 @@ class FeedbackNode(Node):
         self._window_invalid = self._window_rejected = self._window_updates = 0
 
 
+def _bad_parameters(node: str, exc: Exception) -> int:
+    """The house rule for bad parameters: one stderr line naming the parameter, its value and what is
+    allowed (rclpy's range/type messages rephrased, a ValueError as is); exit code 2."""
+    text = " ".join(str(exc).split())
+    text = re.sub(r"^Invalid parameter value \((.*)\) for parameter\. Reason: Parameter (\S+) out of range\.? "
+                  r"Min: (\S+), Max: (\S+), value: .*$", r"\2 = \1: outside the allowed range [\3, \4]", text)
+    text = re.sub(r"^Trying to set parameter '(.*)' to '(.*)' of type '(\w+)', expecting type '(\w+)': .*$",
+                  lambda m: f"{m[1]} = '{m[2]}' ({m[3].lower()}): wrong type, allowed: {m[4].lower()}", text)
+    print(f"{node}: invalid parameters: {text}", file=sys.stderr, flush=True)
+    return 2
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run bihap_feedback feedback_node``.
 
@@ -366,9 +379,8 @@ def main(args: list[str] | None = None) -> int:
     try:
         try:
             node = FeedbackNode()
-        except (ValueError, ParameterException) as exc:  # bad value, range or type
-            get_logger("feedback_node").error(f"invalid parameters: {exc}")
-            return 2
+        except (ValueError, ParameterException) as exc:  # bad value, range or type: one line, exit 2
+            return _bad_parameters("feedback_node", exc)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -12,10 +12,15 @@ experiments) an observation waits up to ``target_wait`` s (wall clock) for a tar
 or after it, so goal timing is deterministic. Without a fresh target the sim's own goal in the
 observation is used and the stale target is counted (diagnostics WARN). Malformed
 observations get no command (counted); a command is never NaN and always within [-1, 1].
+An EF_t target whose quaternion has no finite, non-zero norm (NaN/Inf, or squares that overflow
+like (0, 0, 1e200, 1e200)) is rejected and counted, never read as yaw 0. Bad parameters: one
+line on stderr, exit 2.
 """
 from __future__ import annotations
 
 import math
+import re
+import sys
 import time
 
 import numpy as np
@@ -23,6 +28,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -34,6 +40,24 @@ from bihap_policy.policy import Policy, PolicyLoadError
 
 def _secs(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
+
+
+def _finite_norm(x: float, y: float, z: float, w: float) -> bool:
+    """True when the quaternion's norm is finite and not ~0 (checked before anything normalises it)."""
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    return math.isfinite(n) and n > 1e-9
+
+
+def _bad_parameters(node: str, exc: Exception) -> int:
+    """The house rule for bad parameters: one stderr line naming the parameter, its value and what is
+    allowed (rclpy's range/type messages rephrased, a ValueError as is); exit code 2."""
+    text = " ".join(str(exc).split())
+    text = re.sub(r"^Invalid parameter value \((.*)\) for parameter\. Reason: Parameter (\S+) out of range\.? "
+                  r"Min: (\S+), Max: (\S+), value: .*$", r"\2 = \1: outside the allowed range [\3, \4]", text)
+    text = re.sub(r"^Trying to set parameter '(.*)' to '(.*)' of type '(\w+)', expecting type '(\w+)': .*$",
+                  lambda m: f"{m[1]} = '{m[2]}' ({m[3].lower()}): wrong type, allowed: {m[4].lower()}", text)
+    print(f"{node}: invalid parameters: {text}", file=sys.stderr, flush=True)
+    return 2
 
 
 class PolicyNode(Node):
@@ -79,7 +103,7 @@ class PolicyNode(Node):
     # ----------------------------------------------------------- callbacks
     def _on_target(self, msg: PoseStamped) -> None:
         q = msg.pose.orientation
-        yaw = yaw_from_xyzw(q.x, q.y, q.z, q.w)
+        yaw = yaw_from_xyzw(q.x, q.y, q.z, q.w) if _finite_norm(q.x, q.y, q.z, q.w) else math.nan
         if math.isnan(yaw):
             self.counters["targets_rejected"] += 1
             return
@@ -118,6 +142,8 @@ class PolicyNode(Node):
             return self._target[1]
         self.counters["stale_target" if self._target is not None else "no_target"] += 1
         g = msg.goal_orientation
+        if len(g) != 4 or not _finite_norm(g[0], g[1], g[2], g[3]):
+            raise ObservationError("goal_orientation has no finite, non-zero norm")
         return yaw_from_xyzw(g[0], g[1], g[2], g[3])
 
     def _answer(self, msg: HandObservation, goal_yaw: float | None = None) -> None:
@@ -170,8 +196,10 @@ def main(args: list[str] | None = None) -> None:
         node = PolicyNode()
         rclpy.spin(node)
     except PolicyLoadError as exc:
-        print(f"policy_node: {exc}", flush=True)
-        raise SystemExit(2) from exc
+        print(f"policy_node: invalid parameters: checkpoint: {exc}", file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
+    except (ValueError, ParameterException) as exc:
+        raise SystemExit(_bad_parameters("policy_node", exc)) from None
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # noqa: BLE001 - rclpy may raise RCLError from a spin interrupted by SIGINT

@@ -10,11 +10,15 @@ Modes (parameter ``mode``):
 Topics: subscribes ``/bihap/hand/command`` (bihap_msgs/HandCommand) and
 ``/bihap/end_effect_target`` (geometry_msgs/PoseStamped, goal yaw); publishes
 ``/bihap/hand/observation``, ``/bihap/hand/joint_states``, ``/bihap/object/pose``,
-``/clock`` (lockstep only) and ``/diagnostics``. Service ``/bihap/sim/reset`` (bihap_msgs/ResetSim).
+``/clock`` (lockstep only) and ``/diagnostics`` (realtime: WARN with the age when no valid command
+arrived for ``command_timeout`` s: a dead policy is not "ok"). Service ``/bihap/sim/reset``
+(bihap_msgs/ResetSim). Bad parameters: one line on stderr, exit 2.
 """
 from __future__ import annotations
 
 import math
+import re
+import sys
 import threading
 import time
 
@@ -24,6 +28,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -39,6 +44,18 @@ from bihap_sim.rotations import unwrap_to, wxyz_to_xyzw, yaw_from_quat, xyzw_to_
 MODES = ("realtime", "lockstep")
 
 
+def _bad_parameters(node: str, exc: Exception) -> int:
+    """The house rule for bad parameters: one stderr line naming the parameter, its value and what is
+    allowed (rclpy's range/type messages rephrased, a ValueError as is); exit code 2."""
+    text = " ".join(str(exc).split())
+    text = re.sub(r"^Invalid parameter value \((.*)\) for parameter\. Reason: Parameter (\S+) out of range\.? "
+                  r"Min: (\S+), Max: (\S+), value: .*$", r"\2 = \1: outside the allowed range [\3, \4]", text)
+    text = re.sub(r"^Trying to set parameter '(.*)' to '(.*)' of type '(\w+)', expecting type '(\w+)': .*$",
+                  lambda m: f"{m[1]} = '{m[2]}' ({m[3].lower()}): wrong type, allowed: {m[4].lower()}", text)
+    print(f"{node}: invalid parameters: {text}", file=sys.stderr, flush=True)
+    return 2
+
+
 def _stamp(seconds: float) -> Time:
     sec = int(math.floor(seconds))
     return Time(sec=sec, nanosec=int(round((seconds - sec) * 1e9)) % 1_000_000_000)
@@ -50,6 +67,12 @@ class SimNode(Node):
     def __init__(self) -> None:
         super().__init__("sim_node")
         self._declare()
+        self.mode = str(self.get_parameter("mode").value)  # checked before the (slow, chatty) simulator loads
+        if self.mode not in MODES:
+            raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
+        if math.isinf(float(self.get_parameter("initial_yaw").value)):
+            raise ValueError(f"initial_yaw = {self.get_parameter('initial_yaw').value}: allowed a finite yaw (rad), "
+                             "or NaN for a seeded random one")
         self.sim = HandSim()
         self._lock = threading.Lock()
         self._pending: HandCommand | None = None
@@ -62,6 +85,8 @@ class SimNode(Node):
         self.counters = {"steps": 0, "commands": 0, "rejected": 0, "stale": 0, "timeouts": 0, "resets": 0,
                          "drops": 0, "goals_rejected": 0}
         self._last_reject = ""
+        self._last_command_at: float | None = None  # monotonic time of the last valid command
+        self._started_at = time.monotonic()
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.obs_pub = self.create_publisher(HandObservation, "/bihap/hand/observation", qos)
         self.js_pub = self.create_publisher(JointState, "/bihap/hand/joint_states", 10)
@@ -73,9 +98,6 @@ class SimNode(Node):
         self.create_service(ResetSim, "/bihap/sim/reset", self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(1.0, self._publish_diagnostics)
-        self.mode = str(self.get_parameter("mode").value)
-        if self.mode not in MODES:
-            raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
         self._reset(self._take_seed(), self._initial_yaw())
         self._started = self._finished = False
         self._tick = 0
@@ -115,6 +137,10 @@ class SimNode(Node):
             integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]))
         self.declare_parameter("wait_for_commander", True, ParameterDescriptor(
             description="lockstep: do not publish the first observation before a commander is matched"))
+        self.declare_parameter("command_timeout", 0.5, ParameterDescriptor(
+            description="realtime: no valid command for this long makes /diagnostics WARN with its age (s); "
+                        "the sim keeps holding the last command",
+            floating_point_range=fr(0.01, 60.0)))
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Run-time changes: only ``reset_on_drop`` and ``initial_yaw`` (ranges are checked by rclpy)."""
@@ -143,6 +169,7 @@ class SimNode(Node):
                                           throttle_duration_sec=1.0)
                 return
             self.counters["commands"] += 1
+            self._last_command_at = time.monotonic()
             if self.mode == "realtime":
                 self._pending = msg
                 return
@@ -152,7 +179,7 @@ class SimNode(Node):
         q = msg.pose.orientation
         vals = (q.x, q.y, q.z, q.w)
         norm = math.sqrt(sum(v * v for v in vals))
-        if not all(math.isfinite(v) for v in vals) or norm < 1e-6:
+        if not math.isfinite(norm) or norm < 1e-6:  # NaN/Inf, or squares that overflow: (0, 0, 1e200, 1e200)
             with self._lock:
                 self.counters["goals_rejected"] += 1
             return
@@ -293,7 +320,18 @@ class SimNode(Node):
         st.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
         st.message = (f"{c['timeouts']} lockstep timeouts, {c['rejected']} commands rejected"
                       + (f" (last: {self._last_reject})" if self._last_reject else "")) if problems else "ok"
+        age = None
+        if self.mode == "realtime":
+            now = time.monotonic()
+            age = now - (self._last_command_at if self._last_command_at is not None else self._started_at)
+            if age > float(self.get_parameter("command_timeout").value):
+                st.level = DiagnosticStatus.WARN
+                stale = (f"command stream stale: last valid command {age:.1f} s ago" if self._last_command_at
+                         is not None else f"no valid command received in {age:.1f} s")
+                st.message = stale + ("; " + st.message if problems else "; holding the last command")
         st.values = [KeyValue(key=k, value=str(v)) for k, v in c.items()]
+        if age is not None:
+            st.values.append(KeyValue(key="command_age_s", value=f"{age:.3f}"))
         st.values += [KeyValue(key="mode", value=self.mode), KeyValue(key="episode", value=str(self._episode))]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
@@ -309,9 +347,8 @@ def main(args: list[str] | None = None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except ValueError as exc:  # invalid parameters: one clear line, exit 2
-        print(f"sim_node: {exc}", flush=True)
-        raise SystemExit(2) from exc
+    except (ValueError, ParameterException) as exc:  # invalid parameters: one clear line, exit 2
+        raise SystemExit(_bad_parameters("sim_node", exc)) from None
     except Exception:  # noqa: BLE001 - rclpy may raise RCLError from a spin interrupted by SIGINT
         if rclpy.ok():
             raise
