@@ -350,3 +350,19 @@ def test_key_files_hex_or_raw_owner_only(tmp_path):
         load_key(str(short))
     with pytest.raises(KeyFileError, match="No such file"):
         load_key(str(tmp_path / "missing.key"))
+
+
+def test_readme_test_vectors():
+    """The vectors in bihap_device/README.md (the firmware authors' contract) are what the code does."""
+    from cobs import cobs
+
+    from bihap_device.session import device_proof, host_proof, session_key
+
+    readme = open(os.path.join(os.path.dirname(__file__), "..", "README.md"), encoding="utf-8").read()
+    host_nonce, challenge, did = bytes(range(16)), bytes(range(16, 32)), p.encode_device_id("cube-01")
+    ping = p.encode(p.Ping(seq=1, stamp_us=1000, nonce=0x01020304))
+    skey = session_key(KEY, host_nonce, challenge, did)
+    command = p.encode(p.TorqueCommand(seq=2, stamp_us=2000, torque=0.01), mac_key=skey, counter=1)
+    for value in (cobs.decode(ping[:-1]), ping, device_proof(KEY, host_nonce, challenge, did),
+                  host_proof(KEY, challenge, host_nonce, did), skey, cobs.decode(command[:-1])):
+        assert f"`{value.hex()}`" in readme
