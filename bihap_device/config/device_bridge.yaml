@@ -4,6 +4,8 @@
 device_bridge:
   ros__parameters:
     url: /tmp/bihap_device    # /dev/ttyUSB0, socket://HOST:PORT (Wi-Fi TCP), or the emulator's pty link
+    device_id: ""             # the device's handshake id to insist on; "" = any Bi-Hap device
+    key_file: ""              # shared key (chmod 600) for an authenticated link; required for Wi-Fi TCP in practice
     baudrate: 921600          # real UARTs only
     torque_limit: 0.05        # N*m: host-side limit of forwarded torque commands
     rendering_mode: 0         # 0: velocity PID (paper), 1: feed-forward + PID correction

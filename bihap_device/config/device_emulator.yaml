@@ -7,6 +7,8 @@ device_emulator:
     pty_link: /tmp/bihap_device  # symlink to the pty; the bridge's default url
     tcp_host: 127.0.0.1
     tcp_port: 5760
+    device_id: bihap-emulator # answered in the handshake
+    key_file: ""              # shared key (chmod 600); "" = no key (pty, or loopback TCP only)
     clock: realtime
     seed: 0
     torque_sensor: true       # 500 Hz torque-sensor samples (test rig)
