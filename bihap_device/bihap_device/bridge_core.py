@@ -385,6 +385,14 @@ class BridgeCore:
             if state != UP:
                 self._handshake_frames(messages)
                 return
+            if any(isinstance(m, p.Announce) for m in messages):
+                # the device announces itself to peers without a session: it lost ours (it
+                # restarted, or timed us out); its frames prove nothing, commands would be refused
+                self.stats.link_losses += 1
+                self._drop("the device dropped our session (it announces itself again: restarted or timed out)")
+                self._down_cause = self._drop_reason
+                self._set_state(CLOSED, self._drop_reason)
+                return
         if messages:
             self._last_rx = now
         for msg in messages:

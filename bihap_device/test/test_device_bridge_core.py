@@ -145,6 +145,26 @@ def test_silent_device_counts_as_link_loss_and_reopening_the_port_does_not_bring
         dev.close()
 
 
+def test_a_device_that_lost_the_session_is_noticed_at_once_and_rejoined(link_path):
+    dev = Device(link_path)
+    rec = Recorder()
+    core = _core(link_path, rec, link_timeout=5.0)  # long: silence is not what tells here
+    core.start()
+    try:
+        assert wait_for(lambda: core.connected and len(rec.imu) > 5, 5.0)
+        dev.server.stop()  # the device reboots its link layer: no session any more, it announces again
+        dev.server = EmulatorServer(dev.emu, dev.transport)
+        dev.server.start()
+        assert wait_for(lambda: core.stats.handshakes == 2 and core.connected, 5.0)
+        assert [up for _, up, _r in rec.links] == [True, False, True]
+        assert "dropped our session" in [r for _, up, r in rec.links if not up][0]
+        core.set_command(0.01)
+        assert wait_for(lambda: dev.emu.firmware.torque_command == pytest.approx(0.01), 2.0)
+    finally:
+        core.stop()
+        dev.close()
+
+
 def test_bad_commands_are_rejected_and_never_sent(link_path):
     dev = Device(link_path)
     core = _core(link_path, Recorder(), torque_limit=0.02)
