@@ -272,6 +272,8 @@ class MessageLog:
     def __init__(self) -> None:
         self.messages: list[Any] = []
         self.received_at: list[float] = []
+        #: the rclpy Subscription filling this log (set by :meth:`GraphProbe.subscribe`)
+        self.subscription: Any = None
         self._cond = threading.Condition()
 
     def append(self, msg: Any) -> None:
@@ -338,9 +340,29 @@ class GraphProbe:
         log = self._logs.get(topic)
         if log is None:
             log = MessageLog()
-            self.node.create_subscription(msg_type, topic, log.append, qos)
+            log.subscription = self.node.create_subscription(msg_type, topic, log.append, qos)
             self._logs[topic] = log
         return log
+
+    def wait_for_subscription_match(self, log_or_sub: Any, n: int = 1, timeout: float = 10.0) -> int:
+        """Wait until a subscription of this probe has matched ``n`` publishers; their count.
+
+        ``log_or_sub``: a :class:`MessageLog` from :meth:`subscribe` or an rclpy
+        Subscription. A DDS writer delivers nothing (volatile durability) to a reader it
+        has not matched yet, so a count of a node's messages is exact only from a
+        message the node sends *after* the match. This waits for the probe's side of
+        the match (the probe has discovered the node's writer); the node matches the
+        reader independently, in no fixed order with its other endpoints. So wait here
+        *before* creating what starts the node's stream (the publisher it waits for,
+        the first input it answers): the node sees that later still. Where a node
+        publishes unprompted, assert on the stream from the first message received.
+        """
+        sub = getattr(log_or_sub, "subscription", log_or_sub)
+        if sub is None:
+            raise HarnessError("wait_for_subscription_match: the MessageLog has no subscription "
+                               "(make it with probe.subscribe)")
+        return self._poll(lambda: sub.get_publisher_count() >= n and sub.get_publisher_count(),
+                          timeout, f"{sub.topic_name} did not match {n} publisher(s)")
 
     def wait_for_messages(self, topic: str, msg_type: type, n: int = 1, timeout: float = 10.0,
                           predicate: Callable[[Any], bool] | None = None, qos: Any = 10) -> list[Any]:

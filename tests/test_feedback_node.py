@@ -8,6 +8,7 @@ the messages it expects.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from typing import Any
 
@@ -18,6 +19,9 @@ from harness import stamp_to_seconds
 TORQUE_LIMIT = 0.03
 INPUT_TIMEOUT = 0.2
 RATE_HZ = 25.0
+#: bound on a wait for an expected message: only a hang takes this long (a loaded 2-core CI
+#: machine may take seconds where an idle one takes a control period)
+WAIT = 30.0
 FAR, REACHED, UNKNOWN, FAILURE = 3, 1, 0, 5  # bihap_msgs/TaskState
 OK, WARN = b"\x00", b"\x01"  # diagnostic_msgs/DiagnosticStatus levels (a byte)
 
@@ -52,25 +56,38 @@ def _pose(yaw: float, nan: bool = False) -> Any:
 class Stimulus:
     """Re-publishes the scripted inputs at 25 Hz from the probe's executor thread."""
 
-    def __init__(self, probe, topics: dict[str, Any]) -> None:
+    def __init__(self, probe, topics: dict[str, Any], unsubscribed: frozenset[str] = frozenset()) -> None:
         self.values: dict[str, Any] = {}
-        self.last_sent: dict[str, float] = {}
+        #: per topic, wall time (ns, the nodes' clock) just before the latest publish, and
+        #: before the first publish of the value set last
+        self.last_sent_ns: dict[str, int] = {}
+        self.first_sent_ns: dict[str, int] = {}
+        self._fresh: set[str] = set()
+        self._lock = threading.Lock()
         self._pubs = {}
         for topic, msg_type in topics.items():
-            self._pubs[topic] = probe.publisher(topic, msg_type, wait_for_subscribers=1)
+            self._pubs[topic] = probe.publisher(topic, msg_type,
+                                                wait_for_subscribers=0 if topic in unsubscribed else 1)
         self._timer = probe.node.create_timer(1.0 / 25.0, self._tick)
 
     def set(self, topic: str, msg: Any | None) -> None:
         """Publish ``msg`` on ``topic`` from now on (None: stop publishing it)."""
-        if msg is None:
-            self.values.pop(topic, None)
-        else:
-            self.values[topic] = msg
+        with self._lock:  # a tick publishes the old value or the new one, never half of a change
+            if msg is None:
+                self.values.pop(topic, None)
+            else:
+                self.values[topic] = msg
+                self._fresh.add(topic)
 
     def _tick(self) -> None:
-        for topic, msg in list(self.values.items()):
-            self._pubs[topic].publish(msg)
-            self.last_sent[topic] = time.monotonic()
+        with self._lock:
+            for topic, msg in list(self.values.items()):
+                sent_ns = time.time_ns()
+                if topic in self._fresh:
+                    self._fresh.discard(topic)
+                    self.first_sent_ns[topic] = sent_ns
+                self._pubs[topic].publish(msg)
+                self.last_sent_ns[topic] = sent_ns
 
 
 def _start(launch_node, probe, params=None):
@@ -85,7 +102,8 @@ def _start(launch_node, probe, params=None):
         "/bihap/end_effect_target": PoseStamped,
         "/bihap/device/state": DeviceState,
         "/bihap/hand/observation": HandObservation,
-    })
+    }, unsubscribed=frozenset({"/bihap/end_effect_target"}) if (params or {}).get("goal_fallback_to_target") is False
+       else frozenset())
     return node, cmds, states, diags, stim
 
 
@@ -107,35 +125,35 @@ def _wait_new(log, start: int, predicate, timeout: float):
 
 def test_scripted_pose_and_goal_produce_the_expected_commands(launch_node, probe):
     node, cmds, states, diags, stim = _start(launch_node, probe)
-    cmds.wait_for(1, 15.0)  # the node is up and publishing
+    cmds.wait_for(1, WAIT)  # the node is up and publishing
     first = cmds.snapshot()[0]
     assert first.torque == 0.0 and first.task_state.state == UNKNOWN  # no inputs yet
 
     stim.set("/bihap/object/pose", _pose(0.0))
     stim.set("/bihap/task/goal", _pose(0.5))
-    m = _wait_new(cmds, 0, lambda m: m.task_state.state == FAR, 10.0)
+    m = _wait_new(cmds, 0, lambda m: m.task_state.state == FAR, WAIT)
     assert m.torque == pytest.approx(TORQUE_LIMIT)     # e = +0.5 rad: saturated, sign of e
     assert m.vibration_amplitude == 0.0 and m.vibration_frequency == 0.0
-    st = _wait_new(states, 0, lambda s: s.task_state.state == FAR, 5.0)
+    st = _wait_new(states, 0, lambda s: s.task_state.state == FAR, WAIT)
     assert st.inputs_valid and st.error == pytest.approx(0.5, abs=1e-9)
     assert st.theta_s < st.theta_n and 0.0 < st.workload < 1.0
     assert st.torque == pytest.approx(TORQUE_LIMIT) and st.torque_unlimited > st.torque
 
     n = len(cmds)
     stim.set("/bihap/task/goal", _pose(0.01))           # within theta_s: target reached
-    m = _wait_new(cmds, n, lambda m: m.task_state.state == REACHED, 5.0)
+    m = _wait_new(cmds, n, lambda m: m.task_state.state == REACHED, WAIT)
     assert m.torque == 0.0 and m.vibration_amplitude == 0.0
 
     n = len(cmds)
     stim.set("/bihap/task/goal", _pose(-0.5))           # e = -0.5 rad: torque flips sign
-    m = _wait_new(cmds, n, lambda m: m.task_state.state == FAR, 5.0)
+    m = _wait_new(cmds, n, lambda m: m.task_state.state == FAR, WAIT)
     assert m.torque == pytest.approx(-TORQUE_LIMIT)
 
     # Every command is bounded.
     assert all(abs(c.torque) <= TORQUE_LIMIT and 0.0 <= c.vibration_amplitude <= 1.0
                for c in cmds.snapshot())
     # Diagnostics: OK once a whole 1 s period had fresh inputs.
-    d = _wait_new(diags, len(diags), lambda a: a.status[0].level == OK, 5.0)
+    d = _wait_new(diags, len(diags), lambda a: a.status[0].level == OK, WAIT)
     assert "task" in d.status[0].message
 
 
@@ -143,40 +161,54 @@ def test_stale_object_pose_drives_torque_to_zero_within_the_timeout(launch_node,
     node, cmds, states, diags, stim = _start(launch_node, probe)
     stim.set("/bihap/object/pose", _pose(0.0))
     stim.set("/bihap/task/goal", _pose(0.5))
-    _wait_new(cmds, 0, lambda m: m.torque == pytest.approx(TORQUE_LIMIT), 15.0)
+    _wait_new(cmds, 0, lambda m: m.torque == pytest.approx(TORQUE_LIMIT), WAIT)
 
     stim.set("/bihap/object/pose", None)                # the sim stops
-    stopped_at = time.monotonic()
+    n0 = len(cmds)
+    zero = _wait_new(cmds, n0, lambda m: m.torque == 0.0 and m.task_state.state == UNKNOWN, WAIT)
     n = len(cmds)
-    _wait_new(cmds, n, lambda m: m.torque == 0.0 and m.task_state.state == UNKNOWN, 5.0)
-    zero_at = time.monotonic()
-    # timeout + one control period, plus slack for a loaded 2-core machine
-    assert zero_at - stopped_at <= INPUT_TIMEOUT + 1.0 / RATE_HZ + 0.3
-    n = len(cmds)
-    later = cmds.wait_for(n + 5, 5.0)[n:n + 5]
+    later = cmds.wait_for(n + 5, WAIT)[n:n + 5]
     assert all(c.torque == 0.0 for c in later)          # and it stays zero
-    st = _wait_new(states, len(states), lambda s: True, 5.0)
-    assert not st.inputs_valid
-    d = _wait_new(diags, len(diags), lambda a: a.status[0].level == WARN, 5.0)
-    assert "stale" in d.status[0].message
+    st = _wait_new(states, 0, lambda s: s.header.stamp == zero.header.stamp, WAIT)
+    assert not st.inputs_valid                          # the state published with the zero command
+    # (a diagnostic in flight from before the stop may still arrive: wait for the one saying so)
+    d = _wait_new(diags, len(diags), lambda a: a.status[0].level == WARN and "stale" in a.status[0].message,
+                  WAIT)
+    # The timeout on the node's clock (its stamps; wall time, the probe's clock too), not on when
+    # the probe got to see a command: the last pose was sent at `sent` and reached the node at
+    # `received` (its diagnostics: stamp - pose age, to 1 ms), never earlier. Every command more
+    # than input_timeout after the receipt is zero; every one after the receipt and within
+    # input_timeout of the send still has the full torque.
+    values = {kv.key: kv.value for kv in d.status[0].values}
+    received = stamp_to_seconds(d.header.stamp) - float(values["object_pose_age_s"])
+    sent = stim.last_sent_ns["/bihap/object/pose"] * 1e-9
+    assert sent <= received + 0.001
+    assert stamp_to_seconds(zero.header.stamp) - sent > INPUT_TIMEOUT  # not before the timeout
+    for c in cmds.snapshot()[n0:]:
+        t = stamp_to_seconds(c.header.stamp)
+        if t - received > INPUT_TIMEOUT + 0.001:
+            assert c.torque == 0.0 and c.task_state.state == UNKNOWN, (t - received, c)
+        elif t > received + 0.001 and t - sent <= INPUT_TIMEOUT:
+            assert c.torque == pytest.approx(TORQUE_LIMIT), (t - received, c)
 
     n = len(cmds)
     stim.set("/bihap/object/pose", _pose(0.0))          # back: feedback resumes
-    _wait_new(cmds, n, lambda m: m.task_state.state == FAR and m.torque > 0.0, 5.0)
+    _wait_new(cmds, n, lambda m: m.task_state.state == FAR and m.torque > 0.0, WAIT)
 
 
 def test_non_finite_pose_is_rejected_at_once(launch_node, probe):
     node, cmds, states, diags, stim = _start(launch_node, probe, {"input_timeout": 5.0})
     stim.set("/bihap/object/pose", _pose(0.0))
     stim.set("/bihap/task/goal", _pose(0.5))
-    _wait_new(cmds, 0, lambda m: m.torque > 0.0, 15.0)
+    _wait_new(cmds, 0, lambda m: m.torque > 0.0, WAIT)
     n = len(cmds)
     stim.set("/bihap/object/pose", _pose(0.0, nan=True))
-    sent = time.monotonic()
-    _wait_new(cmds, n, lambda m: m.torque == 0.0 and m.task_state.state == UNKNOWN, 5.0)
-    assert time.monotonic() - sent < 2.0                 # far less than the 5 s timeout
+    zero = _wait_new(cmds, n, lambda m: m.torque == 0.0 and m.task_state.state == UNKNOWN, WAIT)
+    # far less than the 5 s timeout after the first NaN pose was sent (on the node's clock)
+    sent = stim.first_sent_ns["/bihap/object/pose"] * 1e-9
+    assert stamp_to_seconds(zero.header.stamp) - sent < 2.0
     d = _wait_new(diags, len(diags),
-                  lambda a: a.status[0].level == WARN and "non-finite" in a.status[0].message, 5.0)
+                  lambda a: a.status[0].level == WARN and "non-finite" in a.status[0].message, WAIT)
     values = {kv.key: kv.value for kv in d.status[0].values}
     assert int(values["rejected_messages"]) >= 1
 
@@ -185,24 +217,26 @@ def test_goal_falls_back_to_the_end_effect_target(launch_node, probe):
     node, cmds, states, diags, stim = _start(launch_node, probe)
     stim.set("/bihap/object/pose", _pose(0.2))
     stim.set("/bihap/end_effect_target", _pose(-0.3))    # no task goal: the operator's target
-    m = _wait_new(cmds, 0, lambda m: m.task_state.state == FAR, 15.0)
+    m = _wait_new(cmds, 0, lambda m: m.task_state.state == FAR, WAIT)
     assert m.torque == pytest.approx(-TORQUE_LIMIT)
     # A task goal takes over from the target.
     n = len(cmds)
     stim.set("/bihap/task/goal", _pose(0.2))
-    _wait_new(cmds, n, lambda m: m.task_state.state == REACHED and m.torque == 0.0, 5.0)
+    _wait_new(cmds, n, lambda m: m.task_state.state == REACHED and m.torque == 0.0, WAIT)
 
 
 def test_no_fallback_means_no_goal(launch_node, probe):
     node, cmds, states, diags, stim = _start(launch_node, probe, {"goal_fallback_to_target": False})
     stim.set("/bihap/object/pose", _pose(0.2))
     stim.set("/bihap/end_effect_target", _pose(-0.3))
-    cmds.wait_for(20, 15.0)
+    cmds.wait_for(20, WAIT)
+    assert probe.node.count_subscribers("/bihap/end_effect_target") == 0  # not even subscribed
     n = len(cmds)
-    later = cmds.wait_for(n + 10, 5.0)[n:]
+    later = cmds.wait_for(n + 10, WAIT)[n:]
     assert all(c.torque == 0.0 and c.task_state.state == UNKNOWN for c in later)
-    d = _wait_new(diags, len(diags), lambda a: a.status[0].level == WARN, 5.0)
-    assert "fallback off" in d.status[0].message
+    # (the first period's diagnostic may predate the first pose: wait for the one saying so)
+    _wait_new(diags, len(diags), lambda a: a.status[0].level == WARN and "fallback off" in a.status[0].message,
+              WAIT)
 
 
 def test_momentum_taper_and_drop_flag(launch_node, probe):
@@ -210,22 +244,22 @@ def test_momentum_taper_and_drop_flag(launch_node, probe):
     node, cmds, states, diags, stim = _start(launch_node, probe)
     stim.set("/bihap/object/pose", _pose(0.0))
     stim.set("/bihap/task/goal", _pose(0.5))
-    _wait_new(cmds, 0, lambda m: m.torque == pytest.approx(TORQUE_LIMIT), 15.0)
+    _wait_new(cmds, 0, lambda m: m.torque == pytest.approx(TORQUE_LIMIT), WAIT)
     # tau > 0 drives the wheel toward -omega_max: at -299 rad/s no torque is left.
     dev = DeviceState(connected=True, flywheel_speed=-299.0)
     stim.set("/bihap/device/state", dev)
     n = len(cmds)
-    m = _wait_new(cmds, n, lambda m: m.torque == 0.0, 5.0)
+    m = _wait_new(cmds, n, lambda m: m.torque == 0.0, WAIT)
     assert m.task_state.state == FAR
     # The same speed the other way: desaturating torque is never reduced.
     stim.set("/bihap/device/state", DeviceState(connected=True, flywheel_speed=299.0))
     n = len(cmds)
-    _wait_new(cmds, n, lambda m: m.torque == pytest.approx(TORQUE_LIMIT), 5.0)
+    _wait_new(cmds, n, lambda m: m.torque == pytest.approx(TORQUE_LIMIT), WAIT)
     # The sim reports the cube dropped: FAILURE, vibration, no torque.
     obs = HandObservation(object_dropped=True)
     stim.set("/bihap/hand/observation", obs)
     n = len(cmds)
-    m = _wait_new(cmds, n, lambda m: m.task_state.state == FAILURE, 5.0)
+    m = _wait_new(cmds, n, lambda m: m.task_state.state == FAILURE, WAIT)
     assert m.torque == 0.0 and m.vibration_amplitude > 0.0
     assert 150.0 <= m.vibration_frequency <= 250.0
 
@@ -234,7 +268,7 @@ def test_parameter_changes_are_validated(launch_node, probe):
     node, cmds, states, diags, stim = _start(launch_node, probe)
     stim.set("/bihap/object/pose", _pose(0.0))
     stim.set("/bihap/task/goal", _pose(0.5))
-    _wait_new(cmds, 0, lambda m: m.torque == pytest.approx(TORQUE_LIMIT), 15.0)
+    _wait_new(cmds, 0, lambda m: m.torque == pytest.approx(TORQUE_LIMIT), WAIT)
     bad = probe.set_parameters("feedback_node", {"theta_s": 0.1})   # > theta_n
     assert not bad[0].successful and "theta_n" in bad[0].reason
     out_of_range = probe.set_parameters("feedback_node", {"torque_limit": 5.0})
@@ -244,7 +278,7 @@ def test_parameter_changes_are_validated(launch_node, probe):
     ok = probe.set_parameters("feedback_node", {"torque_limit": 0.02})
     assert ok[0].successful
     n = len(cmds)
-    _wait_new(cmds, n, lambda m: m.torque == pytest.approx(0.02), 5.0)
+    _wait_new(cmds, n, lambda m: m.torque == pytest.approx(0.02), WAIT)
 
 
 def test_runs_on_sim_time(launch_node, probe):
@@ -266,7 +300,7 @@ def test_runs_on_sim_time(launch_node, probe):
         clock_pub.publish(msg)
 
     probe.node.create_timer(0.04, tick)
-    m = _wait_new(cmds, 0, lambda m: m.task_state.state == FAR, 15.0)
+    m = _wait_new(cmds, 0, lambda m: m.task_state.state == FAR, WAIT)
     t = stamp_to_seconds(m.header.stamp)
     assert 100.0 < t < 1000.0                             # stamped on sim time, not wall time
     assert m.torque == pytest.approx(TORQUE_LIMIT)
@@ -277,3 +311,12 @@ def test_invalid_parameters_at_start_up_exit_with_a_clear_error(launch_node):
                        expected_exit={2})
     assert node.wait(timeout=20.0) == 2
     assert "invalid parameters: theta_n" in node.output()
+
+
+def test_end_effect_target_is_subscribed_only_while_it_can_be_the_goal(launch_node, probe):
+    node, cmds, states, diags, stim = _start(launch_node, probe)  # waits for the EF_t subscriber
+    stim.set("/bihap/object/pose", _pose(0.0))
+    stim.set("/bihap/task/goal", _pose(0.5))
+    _wait_new(cmds, 0, lambda m: m.task_state.state == FAR, WAIT)
+    probe._poll(lambda: probe.node.count_subscribers("/bihap/end_effect_target") == 0, WAIT,
+                "the end-effect target subscription to go once a task goal is set")

@@ -73,10 +73,13 @@ def test_scripted_poses_give_the_expected_scores_goals_and_a_clean_exit(launch_n
     # the start goal is re-sent before any pose arrives
     first_goal = goals.wait_for(1, 20.0)[0]
     assert _yaw(first_goal) == pytest.approx(0.0, abs=1e-9)
-    d = diags.wait_for(1, 5.0)[0]
+    d = diags.wait_for(1, 20.0)[0]
     assert d.status[0].level == WARN and "waiting" in d.status[0].message
 
-    pub = probe.publisher("/bihap/object/pose", PoseStamped, _qos(), wait_for_subscribers=1)
+    # the score of step 0 answers the first pose: match the score reader before the pose publisher
+    # exists (the node's writer matches it independently; this makes it the earlier event)
+    probe.wait_for_subscription_match(scores, timeout=20.0)
+    pub = probe.publisher("/bihap/object/pose", PoseStamped, _qos(), wait_for_subscribers=1, timeout=20.0)
     core = Game(GameConfig.from_mapping(PARAMS), PARAMS["seed"])
     goal = core.goal
     expected, received = [], []
@@ -86,7 +89,7 @@ def test_scripted_poses_give_the_expected_scores_goals_and_a_clean_exit(launch_n
         step = core.update(t, math.nan if corrupt else offset_yaw)
         expected.append(step)
         pub.publish(_pose(offset_yaw, t, nan=corrupt))
-        msg = scores.wait_for(1, 10.0, predicate=lambda m, t=t: abs(stamp_to_seconds(m.header.stamp) - t) < 1e-6)[0]
+        msg = scores.wait_for(1, 30.0, predicate=lambda m, t=t: abs(stamp_to_seconds(m.header.stamp) - t) < 1e-6)[0]
         received.append(msg)
         goal = step.next_goal
         if step.finished:
@@ -103,7 +106,9 @@ def test_scripted_poses_give_the_expected_scores_goals_and_a_clean_exit(launch_n
     assert {m.region for m in received} == {WHITE, BLUE, GREEN}
     assert math.isnan(received[30].error) and received[30].region == GREEN
     assert sum(1 for m in received if m.finished) == 1
-    # every step's goal was published with the step's stamp; the targets jumped after completions
+    # every step's goal was published with the step's stamp (before its score, on another topic:
+    # wait for the last one; one writer's messages arrive in order); the targets jumped after completions
+    goals.wait_for(1, 30.0, predicate=lambda g: abs(stamp_to_seconds(g.header.stamp) - expected[-1].t) < 1e-6)
     stamped = {round(stamp_to_seconds(g.header.stamp), 6): _yaw(g) for g in goals.snapshot()}
     for exp in expected:
         assert stamped[round(exp.t, 6)] == pytest.approx(exp.next_goal, abs=1e-9)
@@ -126,7 +131,11 @@ def test_continuous_scene_on_a_timer_of_sim_time(launch_node, probe):
     launch_node("bihap_eval", "game", params=params)
     scores = probe.subscribe("/bihap/game/score", GameScore, _qos())
     goals = probe.subscribe("/bihap/task/goal", PoseStamped, _qos())
-    pose_pub = probe.publisher("/bihap/object/pose", PoseStamped, _qos(), wait_for_subscribers=1)
+    # the first score and goal (elapsed 0) come at the first tick of sim time: match both readers
+    # before the /clock publisher exists (the node's writers match them independently)
+    probe.wait_for_subscription_match(scores, timeout=20.0)
+    probe.wait_for_subscription_match(goals, timeout=20.0)
+    pose_pub = probe.publisher("/bihap/object/pose", PoseStamped, _qos(), wait_for_subscribers=1, timeout=20.0)
     clock_pub = probe.publisher("/clock", Clock, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
     target = ContinuousTarget.make(GameConfig(scene="continuous"), 2)
     sim = {"t": 50.0}
@@ -140,7 +149,7 @@ def test_continuous_scene_on_a_timer_of_sim_time(launch_node, probe):
         pose_pub.publish(_pose(target(0.0), 0.0))
 
     probe.node.create_timer(0.01, tick)
-    got = scores.wait_for(15, 20.0)
+    got = scores.wait_for(15, 30.0)
     stamps = [stamp_to_seconds(m.header.stamp) for m in got]
     assert all(50.0 < s < 200.0 for s in stamps)                  # stamped on sim time
     assert got[0].elapsed == pytest.approx(0.0, abs=1e-9)
@@ -149,7 +158,7 @@ def test_continuous_scene_on_a_timer_of_sim_time(launch_node, probe):
     assert got[-1].fit_count >= len(got) // 2
     # once the target has moved 0.1 rad away from the still cube: GREEN, no more points
     far = next(k * DT for k in range(2000) if abs(target(k * DT) - target(0.0)) > 0.1)
-    late = scores.wait_for(1, 30.0, predicate=lambda m: m.elapsed > far + 0.05)[0]
+    late = scores.wait_for(1, 60.0, predicate=lambda m: m.elapsed > far + 0.05)[0]
     assert late.region == GREEN and abs(late.error) > 0.1
     g = [_yaw(m) for m in goals.snapshot() if m.header.stamp.sec >= 50]
     assert g[0] == pytest.approx(target(0.0), abs=1e-6)

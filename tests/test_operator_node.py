@@ -50,12 +50,18 @@ class Lockstep:
         from std_msgs.msg import Float64
 
         self.logs = {topic: probe.subscribe(topic, Float64) for topic in hand_topics}
+        # each hand yaw answers a /clock tick and is counted by index: match every hand-yaw reader
+        # before the /clock publisher exists (each operator's writer matches it independently)
+        for log in self.logs.values():
+            probe.wait_for_subscription_match(log, timeout=20.0)
         n = len(hand_topics)
-        self.goal = probe.publisher("/bihap/task/goal", PoseStamped, _reliable(), wait_for_subscribers=n)
-        self.pose = probe.publisher("/bihap/object/pose", PoseStamped, _reliable(), wait_for_subscribers=n)
+        self.goal = probe.publisher("/bihap/task/goal", PoseStamped, _reliable(), wait_for_subscribers=n,
+                                    timeout=20.0)
+        self.pose = probe.publisher("/bihap/object/pose", PoseStamped, _reliable(), wait_for_subscribers=n,
+                                    timeout=20.0)
         self.torque = probe.publisher("/bihap/device/torque_sensor", WrenchStamped, _reliable(),
-                                      wait_for_subscribers=n)
-        self.clock = probe.publisher("/clock", Clock, _reliable(), wait_for_subscribers=n)
+                                      wait_for_subscribers=n, timeout=20.0)
+        self.clock = probe.publisher("/clock", Clock, _reliable(), wait_for_subscribers=n, timeout=20.0)
         self.k = 0
 
     def tick(self, cube_yaw: float, torque: float | None = None) -> dict[str, float]:
@@ -69,7 +75,7 @@ class Lockstep:
             w.wrench.torque.z = torque
             self.torque.publish(w)
         self.clock.publish(_clock(t))
-        return {topic: log.wait_for(self.k, 10.0)[self.k - 1].data for topic, log in self.logs.items()}
+        return {topic: log.wait_for(self.k, 30.0)[self.k - 1].data for topic, log in self.logs.items()}
 
 
 def test_lockstep_reaction_to_the_screen_after_the_visual_delay(launch_node, probe):
@@ -77,7 +83,7 @@ def test_lockstep_reaction_to_the_screen_after_the_visual_delay(launch_node, pro
                 params={"subject": "A", "clock": "lockstep", "use_sim_time": True, **QUIET})
     ls = Lockstep(probe, ["/bihap/operator/hand_yaw"])
     ls.clock.publish(_clock(10.0))                      # start the model before the first frame
-    ls.logs["/bihap/operator/hand_yaw"].wait_for(1, 10.0)
+    ls.logs["/bihap/operator/hand_yaw"].wait_for(1, 30.0)
     ls.k = 1                                            # that tick's answer is message 0
     ls.goal.publish(_pose(0.3, 10.0))
     hand = [ls.tick(0.0)["/bihap/operator/hand_yaw"] for _ in range(30)]
@@ -111,7 +117,7 @@ def test_parameters_are_validated_and_realtime_mode_publishes(launch_node, probe
 
     launch_node("bihap_eval", "simulated_operator", params={"subject": "C", "rate": 50.0})
     probe.wait_for_messages("/bihap/operator/hand_yaw", Float64, 10, 20.0)
-    d = probe.wait_for_messages("/diagnostics", DiagnosticArray, 1, 10.0,
+    d = probe.wait_for_messages("/diagnostics", DiagnosticArray, 1, 30.0,
                                 predicate=lambda a: "simulated operator" in a.status[0].name)[0]
     assert d.status[0].level == WARN and "no screen frames" in d.status[0].message
     res = probe.set_parameters("simulated_operator", {"vibration_slowdown": 2.0})

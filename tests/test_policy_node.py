@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -39,8 +40,10 @@ def test_commands_match_in_process_policy_and_bad_input_is_rejected(launch_node,
     cmds = probe.subscribe("/bihap/hand/command", HandCommand)
     diags = probe.subscribe("/diagnostics", DiagnosticArray)
     node = launch_node("bihap_policy", "policy_node")
+    # one answer only is expected: match the command reader before the observation publisher
+    # exists (the node's writer matches it independently; this makes it the earlier event)
+    probe.wait_for_subscription_match(cmds, timeout=60.0)
     pub = probe.publisher("/bihap/hand/observation", HandObservation, wait_for_subscribers=1, timeout=60.0)
-    probe.wait_for_publishers("/bihap/hand/command", 1, timeout=60.0)
 
     bad = _observation(1)
     bad.joint_position[3] = math.nan
@@ -60,7 +63,7 @@ def test_commands_match_in_process_policy_and_bad_input_is_rejected(launch_node,
         vals = {kv.key: kv.value for st in arr.status for kv in st.values}
         return vals.get("malformed") == "2" and vals.get("no_target") == "1"
 
-    diags.wait_for(1, timeout=10.0, predicate=counted)
+    diags.wait_for(1, timeout=30.0, predicate=counted)
     assert node.is_running()
 
 
@@ -70,6 +73,7 @@ def test_fresh_target_is_used_as_goal(launch_node, probe) -> None:
 
     cmds = probe.subscribe("/bihap/hand/command", HandCommand)
     launch_node("bihap_policy", "policy_node")
+    probe.wait_for_subscription_match(cmds, timeout=60.0)
     obs_pub = probe.publisher("/bihap/hand/observation", HandObservation, wait_for_subscribers=1, timeout=60.0)
     tgt_pub = probe.publisher("/bihap/end_effect_target", PoseStamped, wait_for_subscribers=1, timeout=60.0)
     target = PoseStamped()
@@ -82,8 +86,10 @@ def test_fresh_target_is_used_as_goal(launch_node, probe) -> None:
 
     from harness import HarnessError
 
-    # both inputs re-sent until an answer uses the target (delivery order is not guaranteed)
-    for _attempt in range(40):
+    # both inputs re-sent until an answer uses the target (delivery order is not guaranteed);
+    # answers to earlier sends still count, so a slow answer costs a re-send, not the test
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline:
         now = probe.node.get_clock().now().to_msg()
         target.header.stamp = now
         m.header.stamp = now

@@ -41,13 +41,14 @@ def test_sim_and_policy_reach_a_fixed_target(launch_node, probe) -> None:
                 params={"waveform": "constant", "offset": goal, "amplitude": 0.0, "use_sim_time": True})
     launch_node("bihap_sim", "sim_node", params={"mode": "lockstep", "seed": seed, "initial_yaw": yaw0,
                                                   "max_steps": STEPS, "lockstep_timeout": 5.0})
-    # the sim steps once a commander is matched: let the probe and EF_t see it first
-    probe.wait_for_publishers("/bihap/hand/observation", 1, timeout=60.0)
+    # the sim steps once a commander is matched: let the probe and EF_t see it first (the sim
+    # starts on *a* matched observation subscriber: that may be the policy's, not the probe's)
+    probe.wait_for_subscription_match(log, timeout=60.0)
     probe.wait_for_publishers("/bihap/end_effect_target", 1, timeout=60.0)
     launch_node("bihap_policy", "policy_node", params={"wait_for_target": True, "use_sim_time": True})
-    msgs = log.wait_for(STEPS + 1, timeout=120.0)
-    last = msgs[STEPS]
-    assert last.step == STEPS
+    last = log.wait_for(1, timeout=180.0, predicate=lambda m: m.step == STEPS)[0]
+    steps = [m.step for m in log.snapshot()]
+    assert steps == list(range(steps[0], STEPS + 1)), steps  # every step once, in order
     err = abs(math.remainder(goal - last.object_yaw, 2 * math.pi))
     assert err < 0.1, f"final yaw error {err:.3f} rad (goal {goal}, seed {seed})"
     assert not last.object_dropped

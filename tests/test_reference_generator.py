@@ -5,6 +5,7 @@ import math
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from harness import GraphProbe, NodeLauncher, stamp_to_seconds
@@ -46,8 +47,10 @@ def test_sine_per_step_on_wall_time(launch_node: NodeLauncher, probe: GraphProbe
     assert_matches_formula(msgs, config, origin)
     stamps = [stamp_to_seconds(m.header.stamp) for m in msgs]
     assert all(b > a for a, b in zip(stamps, stamps[1:])), "stamps must increase"
-    mean_dt = (stamps[-1] - stamps[0]) / (len(stamps) - 1)
-    assert 0.5 / 50.0 < mean_dt < 2.0 / 50.0, f"mean period {mean_dt} s at rate 50 Hz"
+    # the period on the node's clock: the median interval (a stall of the node on a loaded machine
+    # drops ticks, which lengthens the mean, not the median); the 25 Hz default would give 0.04 s
+    median_dt = float(np.median(np.diff(stamps)))
+    assert 0.75 / 50.0 < median_dt < 1.5 / 50.0, f"median period {median_dt} s at rate 50 Hz"
     # the waveform moves: 40 messages at 50 Hz span 0.8 s = 20 steps = 2 rad of phase
     yaws = [yaw_of(m) for m in msgs]
     assert max(yaws) - min(yaws) > 0.1
@@ -75,15 +78,14 @@ def test_sim_time_one_target_per_control_step(launch_node: NodeLauncher, probe: 
     """
     from rosgraph_msgs.msg import Clock
 
-    from harness import HarnessError
-
+    log = probe.subscribe(TOPIC, _pose())
     launch_node("bihap_eval", "reference_generator", params={
         "use_sim_time": True, "waveform": "sine", "amplitude": 0.25, "omega": 0.1,
         "time_base": "step", "rate": 25.0, "time_origin": 0.0})
+    # the first targets answer the first ticks: match the target reader before the /clock
+    # publisher exists (the node's writer matches it independently; this makes it the earlier event)
+    probe.wait_for_subscription_match(log, timeout=20.0)
     clock = probe.publisher("/clock", Clock, wait_for_subscribers=1, timeout=20.0)
-    log = probe.subscribe(TOPIC, _pose())
-    probe.wait_for_publishers(TOPIC, 1, timeout=20.0)
-    first_step = None
     for k in range(1, 25):
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(k * 40_000_000, 1_000_000_000)
@@ -92,17 +94,18 @@ def test_sim_time_one_target_per_control_step(launch_node: NodeLauncher, probe: 
         def at_step(m, k=k) -> bool:
             return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec == k * 40_000_000
 
-        if first_step is None:
-            try:
-                log.wait_for(1, 2.0, predicate=at_step)
-                first_step = k
-            except HarnessError:
-                assert k < 3, "no target published after 3 clock ticks"
-        else:
-            log.wait_for(1, 10.0, predicate=at_step)
+        if k == 1:
+            # tick 1 may publish nothing (see above), so no message to wait for: a service round
+            # trip through the node's executor (it runs the /clock subscription, which received
+            # tick 1 first) says the tick was taken; tick 2 must not overwrite it in the
+            # node's depth-1 /clock queue
+            probe.get_parameters("reference_generator", ["rate"], timeout=30.0)
+        else:  # from tick 2 on every tick is answered (an answer to tick 1 comes before it)
+            log.wait_for(1, 30.0, predicate=at_step)
     msgs = log.snapshot()
     steps = [round(stamp_to_seconds(m.header.stamp) / 0.04) for m in msgs]
-    assert steps == list(range(first_step, 25)), steps
+    assert steps and steps[0] in (1, 2), steps
+    assert steps == list(range(steps[0], 25)), steps
     for k, m in zip(steps, msgs):
         assert yaw_of(m) == pytest.approx(0.25 * math.sin(0.1 * k), abs=1e-9), k
 
@@ -118,7 +121,7 @@ def test_parameters_change_and_invalid_values_are_rejected(launch_node: NodeLaun
     ok = probe.set_parameters("reference_generator", {"waveform": "constant", "amplitude": 0.3})
     assert all(r.successful for r in ok)
     # after the change every new message is the constant 0.3 rad
-    msgs = probe.wait_for_messages(TOPIC, _pose(), n=5, timeout=10.0,
+    msgs = probe.wait_for_messages(TOPIC, _pose(), n=5, timeout=30.0,
                                    predicate=lambda m: abs(yaw_of(m) - 0.3) < 1e-9)
     assert len(msgs) >= 5
     values = probe.get_parameters("reference_generator", ["waveform", "amplitude", "rate"])
@@ -143,9 +146,11 @@ def test_diagnostics_report_ok(launch_node: NodeLauncher, probe: GraphProbe):
         return any(s.name.startswith("reference_generator") and s.level == DiagnosticStatus.OK
                    for s in arr.status)
 
-    arrays = probe.wait_for_messages("/diagnostics", DiagnosticArray, n=1, timeout=20.0,
+    # the second OK report: the first may cover the node's start-up (timers created before
+    # it spun), which on a loaded machine publishes less than a whole period's worth
+    arrays = probe.wait_for_messages("/diagnostics", DiagnosticArray, n=2, timeout=30.0,
                                      predicate=ok_status)
-    values = {kv.key: kv.value for kv in arrays[0].status[0].values}
+    values = {kv.key: kv.value for kv in arrays[1].status[0].values}
     assert values["topic"] == TOPIC
     assert float(values["rate_measured_hz"]) > 5.0
 

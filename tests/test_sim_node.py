@@ -2,9 +2,12 @@
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 import pytest
+
+from harness import MessageLog
 
 N_STEPS = 25
 SEED = 4
@@ -32,15 +35,38 @@ def _obs_vector(m) -> np.ndarray:
 
 
 class Commander:
-    """Answers each observation k with actions[k] (scripted) from the probe's executor."""
+    """Answers each observation k with actions[k] (scripted) from the probe's executor.
+
+    One observation subscription both records and answers (the sim starts once *a*
+    subscriber is matched: with two, the answering one could still miss observation 0).
+    Nothing is published before :meth:`connect`: the sim publishes observation 0 once it
+    sees the command publisher, and a command sent before that publisher has matched the
+    sim's subscription would be lost (an observation received meanwhile is answered then).
+    """
 
     def __init__(self, probe, actions: np.ndarray, answer: bool = True) -> None:
         from bihap_msgs.msg import HandCommand, HandObservation
 
-        self.actions, self.answer, self.HandCommand = actions, answer, HandCommand
-        self.pub = probe.publisher("/bihap/hand/command", HandCommand)
-        self.log = probe.subscribe("/bihap/hand/observation", HandObservation)
-        probe.node.create_subscription(HandObservation, "/bihap/hand/observation", self._on_obs, 10)
+        self.probe, self.actions, self.answer, self.HandCommand = probe, actions, answer, HandCommand
+        self.pub = None
+        self._lock = threading.Lock()
+        self._unanswered = None
+        self.log = MessageLog()
+        self.log.subscription = probe.node.create_subscription(
+            HandObservation, "/bihap/hand/observation", self._on_obs, 10)
+
+    def connect(self, *also_matched, timeout: float = 60.0) -> None:
+        """Once the sim's observation (and ``also_matched`` logs') publishers are matched,
+        create the command publisher (the sim's start signal) and wait until it has
+        matched the sim's command subscription; then answer what arrived meanwhile."""
+        for log in (self.log, *also_matched):
+            self.probe.wait_for_subscription_match(log, timeout=timeout)
+        pub = self.probe.publisher("/bihap/hand/command", self.HandCommand,
+                                   wait_for_subscribers=1, timeout=timeout)
+        with self._lock:
+            self.pub, pending, self._unanswered = pub, self._unanswered, None
+        if pending is not None:
+            self._answer(pending)
 
     def send(self, step: int, action) -> None:
         cmd = self.HandCommand()
@@ -48,9 +74,24 @@ class Commander:
         cmd.action = [float(a) for a in action]
         self.pub.publish(cmd)
 
-    def _on_obs(self, msg) -> None:
+    def _answer(self, msg) -> None:
         if self.answer and msg.step < len(self.actions):
             self.send(msg.step, self.actions[msg.step])
+
+    def _on_obs(self, msg) -> None:
+        self.log.append(msg)
+        with self._lock:
+            if self.pub is None:
+                self._unanswered = msg  # answered by connect()
+                return
+        self._answer(msg)
+
+
+TICK_NS = 40_000_000  # one control step, 0.04 s
+
+
+def _stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def _run_lockstep(launch_node, probe, seed: int, actions: np.ndarray):
@@ -58,21 +99,35 @@ def _run_lockstep(launch_node, probe, seed: int, actions: np.ndarray):
 
     clock = probe.subscribe("/clock", Clock)
     commander = Commander(probe, actions)
+    # lockstep_timeout only bounds a hang: a late answer on a loaded machine must not be
+    # replaced by the last command (that would break the bit-for-bit comparison)
     sim = launch_node("bihap_sim", "sim_node", params={"mode": "lockstep", "seed": seed,
-                                                        "max_steps": len(actions)})
-    msgs = commander.log.wait_for(len(actions) + 1, timeout=60.0)
-    clocks = clock.wait_for(len(actions) + 1, timeout=10.0)
+                                                        "max_steps": len(actions),
+                                                        "lockstep_timeout": 30.0})
+    commander.connect(clock)
+    n = len(actions)
+    last_tick_ns = (n + 1) * TICK_NS  # observation k is published with tick k + 1
+    commander.log.wait_for(1, timeout=120.0, predicate=lambda m: m.step == n)
+    clock.wait_for(1, timeout=30.0, predicate=lambda c: _stamp_ns(c.clock) == last_tick_ns)
     sim.stop()
-    return msgs, clocks
+    return commander.log.snapshot(), clock.snapshot()
 
 
 def test_lockstep_answers_step_by_step_and_matches_core_bit_for_bit(launch_node, probe) -> None:
     actions = _actions()
     msgs, clocks = _run_lockstep(launch_node, probe, SEED, actions)
-    assert [m.step for m in msgs[: N_STEPS + 1]] == list(range(N_STEPS + 1))
-    t = np.array([c.clock.sec + c.clock.nanosec * 1e-9 for c in clocks[: N_STEPS + 1]])
-    assert np.allclose(np.diff(t), 0.04, atol=1e-9)
-    over_topics = np.stack([_obs_vector(m) for m in msgs[: N_STEPS + 1]])
+    # the observation subscriber was matched before the sim started: every step, once, in order
+    assert [m.step for m in msgs] == list(range(N_STEPS + 1))
+    obs_stamps = [_stamp_ns(m.header.stamp) for m in msgs]
+    assert obs_stamps == [(k + 1) * TICK_NS for k in range(N_STEPS + 1)]
+    # /clock: consecutive ticks exactly 0.04 s apart, ending at the tick of the last step, each
+    # equal to the stamp of the observation published with it. The sim does not wait for a /clock
+    # subscriber, so ticks before its writer matched the probe may be missing: a prefix only.
+    ticks = [_stamp_ns(c.clock) for c in clocks]
+    assert len(ticks) >= N_STEPS // 2, ticks
+    assert ticks == obs_stamps[len(obs_stamps) - len(ticks):], ticks
+    assert all(b - a == TICK_NS for a, b in zip(ticks, ticks[1:]))
+    over_topics = np.stack([_obs_vector(m) for m in msgs])
     assert np.array_equal(over_topics, _core_run(SEED, actions))
 
 
@@ -85,6 +140,7 @@ def test_malformed_commands_are_rejected_never_applied(launch_node, probe) -> No
     diags = probe.subscribe("/diagnostics", DiagnosticArray)
     sim = launch_node("bihap_sim", "sim_node", params={"mode": "lockstep", "seed": SEED,
                                                         "lockstep_timeout": 30.0})
+    commander.connect()
     first = commander.log.wait_for(1, timeout=30.0)[0]
     assert first.step == 0
     commander.send(0, [0.0] * 19)            # wrong length
@@ -98,7 +154,7 @@ def test_malformed_commands_are_rejected_never_applied(launch_node, probe) -> No
     def rejected(arr: DiagnosticArray) -> bool:
         return any(kv.key == "rejected" and kv.value == "3" for st in arr.status for kv in st.values)
 
-    diags.wait_for(1, timeout=10.0, predicate=rejected)
+    diags.wait_for(1, timeout=30.0, predicate=rejected)
     assert sim.is_running()
     assert isinstance(msgs[1], HandObservation)
 
@@ -109,13 +165,14 @@ def test_reset_service_returns_to_the_seeded_state(launch_node, probe) -> None:
     actions = _actions(5)
     commander = Commander(probe, actions)
     launch_node("bihap_sim", "sim_node", params={"mode": "lockstep", "seed": 1, "max_steps": 5})
-    commander.log.wait_for(6, timeout=30.0)
+    commander.connect()
+    commander.log.wait_for(6, timeout=60.0)
     req = ResetSim.Request()
     req.seed = 9
     req.initial_yaw = math.nan
     resp = probe.call(ResetSim, "/bihap/sim/reset", req)
     assert resp.success and resp.seed_used == 9 and resp.episode == 1
-    after = commander.log.wait_for(7, timeout=10.0)[6]
+    after = commander.log.wait_for(7, timeout=30.0)[6]
     assert after.step == 0 and after.episode == 1
     assert np.array_equal(_obs_vector(after), _core_run(9, actions[:0])[0])
 
