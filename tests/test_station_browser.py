@@ -75,7 +75,7 @@ def browser():
     opts = webdriver.ChromeOptions()
     opts.binary_location = CHROMIUM
     for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                "--window-size=1240,760", "--force-device-scale-factor=1", "--disable-extensions",
+                "--window-size=1280,1000", "--force-device-scale-factor=1", "--disable-extensions",
                 "--no-first-run", "--disable-background-networking"):
         opts.add_argument(arg)
     driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
@@ -151,7 +151,8 @@ def test_the_game_in_chromium_and_a_recorded_study(launch_node, probe, browser, 
     scores = probe.subscribe("/bihap/game/score", GameScore, RELIABLE)
     browser.get(url)
     v = wait_page(browser, lambda v: v.get("connected") and v.get("control", {}).get("you") and v.get("state")
-                  and v["state"]["object_yaw"] is not None and v["state"]["goal"] is not None, 120.0,
+                  and v["state"]["object_yaw"] is not None and v["state"]["goal"] is not None
+                  and v["state"]["study"].get("game_ready"), 120.0,
                   "the page did not get control and a running graph")
     assert browser.find_element(By.ID, "control").text == "you control"
     assert v["config"]["game"]["theta_s"] == pytest.approx(0.028)

@@ -336,13 +336,21 @@ def table_lines(result: dict) -> list[str]:
         lines += ["", f"MixedLM {m['formula']} (n = {m['n']}): not fitted: {m['error']} "
                   "(paper: feedback β = 26.98 ± 12.46, p = 0.030)", ""]
     else:
-        lines += ["", f"MixedLM {m['formula']} (n = {m['n']}): feedback β = {_num(f['beta'])} ± {_num(f['se'])}, "
-                  f"p = {_p(f['p'])}; scene β = {_num(m['scene']['beta'])} ± {_num(m['scene']['se'])}, "
-                  f"p = {_p(m['scene']['p'])} (paper: feedback β = 26.98 ± 12.46, p = 0.030)", ""]
+        sc = m["scene"]
+        scene = (f"scene β = {_num(sc['beta'])} ± {_num(sc['se'])}, p = {_p(sc['p'])}"
+                 if _finite(sc["beta"]) else "scene not in the model (one scene)")
+        fb = (f"feedback β = {_num(f['beta'])} ± {_num(f['se'])}, p = {_p(f['p'])}" if _finite(f["beta"])
+              else "feedback not in the model (one condition)")
+        lines += ["", f"MixedLM {m['formula']} (n = {m['n']}): {fb}; {scene} "
+                  "(paper: feedback β = 26.98 ± 12.46, p = 0.030)", ""]
     if result.get("skipped"):
         lines += [f"Skipped: {len(result['skipped'])} trial(s)/bag(s): "
                   + "; ".join(sorted({s['reason'] for s in result['skipped']})), ""]
     return lines
+
+
+def _finite(x: Any) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x)
 
 
 def _num(x: Any) -> str:

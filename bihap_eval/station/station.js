@@ -179,6 +179,7 @@
     else { el.textContent = "nobody controls"; el.className = "pill"; }
     $("source").textContent = control.source_text || "";
     for (const id of ["apply", "start", "next", "stop", "release"]) $(id).disabled = !control.you;
+    if (state && state.study && !state.study.game_ready) { $("start").disabled = true; $("start").title = "waiting for the game node"; }
     $("claim").disabled = control.you;
   }
 

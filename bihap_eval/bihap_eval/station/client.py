@@ -240,7 +240,8 @@ def run_session(client: StationClient, *, subject: str, condition: str, scene: s
     client.send({"type": "claim"})
     client.wait_for(lambda m: m.get("type") == "control" and m.get("granted"), 10.0, "control not granted",
                     since=0)
-    client.wait_state(lambda s: s["study"]["phase"] in ("idle", "done"), 30.0, "the station is busy")
+    client.wait_state(lambda s: s["study"]["phase"] in ("idle", "done") and s["study"].get("game_ready"), 60.0,
+                      "the station is busy or has not heard from the game node")
     cfg = {"type": "study", "action": "configure", "subject": subject, "condition": condition,
            "scene": scene, "trials": int(trials)}
     if trial_duration is not None:

@@ -329,8 +329,10 @@ class OperatorStation(Node):
         with self._lock:
             counters = {"rejected": {k: n for k, n in self.counters.items() if n},
                         "rejected_total": sum(self.counters.values()), "inputs": self.stats["inputs"]}
+            study = self.study.view(time.monotonic())
+            study["game_ready"] = self._game_params_known   # the game node answered: trials can start
             return core.page_state(self.live, self.game_config, now=time.monotonic(), control={},
-                                   study=self.study.view(time.monotonic()), counters=counters)
+                                   study=study, counters=counters)
 
     def _config_message(self, client: str) -> dict:
         v = self.values
