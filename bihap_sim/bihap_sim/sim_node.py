@@ -93,7 +93,7 @@ class SimNode(Node):
         self.pose_pub = self.create_publisher(PoseStamped, "/bihap/object/pose", 10)
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(HandCommand, "/bihap/hand/command", self._on_command, qos)
+        self._cmd_sub = self.create_subscription(HandCommand, "/bihap/hand/command", self._on_command, qos)
         self.create_subscription(PoseStamped, "/bihap/end_effect_target", self._on_target, 10)
         self.create_service(ResetSim, "/bihap/sim/reset", self._on_reset)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -233,8 +233,10 @@ class SimNode(Node):
         if self._started:
             return
         waiting = bool(self.get_parameter("wait_for_commander").value)
+        # both ends matched (not just seen in the graph): observation 0 reaches the commander
+        # and its answer reaches us
         if waiting and (self.obs_pub.get_subscription_count() == 0
-                        or self.count_publishers("/bihap/hand/command") == 0):
+                        or self._cmd_sub.get_publisher_count() == 0):
             return
         self._started = True
         self._start_timer.cancel()
