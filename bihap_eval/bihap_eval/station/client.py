@@ -5,10 +5,10 @@ gives blocking, event-driven waits (``wait_for(predicate)``) to tests, the bench
 and scripted studies. :class:`ScriptedOperator` is a person-like operator for such
 studies: it sees the red dot's error with a reaction delay and visual noise and turns
 its "device" (the page's EF_t) at a bounded speed, the way a person using the page's
-keys would. **Trials it plays come from a script, not from a person**; a study run
-with it says so (``operators`` in :func:`run_session`'s result is what the station
-records, ``people``, because the station cannot tell who sends the inputs: label such
-bags yourself, see ``bihap_eval/scripts/station_study.py``).
+keys would. **Trials it plays come from a script, not from a person**: the station
+cannot tell who sends the inputs, so run it with ``operators:=simulated operators``
+(``./bihap station --operators "simulated operators"``), as
+``bihap_eval/scripts/station_study.py`` and the browser test do; the bags then say so.
 """
 from __future__ import annotations
 
@@ -230,6 +230,8 @@ def play_trial(client: StationClient, style: OperatorStyle, done: Callable[[dict
             client.send_nowait({"type": "input", "yaw": round(ef, 6)})
             sent += 1
         next_t += period
+        if next_t < time.monotonic() - period:   # fell behind (a busy machine): no catch-up burst
+            next_t = time.monotonic()
         wake.wait(max(next_t - time.monotonic(), 0.0))
 
 

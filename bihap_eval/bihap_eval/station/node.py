@@ -34,9 +34,10 @@ with its metadata in ``metadata.yaml`` ``custom_data`` (``bihap.station.trial``:
 subject, condition, scene, trial, seed, game config, git revision; ``bihap.operators:
 people``); ``./bihap experiment game --from-bags DIR`` analyses them. A trial starts
 the game node's trial through its parameters (scene, seed, trial, trial_duration,
-warmup: restarts it). Feedback off with a device: the bridge's ``torque_limit`` and
-the feedback node's vibration amplitudes are set to 0 for the trial (restored for
-on); without a device it hides the page's feedback cues (gauges, gamepad rumble).
+warmup: restarts it). Feedback off with a device: the bridge's ``torque_limit`` is set
+to 1e-9 N*m (it must be > 0) and the feedback node's vibration amplitudes to 0 for the
+trial (restored for on; the feedback node still computes, and the bag records, what it
+would render); without a device it hides the page's feedback cues (gauges, gamepad rumble).
 
 Bad page messages are dropped and counted (``/diagnostics`` and the page). Exit code
 2 for invalid parameters, 1 when the address cannot be bound, 0 on SIGINT.
@@ -78,6 +79,8 @@ NODE_NAME = "operator_station"
 DEFAULT_RECORD = [core.POSE_TOPIC, core.GOAL_TOPIC, core.SCORE_TOPIC, core.TARGET_TOPIC,
                   core.FEEDBACK_COMMAND_TOPIC, core.FEEDBACK_STATE_TOPIC, core.DEVICE_STATE_TOPIC,
                   "/bihap/device/torque_sensor", core.HAND_YAW_TOPIC, "/diagnostics"]
+#: the bridge's torque_limit for feedback off (N*m; it must be > 0): nothing a device can render
+OFF_TORQUE_LIMIT = 1e-9
 #: custom_data keys of a station trial's bag
 META_TRIAL, META_OPERATORS = "bihap.station.trial", "bihap.operators"
 _RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
@@ -635,6 +638,8 @@ class OperatorStation(Node):
             return
         targets = {self.values["bridge_node"]: ("torque_limit",),
                    self.values["feedback_node"]: ("failure_vibration_amplitude", "overshoot_vibration_amplitude")}
+        off = {"torque_limit": OFF_TORQUE_LIMIT, "failure_vibration_amplitude": 0.0,
+               "overshoot_vibration_amplitude": 0.0}
         self.feedback_rendering = f"device: feedback {condition} (pending)"
         for node_name, names in targets.items():
             saved = self._saved_feedback.get(node_name)
@@ -642,7 +647,7 @@ class OperatorStation(Node):
                 if saved is None:
                     self._get_remote(node_name, names, lambda vals, n=node_name, ns=names: self._save_then_zero(n, ns, vals))
                 else:
-                    self._set_remote(node_name, {k: 0.0 for k in names}, self._rendering_done(node_name, "off"))
+                    self._set_remote(node_name, {k: off[k] for k in names}, self._rendering_done(node_name, "off"))
             elif saved is not None:
                 self._set_remote(node_name, saved, self._rendering_done(node_name, "on"))
             else:
@@ -653,7 +658,9 @@ class OperatorStation(Node):
             self.feedback_rendering = f"device: feedback off NOT applied ({node_name} did not answer)"
             return
         self._saved_feedback[node_name] = vals
-        self._set_remote(node_name, {k: 0.0 for k in names}, self._rendering_done(node_name, "off"))
+        off = {"torque_limit": OFF_TORQUE_LIMIT, "failure_vibration_amplitude": 0.0,
+               "overshoot_vibration_amplitude": 0.0}
+        self._set_remote(node_name, {k: off[k] for k in names}, self._rendering_done(node_name, "off"))
 
     def _rendering_done(self, node_name: str, condition: str) -> Any:
         def done(ok: bool, why: str) -> None:
