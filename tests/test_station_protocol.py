@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from pathlib import Path
 
 import aiohttp
 import pytest
@@ -210,3 +211,50 @@ def test_remote_hosts_and_foreign_pages_are_refused(launch_node, probe):
     remote = launch_node("bihap_eval", "operator_station", params={"host": "0.0.0.0", "port": 0, "allow_remote": True})
     remote.wait_for_output(r"non-loopback", timeout=60.0)
     assert node.is_running()
+
+
+def test_a_trial_is_recorded_and_ctrl_c_closes_its_bag(launch_node, probe, tmp_path):
+    """Start a trial from the page (the game node is real, the cube's poses come from the probe);
+    SIGINT while it records: the station exits 0 and the bag is complete, marked interrupted."""
+    import threading
+
+    from bihap_eval.bagio import BagReader, read_custom_data
+
+    launch_node("bihap_eval", "game", params={"trigger": "pose", "trial_duration": 600.0})
+    station, url = start_station(launch_node, {"study_dir": str(tmp_path / "study"), "countdown": 0.2,
+                                               "subject": "K1", "condition": "off", "trials": 2})
+    pose_pub = probe.publisher("/bihap/object/pose", PoseStamped, 10)
+    stop = threading.Event()
+
+    def cube() -> None:   # the sim's 25 Hz poses, stamped now
+        wake = threading.Event()
+        while not stop.is_set():
+            m = pose(0.05)
+            m.header.stamp = probe.node.get_clock().now().to_msg()
+            pose_pub.publish(m)
+            wake.wait(0.04)
+
+    feeder = threading.Thread(target=cube, daemon=True)
+    feeder.start()
+    try:
+        with connect(url) as page:
+            page.send({"type": "claim"})
+            page.wait_for(lambda m: m.get("type") == "control" and m["granted"], 10.0, "claim refused", since=0)
+            page.wait_state(lambda s: s["study"].get("game_ready"), 30.0, "the station did not hear the game")
+            page.send({"type": "study", "action": "start"})
+            s = page.wait_state(lambda s: s["study"]["phase"] == "running" and s["score"] is not None
+                                and s["score"]["trial"] == s["study"]["game_trial"], 30.0, "the trial did not run")
+            bag = Path(s["study"]["bag"])
+            assert bag.parent.name == "K1" and bag.name.startswith("K1_discrete_fb-off_t1_")
+            # the page only displays the feedback state: condition off without a device hides the cues
+            assert s["study"]["condition"] == "off"
+    finally:
+        stop.set()
+        feeder.join(2.0)
+    assert station.stop() == 0
+    meta = json.loads(read_custom_data(bag)["bihap.station.trial"])
+    assert meta["outcome"] == "interrupted" and meta["subject"] == "K1" and meta["condition"] == "off"
+    assert meta["seed"] == 0 and meta["trial"] == 1 and meta["game_config"]["trial_duration"] == 60.0
+    assert read_custom_data(bag)["bihap.operators"] == "people"
+    topics = BagReader(bag).topics()
+    assert topics["/bihap/game/score"].count > 0 and topics["/bihap/object/pose"].count > 0

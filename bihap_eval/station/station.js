@@ -118,7 +118,7 @@
   function drawGame() {
     const W = game.width, H = game.height, cx = W / 2, cy = H / 2, R = Math.min(W, H) / 2 - 10;
     gctx.clearRect(0, 0, W, H);
-    const g = config ? config.game : { white_radius: 0.25, blue_radius: 0.4 };
+    const g = (state && state.game) || (config ? config.game : { white_radius: 0.25, blue_radius: 0.4 });
     const disc = (r, color) => { gctx.beginPath(); gctx.arc(cx, cy, r, 0, 2 * Math.PI); gctx.fillStyle = color; gctx.fill(); };
     disc(R, "#2fa45a"); disc(R * g.blue_radius, "#3d7bf0"); disc(R * g.white_radius, "#ffffff");
     gctx.fillStyle = "rgba(0,0,0,0.55)"; gctx.font = "13px system-ui"; gctx.textAlign = "center";

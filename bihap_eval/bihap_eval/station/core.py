@@ -327,6 +327,7 @@ def page_state(live: LiveState, cfg: GameConfig, *, now: float, control: Mapping
         "goal": _r(live.goal_yaw), "object_yaw": _r(live.object_yaw), "target_yaw": _r(live.target_yaw),
         "page_yaw": _r(live.page_yaw), "page_seq": live.page_seq,
         "dot": dot_of(live.goal_yaw, live.object_yaw, cfg),
+        "game": game_geometry(cfg),   # in every state: the game's config may arrive after the page
         "pose_age": _r(now - live.t_pose, 3),
         "score": None if s is None else {
             "fit_count": int(s["fit_count"]), "targets_completed": int(s["targets_completed"]),
