@@ -63,11 +63,14 @@ def test_bridge_publishes_imu_at_200hz_and_the_commanded_torque_reaches_the_sens
     stamps = np.array([stamp_to_seconds(m.header.stamp) for m in imu])
     stamp_rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
     spacing = float(np.median(np.diff(stamps)))
+    regular = float(np.mean(np.abs(np.diff(stamps) - 0.005) < 0.001))
     print(f"IMU rate: {stamp_rate:.1f} Hz (header stamps), {wall_rate:.1f} Hz (arrivals), "
-          f"median spacing {spacing * 1e3:.2f} ms")
+          f"median spacing {spacing * 1e3:.2f} ms, {regular:.1%} of the spacings 5 +- 1 ms")
     assert spacing == pytest.approx(0.005, rel=0.02)
-    assert stamp_rate == pytest.approx(200.0, rel=0.05)
-    assert wall_rate == pytest.approx(200.0, rel=0.10)
+    # stamps are the device's 5 ms clock mapped onto the host, whatever the chunking: a busy
+    # machine may make the bridge skip stale data (real time first), never jitter the stamps
+    assert regular > 0.9
+    assert wall_rate == pytest.approx(200.0, rel=0.25)
     assert imu[-1].linear_acceleration.z == pytest.approx(9.81, abs=0.2)
     assert imu[-1].orientation.w == pytest.approx(1.0, abs=0.01)
     assert target_log.wait_for(10, timeout=5.0)[-1].header.frame_id
@@ -207,20 +210,45 @@ def test_lockstep_emulator_advances_only_with_clock(launch_node, probe, tmp_path
         msg.clock.sec = int(sim["t"])
         msg.clock.nanosec = int((sim["t"] % 1.0) * 1e9)
         pub.publish(msg)
+    def quiet() -> int:
+        """The sample count once it stopped changing for 0.5 s (/clock is stopped: everything the
+        device produced has drained through the bridge, and it produces nothing more)."""
+        from bihap_device.link import wait_for
+
+        last = {"n": -1, "since": time.monotonic()}
+
+        def settled() -> bool:
+            n = len(imu)
+            if n != last["n"]:
+                last["n"], last["since"] = n, time.monotonic()
+            return time.monotonic() - last["since"] >= 0.5
+        assert wait_for(settled, 30.0, poll=0.02), "IMU samples kept coming without /clock"
+        return last["n"]
+
+    ticks = {"left": None}
+
+    def tick():
+        if ticks["left"] == 0:
+            return
+        if ticks["left"] is not None:
+            ticks["left"] -= 1
+        sim["t"] += 0.01
+        msg = Clock()
+        msg.clock.sec = int(sim["t"])
+        msg.clock.nanosec = int(round((sim["t"] % 1.0) * 1e9)) % 1_000_000_000
+        pub.publish(msg)
     timer = probe.node.create_timer(0.01, tick)  # sim time runs at ~1x wall
     imu.wait_for(20, timeout=30.0)
-    n1, sim1 = len(imu), sim["t"]
-    imu.wait_for(n1 + 600, timeout=30.0)  # >= 3 s of sim time
+    ticks["left"] = 0  # /clock stops
+    n1, sim1 = quiet(), sim["t"]
+    ticks["left"] = 300  # exactly 3 s of sim time, then /clock stops again
+    n2 = quiet()
     timer.cancel()
     sim2 = sim["t"]
-    time.sleep(0.5)  # let what was produced up to sim2 drain through the bridge
-    n2 = len(imu)
-    rate = (n2 - n1) / (sim2 - sim1)  # samples in flight at n1 inflate this by their lag only
-    time.sleep(0.5)  # /clock stopped: the device must stop producing samples
-    after = len(imu) - n2
-    print(f"lockstep: {rate:.1f} IMU samples per sim second; {after} after /clock stopped")
-    assert rate == pytest.approx(200.0, rel=0.1)
-    assert after == 0
+    rate = (n2 - n1) / (sim2 - sim1)
+    print(f"lockstep: {n2 - n1} IMU samples in {sim2 - sim1:.2f} s of sim time ({rate:.1f} per sim second); "
+          "none while /clock stood still")
+    assert rate == pytest.approx(200.0, rel=0.05)
 
 
 def test_rendering_mode_parameter_reconfigures_the_device(launch_node, probe, tmp_path):

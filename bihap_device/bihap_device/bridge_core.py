@@ -48,6 +48,11 @@ _log = logging.getLogger(__name__)
 CLOSED, LISTENING, HANDSHAKING, UP = "closed", "listening", "handshaking", "up"
 """Link states of :class:`BridgeCore` (see the module docstring)."""
 
+MAX_BACKLOG_BYTES = 8192
+"""Unread input beyond which the bridge skips to the newest data (~0.3 s of device telemetry):
+a starved host serves fresh samples late rather than stale ones forever, and a hung device is
+noticed within ``link_timeout`` + 0.3 s even when a TCP buffer held seconds of its frames."""
+
 
 @dataclass(frozen=True)
 class BridgeConfig:
@@ -214,7 +219,8 @@ class BridgeCore:
         self._thread: threading.Thread | None = None
         self.link = SerialLink(config.url, on_bytes=self._on_bytes, on_state=self._on_state,
                                baudrate=config.baudrate, backoff_initial=config.backoff_initial,
-                               backoff_max=config.backoff_max)
+                               backoff_max=config.backoff_max, max_backlog=MAX_BACKLOG_BYTES,
+                               on_skip=lambda n: self.decoder.resync())
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -542,6 +548,7 @@ class BridgeCore:
             "commands_sent": self.stats.commands_sent,
             "commands_rejected": self.stats.commands_rejected,
             "reconnects": max(0, self.stats.handshakes - 1),  # sessions re-established, not port reopens
+            "bytes_skipped": self.link.stats.bytes_skipped,
             "port_opens": self.link.stats.connects,
             "link_losses": self.stats.link_losses,
             "rtt_s": self.stats.rtt_s,

@@ -178,6 +178,7 @@ class DeviceBridgeNode(Node):
         self.create_timer(1.0 / float(self._values["state_rate"]), self._publish_state)
         self.create_timer(1.0, self._publish_diagnostics)
         self._diag_prev = (time.monotonic(), 0, 0)
+        self._skipped_prev = 0
         self.core.start()
         self.get_logger().info(f"device bridge on {self._values['url']}")
 
@@ -277,6 +278,7 @@ class DeviceBridgeNode(Node):
         self._diag_prev = (t, n_imu, n_torque)
         dt = max(t - t0, 1e-6)
         link = DiagnosticStatus(name="bihap_device: link", hardware_id=str(self._values["url"]))
+        skipped, self._skipped_prev = s["bytes_skipped"] - self._skipped_prev, s["bytes_skipped"]
         if s["connected"]:
             warnings = []
             if s["faults"]:
@@ -284,6 +286,9 @@ class DeviceBridgeNode(Node):
                                                               if s["faults"] & bit))
             if s["config_error"]:
                 warnings.append(s["config_error"])
+            if skipped:
+                warnings.append(f"the host fell behind: skipped {skipped} bytes of stale telemetry in the last "
+                                "second (to stay real time)")
             if not s["authenticated"] and str(self._values["url"]).startswith("socket://"):
                 warnings.append("unauthenticated TCP link: any local process can reach this device (set key_file)")
             link.level = DiagnosticStatus.WARN if warnings else DiagnosticStatus.OK

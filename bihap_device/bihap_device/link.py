@@ -15,9 +15,13 @@ nothing: an open port is not a device (the bridge speaks only after the device d
 
 from __future__ import annotations
 
+import fcntl
 import logging
 import os
+import select
 import socket
+import struct
+import termios
 import threading
 import time
 from dataclasses import dataclass
@@ -35,8 +39,11 @@ class LinkStats:
     connects: successful opens. disconnects: losses after a successful open.
     open_failures: failed open attempts. bytes_rx / bytes_tx: payload bytes.
     write_failures: writes that failed or were refused because the link was down.
+    bytes_skipped / skips: stale input discarded unread because the reader fell behind.
     """
 
+    bytes_skipped: int = 0
+    skips: int = 0
     connects: int = 0
     disconnects: int = 0
     open_failures: int = 0
@@ -45,10 +52,37 @@ class LinkStats:
     write_failures: int = 0
 
 
-def _disable_nagle(port: serial.SerialBase) -> None:
+def _socket_of(port: serial.SerialBase) -> socket.socket | None:
     sock = getattr(port, "_socket", None)  # pyserial's socket:// handler keeps it here
-    if isinstance(sock, socket.socket):
+    return sock if isinstance(sock, socket.socket) else None
+
+
+def _disable_nagle(port: serial.SerialBase) -> None:
+    sock = _socket_of(port)
+    if sock is not None:
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+
+def _waiting(port: serial.SerialBase) -> int:
+    """Bytes ready to read. (pyserial's socket:// ``in_waiting`` says only 0 or 1, so a reader
+    trusting it reads a TCP stream one byte per call: FIONREAD gives the real count.)"""
+    sock = _socket_of(port)
+    if sock is None:
+        return port.in_waiting
+    return struct.unpack("i", fcntl.ioctl(sock.fileno(), termios.FIONREAD, b"\0\0\0\0"))[0]
+
+
+def _read(port: serial.SerialBase, waiting: int, limit: int = 65536) -> bytes:
+    """Up to ``limit`` bytes: what is there, else what arrives within the port's timeout."""
+    sock = _socket_of(port)
+    if sock is None:
+        return port.read(max(1, min(waiting, limit)))
+    if not waiting and not select.select([sock], [], [], port.timeout)[0]:
+        return b""
+    data = sock.recv(limit)
+    if not data:
+        raise serial.SerialException("socket disconnected")
+    return data
 
 
 class SerialLink:
@@ -64,13 +98,18 @@ class SerialLink:
         baudrate: for real serial ports (ignored by pty/socket/loop).
         backoff_initial / backoff_max: reconnect delay, doubling from initial up to max, s.
         read_timeout: how long one read blocks, s (bounds stop() latency).
+        max_backlog: when more than this many bytes wait unread (the reader fell behind: a
+            starved process, a TCP buffer filling), all but the newest ``keep_backlog`` are
+            discarded and ``on_skip(n)`` is called: a real-time link serves fresh data, not
+            seconds-old data (None: never skip).
     """
 
     def __init__(self, url: str, *, on_bytes: Callable[[bytes], None],
                  on_state: Callable[[bool], None] | None = None,
                  on_connect: Callable[[], bytes] | None = None, baudrate: int = 921600,
                  backoff_initial: float = 0.05, backoff_max: float = 1.0,
-                 read_timeout: float = 0.02) -> None:
+                 read_timeout: float = 0.02, max_backlog: int | None = None, keep_backlog: int = 1024,
+                 on_skip: Callable[[int], None] | None = None) -> None:
         if backoff_initial <= 0 or backoff_max < backoff_initial or read_timeout <= 0:
             raise ValueError("need 0 < backoff_initial <= backoff_max and read_timeout > 0")
         self.url = url
@@ -81,6 +120,7 @@ class SerialLink:
         self._on_bytes = on_bytes
         self._on_state = on_state
         self._on_connect = on_connect
+        self.max_backlog, self.keep_backlog, self._on_skip = max_backlog, keep_backlog, on_skip
         self.stats = LinkStats()
         self.last_error: str = ""
         self.last_error_time = float("-inf")
@@ -208,8 +248,21 @@ class SerialLink:
     def _read_until_lost(self, port: serial.SerialBase) -> None:
         while not (self._stop.is_set() or self._drop.is_set()):
             try:
-                waiting = port.in_waiting
-                data = port.read(max(1, min(waiting, 65536)))
+                waiting = _waiting(port)
+                if self.max_backlog is not None and waiting > self.max_backlog:
+                    skipped = 0
+                    while skipped < waiting - self.keep_backlog:  # read to discard: the oldest part
+                        rest = waiting - self.keep_backlog - skipped
+                        got = len(_read(port, rest, rest))
+                        if not got:
+                            break
+                        skipped += got
+                    self.stats.bytes_skipped += skipped
+                    self.stats.skips += 1
+                    if self._on_skip is not None:
+                        self._safe(self._on_skip, skipped)
+                    waiting = _waiting(port)
+                data = _read(port, waiting)
             except (serial.SerialException, OSError, TypeError, ValueError) as exc:
                 self._error(f"read from {self.resolved}: {exc}")
                 return

@@ -876,6 +876,7 @@ class StreamDecoder:
     stats: DecoderStats = field(default_factory=DecoderStats)
     _buf: bytearray = field(default_factory=bytearray, repr=False)
     _overflow: bool = field(default=False, repr=False)
+    _resync: bool = field(default=False, repr=False)
     _last_seq: int | None = field(default=None, repr=False)
 
     @property
@@ -894,12 +895,26 @@ class StreamDecoder:
         sees only the frames addressed to it, and the gaps between them are no loss)."""
         self._last_seq = None
 
+    def resync(self) -> None:
+        """The stream continues at an unknown point (the reader skipped bytes): drop what is
+        buffered and everything up to the next delimiter, without counting it as a bad frame.
+        Frames skipped show as ``lost`` through their sequence gap."""
+        self._buf.clear()
+        self._overflow = False
+        self._resync = True
+
     def feed(self, data: bytes) -> list[Message]:
         """Consume ``data`` and return the messages of every frame it completes, in order."""
         out: list[Message] = []
         if not data:
             return out
         self.stats.bytes += len(data)
+        if self._resync:
+            cut = bytes(data).find(b"\x00")
+            if cut < 0:
+                return out
+            self._resync = False
+            data = data[cut + 1:]
         parts = bytes(data).split(b"\x00")
         for i, part in enumerate(parts[:-1]):
             if i == 0 and (self._buf or self._overflow):

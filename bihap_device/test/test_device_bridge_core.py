@@ -70,8 +70,11 @@ def test_imu_at_200hz_and_commanded_torque_on_the_sensor(link_path):
         assert wait_for(lambda: len(rec.imu) >= 300, 5.0)
         t = np.array([x[0] for x in rec.imu])
         rate = (len(t) - 1) / (t[-1] - t[0])
+        print(f"IMU: {rate:.1f} Hz of mapped stamps, {core.snapshot()['frames_lost']} frames lost")
         assert float(np.median(np.diff(t))) == pytest.approx(0.005, rel=0.02)
-        assert rate == pytest.approx(200.0, rel=0.05)
+        # the device's 5 ms spacing survives the mapping onto the host clock (a busy machine may
+        # cost samples, skipped to stay real time, but never jitters the stamps)
+        assert np.mean(np.abs(np.diff(t) - 0.005) < 0.001) > 0.9
         assert core.set_command(0.012)
 
         def settled():
@@ -274,6 +277,38 @@ def test_unreachable_device_backs_off_without_raising(tmp_path):
         assert core.set_command(0.01)  # accepted, not deliverable: nothing raises
     finally:
         core.stop()
+
+
+def test_a_reader_that_fell_behind_skips_to_the_newest_data():
+    from bihap_device.link import SerialLink, _waiting
+
+    server = socket.create_server(("127.0.0.1", 0))
+    got, skipped = [], []
+    starved = threading.Event()  # the reader's process gets no CPU until this is set
+
+    def on_bytes(data):
+        got.append(data)
+        starved.wait(5.0)
+
+    link = SerialLink(f"socket://127.0.0.1:{server.getsockname()[1]}", on_bytes=on_bytes,
+                      on_skip=skipped.append, max_backlog=8192, keep_backlog=1024)
+    link.start()
+    peer, _ = server.accept()
+    try:
+        peer.sendall(b"first")
+        assert wait_for(lambda: got, 2.0)  # the reader is now stuck in its callback
+        stream = bytes(range(256)) * 80  # 20480 bytes queue up meanwhile: ~0.7 s of device telemetry
+        peer.sendall(stream)
+        assert wait_for(lambda: link._port is not None and _waiting(link._port) == len(stream), 2.0)
+        starved.set()
+        assert wait_for(lambda: sum(map(len, got)) - 5 + sum(skipped) == len(stream), 2.0)
+        assert skipped == [len(stream) - 1024] and link.stats.skips == 1
+        assert b"".join(got[1:]) == stream[-1024:]  # the newest bytes, in order
+    finally:
+        starved.set()
+        link.stop()
+        peer.close()
+        server.close()
 
 
 def test_config_validation():

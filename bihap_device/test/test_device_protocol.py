@@ -234,3 +234,13 @@ def test_sequencer_wraps():
     assert s.stamp(p.Ping(), 5).seq == 65535
     msg = s.stamp(p.Ping(), -3)
     assert msg.seq == 0 and msg.stamp_us == 0
+
+
+def test_resync_skips_to_the_next_delimiter_without_counting_a_bad_frame():
+    dec = p.StreamDecoder()
+    frames = [p.encode(p.Ping(seq=s, nonce=s)) for s in range(4)]
+    dec.feed(frames[0])
+    dec.resync()  # the reader discarded bytes: the stream goes on mid-frame
+    out = dec.feed(frames[1][5:] + frames[2] + frames[3])
+    assert [m.seq for m in out] == [2, 3]
+    assert dec.stats.dropped == 0 and dec.stats.lost == 1  # frame 1 is lost, not corrupt
