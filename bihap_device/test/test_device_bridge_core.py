@@ -295,6 +295,7 @@ def test_a_reader_that_fell_behind_skips_to_the_newest_data():
     link.start()
     peer, _ = server.accept()
     try:
+        assert wait_for(lambda: link.connected, 5.0)  # opened (and its stale input flushed)
         peer.sendall(b"first")
         assert wait_for(lambda: got, 2.0)  # the reader is now stuck in its callback
         stream = bytes(range(256)) * 80  # 20480 bytes queue up meanwhile: ~0.7 s of device telemetry
