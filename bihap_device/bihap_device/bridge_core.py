@@ -73,7 +73,7 @@ class BridgeConfig:
     url: str = "/tmp/bihap_device"
     baudrate: int = 921600
     torque_limit: float = 0.05
-    torque_rate_limit: float = 5.0
+    torque_rate_limit: float = 100.0
     max_vibration_frequency: float = 400.0
     keepalive_period: float = 0.05
     link_timeout: float = 0.5

@@ -56,7 +56,9 @@ PARAMETERS: dict[str, tuple] = {
     "baudrate": (921600, "serial baud rate (real UARTs only)", (1200, 12000000), True),
     "torque_limit": (0.05, "host-side |torque| limit forwarded to the device (N*m)",
                      (0.0, _MAX["torque_limit"]), False),
-    "torque_rate_limit": (5.0, "host-side torque slew limit (N*m/s)", (0.0, 1000.0), False),
+    "torque_rate_limit": (100.0, "host-side torque slew limit (N*m/s; 100: a full +-0.05 N*m reversal in 1 ms, "
+                          "the motor's electrical time constant L/R = 0.4 ms; the firmware's output_ramp is the "
+                          "device's own slew protection, see bihap_device/README.md)", (0.0, 1000.0), False),
     "max_vibration_frequency": (400.0, "vibration frequency clamp (Hz)", (1.0, 1000.0), False),
     "keepalive_period": (0.05, "ping period; must stay below the device watchdog 0.2 s (s)", (0.005, 0.19), True),
     "link_timeout": (0.5, "device silence that counts as link loss (s)", (0.05, 10.0), True),

@@ -31,7 +31,7 @@ class CommandLimiter:
         max_vibration_frequency: Hz (> 0).
     """
 
-    def __init__(self, torque_limit: float = 0.05, torque_rate_limit: float = 5.0,
+    def __init__(self, torque_limit: float = 0.05, torque_rate_limit: float = 100.0,
                  max_vibration_frequency: float = 400.0) -> None:
         for name, value in (("torque_limit", torque_limit), ("torque_rate_limit", torque_rate_limit),
                             ("max_vibration_frequency", max_vibration_frequency)):
