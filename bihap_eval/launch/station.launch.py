@@ -27,6 +27,10 @@ def generate_launch_description() -> LaunchDescription:
     hand_topic = PythonExpression(["'/bihap/operator/hand_yaw' if '", device, "' == 'emulated' else ''"])
     port = ParameterValue(LaunchConfiguration('port'), value_type=int)
     trials = ParameterValue(LaunchConfiguration('trials'), value_type=int)
+
+    def text(name):   # a string parameter as typed ('on' would otherwise be read as YAML's true)
+        return ParameterValue(LaunchConfiguration(name), value_type=str)
+
     return LaunchDescription([
         DeclareLaunchArgument('device', default_value='none', description='none | emulated | serial'),
         DeclareLaunchArgument('url', default_value='/dev/ttyUSB0', description='device=serial: serial_for_url link'),
@@ -40,10 +44,10 @@ def generate_launch_description() -> LaunchDescription:
         Node(package='bihap_sim', executable='sim_node', name='sim_node', output='screen',
              parameters=[{'mode': 'realtime', 'initial_yaw': 0.0, 'reset_on_drop': True}]),
         Node(package='bihap_policy', executable='policy_node', name='policy_node', output='screen',
-             parameters=[{'checkpoint': LaunchConfiguration('checkpoint'), 'torch_threads': 1}]),
+             parameters=[{'checkpoint': text('checkpoint'), 'torch_threads': 1}]),
         Node(package='bihap_feedback', executable='feedback_node', name='feedback_node', output='screen'),
         Node(package='bihap_eval', executable='game', name='game', output='screen',
-             parameters=[{'scene': LaunchConfiguration('scene')}]),
+             parameters=[{'scene': text('scene')}]),
         Node(package='bihap_device', executable='device_emulator', name='device_emulator', output='screen',
              condition=emulated, parameters=[{'transport': 'pty', 'pty_link': link, 'clock': 'realtime'}]),
         Node(package='bihap_device', executable='device_bridge', name='device_bridge', output='screen',
@@ -51,7 +55,7 @@ def generate_launch_description() -> LaunchDescription:
         Node(package='bihap_device', executable='device_bridge', name='device_bridge', output='screen',
              condition=serial, parameters=[{'url': LaunchConfiguration('url')}]),
         Node(package='bihap_eval', executable='operator_station', name='operator_station', output='screen',
-             parameters=[{'port': port, 'hand_topic': hand_topic, 'subject': LaunchConfiguration('subject'),
-                          'condition': LaunchConfiguration('condition'), 'scene': LaunchConfiguration('scene'),
-                          'trials': trials, 'study_dir': LaunchConfiguration('study_dir')}]),
+             parameters=[{'port': port, 'hand_topic': ParameterValue(hand_topic, value_type=str),
+                          'subject': text('subject'), 'condition': text('condition'), 'scene': text('scene'),
+                          'trials': trials, 'study_dir': text('study_dir')}]),
     ])
