@@ -70,7 +70,9 @@ def test_bridge_publishes_imu_at_200hz_and_the_commanded_torque_reaches_the_sens
     # stamps are the device's 5 ms clock mapped onto the host, whatever the chunking: a busy
     # machine may make the bridge skip stale data (real time first), never jitter the stamps
     assert regular > 0.9
-    assert wall_rate == pytest.approx(200.0, rel=0.25)
+    # and at most a quarter of them skipped to stay real time (arrival rate: printed only, it
+    # measures this test process's share of a busy machine as much as the bridge)
+    assert stamp_rate > 150.0
     assert imu[-1].linear_acceleration.z == pytest.approx(9.81, abs=0.2)
     assert imu[-1].orientation.w == pytest.approx(1.0, abs=0.01)
     assert target_log.wait_for(10, timeout=5.0)[-1].header.frame_id

@@ -168,6 +168,7 @@ class DeviceBridgeNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.frame_id = self._values["frame_id"]
         self.target_frame_id = self._values["target_frame_id"]
+        self._make_messages()
         self.pub_imu = self.create_publisher(Imu, "/bihap/device/imu", 10)
         self.pub_target = self.create_publisher(PoseStamped, "/bihap/end_effect_target", 10)
         self.pub_state = self.create_publisher(DeviceState, "/bihap/device/state", 10)
@@ -214,37 +215,44 @@ class DeviceBridgeNode(Node):
 
     # ------------------------------------------------------------------ device -> ROS
 
+    def _make_messages(self) -> None:
+        """One message object per stream, filled and published again and again from the link
+        thread (publish serialises at once; building rclpy messages anew costs more than the
+        whole frame decode at 900 messages/s)."""
+        self._imu_msg = Imu()
+        self._imu_msg.header.frame_id = self.frame_id
+        self._imu_msg.orientation_covariance = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-2]
+        self._imu_msg.angular_velocity_covariance = [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6]
+        self._imu_msg.linear_acceleration_covariance = [4e-4, 0.0, 0.0, 0.0, 4e-4, 0.0, 0.0, 0.0, 4e-4]
+        self._target_msg = PoseStamped()
+        self._target_msg.header.frame_id = self.target_frame_id
+        self._torque_msg = WrenchStamped()
+        self._torque_msg.header.frame_id = self.frame_id
+
     def _on_imu(self, est, sample: p.ImuSample, host_time: float) -> None:
         stamp = self._stamp(host_time)
-        msg = Imu()
+        msg = self._imu_msg
         msg.header.stamp = stamp
-        msg.header.frame_id = self.frame_id
         q = est.orientation
         msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = q
-        yaw_var = 1e-4 if est.source == "fused" else 1e-2
-        msg.orientation_covariance = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, yaw_var]
-        if not est.calibrated:
-            msg.orientation_covariance[0] = -1.0  # REP-145: orientation not known yet
+        cov = msg.orientation_covariance
+        cov[8] = 1e-4 if est.source == "fused" else 1e-2
+        cov[0] = 1e-4 if est.calibrated else -1.0  # REP-145: -1 = orientation not known yet
         w = est.angular_velocity
         msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = w
-        msg.angular_velocity_covariance = [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6]
         a = est.linear_acceleration
         msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = a
-        msg.linear_acceleration_covariance = [4e-4, 0.0, 0.0, 0.0, 4e-4, 0.0, 0.0, 0.0, 4e-4]
         self.pub_imu.publish(msg)
         if est.calibrated:
-            target = PoseStamped()
+            target = self._target_msg
             target.header.stamp = stamp
-            target.header.frame_id = self.target_frame_id
-            yq = qt.from_euler(est.yaw)
             o = target.pose.orientation
-            o.x, o.y, o.z, o.w = yq
+            o.x, o.y, o.z, o.w = qt.from_euler(est.yaw)
             self.pub_target.publish(target)
 
     def _on_torque(self, sample: p.TorqueSensorSample, host_time: float) -> None:
-        msg = WrenchStamped()
+        msg = self._torque_msg
         msg.header.stamp = self._stamp(host_time)
-        msg.header.frame_id = self.frame_id
         msg.wrench.torque.z = float(sample.torque_z)
         self.pub_torque.publish(msg)
 
