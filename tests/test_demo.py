@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -52,9 +53,11 @@ def test_demo_runs_the_closed_loop_and_reports(tmp_path: Path, checkpoint: Path,
 
 def test_demo_ctrl_c_stops_every_node_and_leaves_a_readable_bag(tmp_path: Path, checkpoint: Path):
     out = tmp_path / "demo"
+    # its own process group: if the test fails, no node of the demo outlives it
     proc = subprocess.Popen([sys.executable, "-m", "bihap_eval.cli", "demo", "--out", str(out),
                              "--duration", "60", "--checkpoint", str(checkpoint)],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
+                            start_new_session=True)
     lines = []
     try:
         deadline = time.monotonic() + 120
@@ -63,10 +66,12 @@ def test_demo_ctrl_c_stops_every_node_and_leaves_a_readable_bag(tmp_path: Path, 
             if line.startswith("[demo]") or time.monotonic() > deadline:
                 break
         proc.send_signal(signal.SIGINT)
-        rest, _ = proc.communicate(timeout=60)
+        # a hang bound only: stopping eight node processes one by one is slow on a loaded machine
+        rest, _ = proc.communicate(timeout=150)
     finally:
         if proc.poll() is None:
-            proc.kill()
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
     text = "".join(lines) + rest
     assert proc.returncode == 130, text[-3000:]
     assert "exit 0" in text and "interrupted" in text

@@ -9,7 +9,9 @@ simulated operators; its in-process version (--in-process) is labelled over_ros_
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -35,10 +37,19 @@ def checkpoint(tmp_path_factory) -> Path:
 
 
 def _experiment(args: list[str], timeout: float) -> dict:
-    proc = subprocess.run([sys.executable, "-m", "bihap_eval.cli", "experiment", *args, "--json"],
-                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
-    assert proc.returncode == 0, proc.stderr[-4000:]
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    """Run ``./bihap experiment ARGS --json`` in its own process group; on a hang, kill the group
+    (the experiment's node processes included: none may outlive the test)."""
+    proc = subprocess.Popen([sys.executable, "-m", "bihap_eval.cli", "experiment", *args, "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+    assert proc.returncode == 0, err[-4000:]
+    return json.loads(out.strip().splitlines()[-1])
 
 
 def test_policy_tracking_quick_prints_tables_from_the_bag(tmp_path: Path, checkpoint: Path):
@@ -79,10 +90,12 @@ def test_policy_tracking_over_the_graph_equals_the_in_process_test(tmp_path: Pat
         sim.close()
 
 
+@pytest.mark.timeout(600)
 def test_game_quick_over_the_graph_prints_table_iii_from_the_bag(tmp_path: Path, checkpoint: Path):
-    # --steps 25: 1 s scored trials (after the quick 1 s warm-up) keep the test near a minute
+    # --steps 25: 1 s scored trials (after the quick 1 s warm-up) keep the test near a minute on an
+    # idle machine; the bounds are hang bounds (a loaded 2-core machine took over 4 minutes)
     r = _experiment(["game", "--quick", "--steps", "25", "--out", str(tmp_path), "--checkpoint", str(checkpoint)],
-                    timeout=300)
+                    timeout=540)
     assert "simulated operators" in r["source"]
     assert r["over_ros_graph"] is True and r["mode"] == "lockstep"
     assert (Path(r["bag"]) / "metadata.yaml").is_file()
