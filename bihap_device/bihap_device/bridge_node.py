@@ -30,7 +30,7 @@ from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
@@ -357,7 +357,14 @@ def main(args: list[str] | None = None) -> int:
     code = 0
     try:
         node = DeviceBridgeNode()
-        rclpy.spin(node)
+        # Python runs our SIGINT/SIGTERM handlers only between bytecodes of the main thread: a
+        # wait with no timeout never returns under use_sim_time once /clock stops (the timers
+        # are on the node clock), so a stopped lockstep graph could not stop the bridge. Wake
+        # at least every 0.2 s of wall time.
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while True:
+            executor.spin_once(timeout_sec=0.2)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, ParameterException) as exc:
