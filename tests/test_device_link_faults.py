@@ -28,7 +28,7 @@ import pytest
 from harness import stamp_to_seconds
 
 LINK_TIMEOUT = 0.5
-MARGIN = 0.6  # detection (supervisor at 200 Hz) + at most ~0.3 s of unread backlog (then the bridge skips) + scheduling
+MARGIN = 0.75  # detection: at most link_timeout of unread backlog (then the bridge skips) + scheduling
 STATUS = "bihap_device: link"
 OK, ERROR = 0, 2
 

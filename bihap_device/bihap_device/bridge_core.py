@@ -48,10 +48,17 @@ _log = logging.getLogger(__name__)
 CLOSED, LISTENING, HANDSHAKING, UP = "closed", "listening", "handshaking", "up"
 """Link states of :class:`BridgeCore` (see the module docstring)."""
 
-MAX_BACKLOG_BYTES = 8192
-"""Unread input beyond which the bridge skips to the newest data (~0.3 s of device telemetry):
-a starved host serves fresh samples late rather than stale ones forever, and a hung device is
-noticed within ``link_timeout`` + 0.3 s even when a TCP buffer held seconds of its frames."""
+DEVICE_BYTES_PER_S = 28_000
+"""The device's telemetry at its nominal rates (IMU 200 Hz, torque sensor 500 Hz, motor state
+100 Hz, status 10 Hz: 27.6 kB/s on the wire)."""
+
+
+def max_backlog_bytes(link_timeout: float) -> int:
+    """Unread input beyond which the bridge skips to the newest data: ``link_timeout`` worth of
+    telemetry (at least 4 KiB). Data that old is no live link: a starved host serves fresh
+    samples rather than falling further behind, and a hung device is noticed within about
+    2 x ``link_timeout`` even when a TCP buffer held seconds of its frames."""
+    return max(4096, int(link_timeout * DEVICE_BYTES_PER_S))
 
 
 @dataclass(frozen=True)
@@ -219,7 +226,8 @@ class BridgeCore:
         self._thread: threading.Thread | None = None
         self.link = SerialLink(config.url, on_bytes=self._on_bytes, on_state=self._on_state,
                                baudrate=config.baudrate, backoff_initial=config.backoff_initial,
-                               backoff_max=config.backoff_max, max_backlog=MAX_BACKLOG_BYTES,
+                               backoff_max=config.backoff_max,
+                               max_backlog=max_backlog_bytes(config.link_timeout),
                                on_skip=lambda n: self.decoder.resync())
 
     # ------------------------------------------------------------------ lifecycle

@@ -190,11 +190,11 @@ def tcp_device():
 
 def test_second_tcp_client_can_neither_evict_the_bridge_nor_move_the_wheel(tcp_device):
     emu, server, url = tcp_device()
-    core = BridgeCore(BridgeConfig(url=url, key=KEY, device_id="cube-01"))
+    core = BridgeCore(BridgeConfig(url=url, key=KEY, device_id="cube-01", command_timeout=60.0))
     core.start()
     try:
         assert wait_for(lambda: core.connected, 10.0)
-        assert core.snapshot()["authenticated"] and core.set_command(0.01)
+        assert core.snapshot()["authenticated"] and core.set_command(0.01)  # held throughout
         assert wait_for(lambda: emu.firmware.torque_command == pytest.approx(0.01), 2.0)
         config_before = emu.firmware.config
         intruder = Client(server.transport.port)
@@ -226,7 +226,7 @@ def test_second_tcp_client_can_neither_evict_the_bridge_nor_move_the_wheel(tcp_d
 
 def test_keyless_tcp_device_keeps_its_first_host(tcp_device):
     emu, server, url = tcp_device(key=None)
-    core = BridgeCore(BridgeConfig(url=url))
+    core = BridgeCore(BridgeConfig(url=url, command_timeout=60.0))  # the one command holds throughout
     core.start()
     try:
         assert wait_for(lambda: core.connected, 10.0)
