@@ -129,10 +129,15 @@ def test_killing_the_bridge_zeroes_the_device_torque_within_200ms(launch_node, p
         bridge.stop()
         assert wait_for(lambda: emu.firmware.torque_command == 0.0, 2.0)
         zeroed_after = server.device_to_monotonic(emu.firmware.watchdog_trip_time) - kill_time
-        print(f"device torque zeroed {zeroed_after * 1e3:.0f} ms after the bridge was killed")
+        after_last = emu.firmware.watchdog_trip_time - emu.firmware.last_host_time
+        print(f"device torque zeroed {zeroed_after * 1e3:.0f} ms after the bridge was killed, "
+              f"{after_last * 1e3:.0f} ms after the last host frame the device read")
         assert emu.firmware.watchdog_trips == 1
         # 200 ms after the last frame that arrived (<= the kill), at the 1 ms firmware tick
-        assert 0.0 < zeroed_after <= 0.2 + 0.002
+        # the watchdog: 200 ms after the last host frame, at the 1 ms firmware tick; that frame was
+        # sent before the kill, read by the device's pump a few ms later at most on a busy machine
+        assert 0.2 <= after_last <= 0.2 + 0.0015
+        assert 0.0 < zeroed_after <= 0.2 + 0.02
     finally:
         server.stop()
         transport.close()

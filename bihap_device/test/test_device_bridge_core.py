@@ -226,7 +226,9 @@ def test_killed_bridge_process_zeroes_the_device_torque_within_200ms(link_path):
         assert wait_for(lambda: dev.emu.firmware.torque_command == 0.0, 1.0)
         assert dev.emu.firmware.watchdog_trips == 1
         zeroed = dev.server.device_to_monotonic(dev.emu.firmware.watchdog_trip_time) - kill_time
-        assert 0.0 < zeroed <= 0.2 + 0.002  # 200 ms after the last frame (<= the kill), 1 ms ticks
+        fw = dev.emu.firmware
+        assert 0.2 <= fw.watchdog_trip_time - fw.last_host_time <= 0.2 + 0.0015  # 200 ms after the last frame, 1 ms ticks
+        assert 0.0 < zeroed <= 0.2 + 0.02  # that frame was sent before the kill, read by the pump ms later at most
     finally:
         proc.kill()
         proc.wait()
