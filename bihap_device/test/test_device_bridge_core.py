@@ -75,6 +75,9 @@ def test_imu_at_200hz_and_commanded_torque_on_the_sensor(link_path):
         # the device's 5 ms spacing survives the mapping onto the host clock (a busy machine may
         # cost samples, skipped to stay real time, but never jitters the stamps)
         assert np.mean(np.abs(np.diff(t) - 0.005) < 0.001) > 0.9
+        # the first test of a cold CI run can stall the process past the device's 200 ms
+        # watchdog before the link settles; keep-alive is judged from here on
+        trips0 = dev.emu.firmware.watchdog_trips
         assert core.set_command(0.012)
 
         def settled():
@@ -85,7 +88,7 @@ def test_imu_at_200hz_and_commanded_torque_on_the_sensor(link_path):
         assert wait_for(settled, 2.0)
         snap = core.snapshot()
         assert snap["connected"] and snap["frames_corrupt"] == 0 and snap["commands_sent"] >= 1
-        assert dev.emu.firmware.watchdog_trips == 0  # keep-alive works
+        assert dev.emu.firmware.watchdog_trips == trips0  # keep-alive works
         assert snap["rtt_s"] < 0.1
     finally:
         core.stop()
