@@ -10,8 +10,10 @@ is the test's own record of when it did what; every /bihap/device/state message 
     silent  SIGSTOPped (port open)      false (after link_timeout, however often the port reopens)
                                                                 ERROR "... device silent ..."
     back    SIGCONTed                   true again, and stays   OK, the silence reason gone
-    dead    SIGKILLed                   false                   ERROR
-    foreign (pty) another process got the freed /dev/pts/N: it receives no byte at all
+    dead    SIGKILLed                   false                   ERROR (pty: "stale pty link")
+    foreign (pty) another process got the freed /dev/pts/N: it receives no byte at all (the bridge
+            sees that nobody holds the link's lock any more and does not open it; and were it
+            opened, the bridge would send nothing before a device announced itself)
     back    restarted                   true                    OK
 
 TCP runs with a shared key (the Wi-Fi case: an HMAC-SHA256 session).
@@ -165,12 +167,8 @@ def test_link_state_agrees_with_the_device_in_every_fault_phase(launch_node, pro
             foreign = _foreign_pty(number)
         t_dead_end = time.time() + 2.5
         try:
-            opened = True
-            try:
-                rec.wait_link(lambda s: foreign is None or number in s.message and "open" in s.message,
-                              t_kill + LINK_TIMEOUT, 15.0)  # the bridge did open the foreign pty
-            except AssertionError:  # HarnessError: it reopened before the foreign process held the number
-                opened = False
+            if transport == "pty":  # the link dangles to a number that is someone else's now
+                rec.wait_link(lambda s: "stale pty link" in s.message, t_kill + LINK_TIMEOUT, 15.0)
             while time.time() < t_dead_end:
                 time.sleep(0.1)  # a fixed observation window
             t_dead = time.time()
@@ -181,8 +179,7 @@ def test_link_state_agrees_with_the_device_in_every_fault_phase(launch_node, pro
                     got = os.read(foreign[0], 65536)
                 except BlockingIOError:
                     got = b""
-                print(f"foreign process on {number}: received {len(got)} bytes"
-                      + ("" if opened else " (the bridge was not seen opening it: a weaker check this run)"))
+                print(f"foreign process on {number}: received {len(got)} bytes")
                 assert got == b"", "the bridge wrote to a pty that is not a Bi-Hap device"
             elif transport == "pty":
                 print("foreign pty: the freed number was taken by another process; not checked")

@@ -22,6 +22,7 @@ as a UART would.
 from __future__ import annotations
 
 import errno
+import fcntl
 import os
 import socket
 import threading
@@ -76,18 +77,35 @@ class PtyTransport:
     Args:
         link: optional symlink path made to point at the slave (replaced atomically, so a
             stale link left by a killed emulator is replaced too; removed on close when it
-            still points here).
+            still points here). While the emulator lives it holds an exclusive ``flock`` on
+            ``<link>.lock`` (the kernel drops it when the process dies, SIGKILL included): a
+            bridge opens a link only while somebody holds that lock, so a dead emulator's
+            link never leads it to whatever process gets the freed pty number next.
+
+    Raises:
+        OSError: another running emulator holds ``link``.
     """
 
     single_peer = True
 
     def __init__(self, link: str = "") -> None:
         self.stats = TransportStats()
+        self.link = link
+        self._lock_fd: int | None = None
+        if link:
+            fd = os.open(f"{link}.lock", os.O_RDWR | os.O_CREAT, 0o600)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                raise OSError(f"pty link {link} is held by a running emulator ({link}.lock is locked)") from None
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+            self._lock_fd = fd
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         os.set_blocking(self._master, False)
         self.path = os.ttyname(self._slave)
-        self.link = link
         self._closed = False
         if link:
             tmp = f"{link}.{os.getpid()}.tmp"
@@ -157,6 +175,13 @@ class PtyTransport:
                 os.close(fd)
             except OSError:
                 pass
+        if self._lock_fd is not None:
+            try:
+                os.unlink(f"{self.link}.lock")
+            except OSError:
+                pass
+            os.close(self._lock_fd)  # releases the lock
+            self._lock_fd = None
 
     def describe(self) -> str:
         return f"PTY {self.path}"

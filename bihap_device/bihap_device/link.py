@@ -72,6 +72,24 @@ def _waiting(port: serial.SerialBase) -> int:
     return struct.unpack("i", fcntl.ioctl(sock.fileno(), termios.FIONREAD, b"\0\0\0\0"))[0]
 
 
+def stale_link(path: str) -> bool:
+    """True for a symlink made by an emulator that is gone: ``<path>.lock`` exists and nobody
+    holds its lock (the emulator holds it while it lives; the kernel drops it on any death)."""
+    if not os.path.islink(path):
+        return False
+    try:
+        fd = os.open(f"{path}.lock", os.O_RDONLY)
+    except OSError:
+        return False  # not an emulator's link (socat, udev): nothing to tell
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False  # held: the emulator lives
+    finally:
+        os.close(fd)  # (releases the probe's lock, if it got one)
+    return True
+
+
 def _read(port: serial.SerialBase, waiting: int, limit: int = 65536) -> bytes:
     """Up to ``limit`` bytes: what is there, else what arrives within the port's timeout."""
     sock = _socket_of(port)
@@ -191,6 +209,9 @@ class SerialLink:
     def _open(self) -> serial.SerialBase:
         target = self._resolve()
         shown = target if target == self.url else f"{self.url} -> {target}"
+        if "://" not in self.url and stale_link(self.url):
+            raise serial.SerialException(f"stale pty link {shown}: the emulator that made it is gone "
+                                         f"(nobody holds {self.url}.lock); not opening what now has that number")
         try:
             port = serial.serial_for_url(target, baudrate=self.baudrate,
                                          timeout=self.read_timeout, write_timeout=0.5)

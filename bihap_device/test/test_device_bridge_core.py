@@ -171,6 +171,50 @@ def test_a_device_that_lost_the_session_is_noticed_at_once_and_rejoined(link_pat
         dev.close()
 
 
+def test_a_pty_that_is_not_a_device_is_opened_but_never_written_to(link_path):
+    master, slave = os.openpty()  # some other program's pty behind the path (no emulator lock)
+    os.symlink(os.ttyname(slave), link_path)
+    core = _core(link_path, Recorder(), handshake_timeout=0.2)
+    core.start()
+    try:
+        assert wait_for(lambda: core.link.stats.connects >= 3, 10.0)  # opened, listened, reopened
+        os.set_blocking(master, False)
+        try:
+            got = os.read(master, 4096)
+        except BlockingIOError:
+            got = b""
+        assert got == b"" and core.link.stats.bytes_tx == 0 and not core.connected
+    finally:
+        core.stop()
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_dead_emulators_link_is_not_opened(link_path):
+    env = dict(os.environ, PYTHONPATH=PKG_ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen([sys.executable, "-m", "bihap_device.emulator_node", "--transport", "pty",
+                             "--pty-link", link_path], stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        assert proc.stdout.readline().startswith("PTY ")
+        core = _core(link_path, Recorder())
+        core.start()
+        try:
+            assert wait_for(lambda: core.connected, 10.0)
+            proc.send_signal(signal.SIGKILL)  # no handler runs: the link (and its lock file) stay
+            proc.wait()
+            assert os.path.islink(link_path)
+            assert wait_for(lambda: "stale pty link" in core.link_report()[1], 5.0)
+            opens = core.link.stats.connects
+            time.sleep(0.3)  # a few reconnect attempts' worth
+            assert core.link.stats.connects == opens and not core.connected
+        finally:
+            core.stop()
+    finally:
+        proc.kill()
+        proc.wait()
+        proc.stdout.close()
+
+
 def test_bad_commands_are_rejected_and_never_sent(link_path):
     dev = Device(link_path)
     core = _core(link_path, Recorder(), torque_limit=0.02)
