@@ -207,6 +207,7 @@ class BridgeCore:
         self._target: LimitedCommand | None = None
         self._target_time = 0.0
         self._last_rx = 0.0
+        self._last_command_tx = 0.0
         self._last_ping = 0.0
         self._last_device_stamp: int | None = None
         self._ping_nonce = 0
@@ -357,16 +358,20 @@ class BridgeCore:
         self.last_command = LimitedCommand(0.0, 0.0, 0.0)
 
     def _forward(self, now: float, force: bool = False) -> None:
-        """Send the slewed command if it changed (or ``force``); pings keep the device fed otherwise."""
+        """Send the slewed command if it changed, if ``force``, or if it was last sent a keep-alive
+        period ago: the device's watchdog zeroes its torque after 200 ms without a host frame (a
+        stalled host, a lossy link), and a command that is only sent when it changes would then
+        stay zeroed on the device while the host believes it applied."""
         target = self._target
         if target is None or now - self._target_time > self.config.command_timeout:
             target = LimitedCommand(0.0, 0.0, 0.0)
         cmd = self.limiter.slew(target, now)
-        if force or cmd != self.last_command:
+        if force or cmd != self.last_command or now - self._last_command_tx >= self.config.keepalive_period:
             if self._send(p.TorqueCommand(torque=cmd.torque, vibration_amplitude=cmd.vibration_amplitude,
                                           vibration_frequency=cmd.vibration_frequency)):
                 self.stats.commands_sent += 1
                 self.last_command = cmd
+                self._last_command_tx = now
 
     def _on_state(self, port_open: bool) -> None:
         """The link thread opened or closed the port."""

@@ -221,10 +221,9 @@ def test_bad_commands_are_rejected_and_never_sent(link_path):
     core.start()
     try:
         assert wait_for(lambda: core.connected, 5.0)
-        sent = core.stats.commands_sent
         assert not core.set_command(float("nan"))
         assert not core.set_command(0.01, float("inf"), 100.0)
-        assert core.stats.commands_rejected == 2 and core.stats.commands_sent == sent
+        assert core.stats.commands_rejected == 2 and core.last_command.torque == 0.0  # the zero keeps going
         core.set_command(1.0)  # clamped to the host limit
         assert wait_for(lambda: dev.emu.firmware.torque_command == pytest.approx(0.02), 1.0)
         assert dev.emu.firmware.rx_rejected == 0
@@ -368,3 +367,22 @@ def test_config_validation():
         BridgeConfig(backoff_initial=2.0, backoff_max=1.0).validate()
     with pytest.raises(ValueError):
         BridgeConfig(url="").validate()
+
+
+def test_the_command_is_restored_after_a_watchdog_trip(link_path):
+    dev = Device(link_path)
+    core = _core(link_path, Recorder(), command_timeout=60.0)
+    core.start()
+    try:
+        assert wait_for(lambda: core.connected, 5.0)
+        core.set_command(0.01)
+        assert wait_for(lambda: dev.emu.firmware.torque_command == pytest.approx(0.01), 2.0)
+        # the host stalls for 300 ms (its threads get no CPU): the device's watchdog zeroes the torque
+        with core._lock:
+            assert wait_for(lambda: dev.emu.firmware.watchdog_trips == 1, 2.0)
+            assert dev.emu.firmware.torque_command == 0.0
+        # the host runs again: the unchanged command is re-sent within a keep-alive period
+        assert wait_for(lambda: dev.emu.firmware.torque_command == pytest.approx(0.01), 1.0)
+    finally:
+        core.stop()
+        dev.close()
