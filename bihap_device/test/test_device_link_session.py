@@ -240,7 +240,8 @@ def test_keyless_tcp_device_keeps_its_first_host(tcp_device):
         finally:
             intruder.close()
         assert core.connected and core.stats.link_losses == 0
-        assert emu.firmware.torque_command == pytest.approx(0.01)
+        # the first host still commands the wheel (wait for the command's frame to act)
+        assert wait_for(lambda: emu.firmware.torque_command == pytest.approx(0.01), 5.0)
     finally:
         core.stop()
 
