@@ -192,9 +192,11 @@ def test_operator_hand_topic_moves_the_end_effect_target_and_recentre_zeroes_it(
     targets.wait_for(1, timeout=10.0, predicate=lambda m: abs(yaw_of(m) - 0.5) < 0.01)
     res = probe.call(Trigger, "/bihap/device/recentre", Trigger.Request())
     assert res.success
-    n = len(targets)
-    got = targets.wait_for(n + 20, timeout=5.0)
-    assert abs(yaw_of(got[-1])) < 0.01
+    t_done = time.time()
+    # targets stamped after the recentre (not merely received after it: on a busy machine the
+    # probe may still be draining older ones) are about zero, and stay there
+    later = targets.wait_for(20, timeout=10.0, predicate=lambda m: stamp_to_seconds(m.header.stamp) > t_done)
+    assert all(abs(yaw_of(m)) < 0.01 for m in later)
 
 
 def test_lockstep_emulator_advances_only_with_clock(launch_node, probe, tmp_path):
