@@ -16,11 +16,10 @@ from bihap_policy.config import TrainConfig
 from bihap_policy.her import Episode
 
 from bihap_policy.seeds import PERIODIC_EVAL_BASE as EVAL_SEED_BASE
+from bihap_sim.hand_sim import DROP_HEIGHT  # the sim's own drop test (m); no MuJoCo import at module load
 
 #: Gymnasium-Robotics' own id of the standard task.
 UPSTREAM_ENV_ID = "HandManipulateBlockRotateZ-v1"
-#: The cube counts as dropped when its centre is below this height (m; bihap_sim.hand_sim).
-DROP_HEIGHT = 0.04
 
 
 def make_env(cfg: TrainConfig, goal_mode: str | None = None):

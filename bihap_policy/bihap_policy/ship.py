@@ -13,6 +13,7 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import json
+import math
 import subprocess
 from pathlib import Path
 
@@ -122,5 +123,5 @@ SELECTION_RULE = "mean of success at 0.1 rad, success at 0.05 rad and hold fract
 
 def selection_score(stats: dict) -> float:
     """The number :data:`SELECTION_RULE` describes (higher is better)."""
-    hold = stats["hold_fraction"] if stats["hold_fraction"] == stats["hold_fraction"] else 0.0
+    hold = 0.0 if math.isnan(stats["hold_fraction"]) else stats["hold_fraction"]
     return (stats["success_rate_0.1"] + stats["success_rate_0.05"] + hold) / 3.0 - stats["drop_rate"]
