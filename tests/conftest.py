@@ -7,6 +7,7 @@ not see these fixtures and need no ROS graph.
 from __future__ import annotations
 
 import os
+import signal
 from collections.abc import Iterator
 
 import pytest
@@ -14,6 +15,13 @@ import pytest
 from harness import CLEAN_EXIT_CODES, DomainLease, GraphProbe, NodeLauncher
 
 _PROCS_KEY = pytest.StashKey[NodeLauncher]()
+
+# Tests stop node processes and CLIs with SIGINT (Ctrl-C). A child inherits an *ignored*
+# SIGINT across exec (a suite started as a background job of a non-interactive shell, or
+# under nohup), and then a Python CLI never sees its KeyboardInterrupt. Catching SIGINT
+# here makes every child start with the default disposition: caught signals reset at exec.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(autouse=True)
