@@ -3,6 +3,7 @@ project(bihap_msgs)
 
 # Interfaces of the Bi-Hap node graph (see ../shared/DESIGN.md and the README).
 find_package(ament_cmake REQUIRED)
+find_package(ament_cmake_python REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
@@ -22,9 +23,13 @@ rosidl_generate_interfaces(${PROJECT_NAME}
 
 ament_export_dependencies(rosidl_default_runtime)
 
+# bihap_common: the helpers every node uses (parameter table, main, diagnostics, angles).
+ament_python_install_package(bihap_common)
+
 if(BUILD_TESTING)
   # Interface definitions have no compiled tests of their own; the message
-  # contract is exercised by the Python packages' tests.
+  # contract is exercised by the Python packages' tests, bihap_common by test/
+  # (run with pytest: colcon.meta builds this package with BUILD_TESTING=OFF).
 endif()
 
 ament_package()

@@ -1,0 +1,16 @@
+"""Shared helpers of the Bi-Hap nodes (installed by the ``bihap_msgs`` package).
+
+Modules:
+
+- :mod:`bihap_common.params`: a node's parameter table (:class:`~bihap_common.params.Param`),
+  declaring it with descriptors and ranges, and the one rule for bad parameters (one line on
+  stderr, exit code 2).
+- :mod:`bihap_common.node_main`: :func:`~bihap_common.node_main.run_node`, the one ``main`` of
+  every node (init, construct, spin, clean stop on SIGINT/SIGTERM, exit codes 0/1/2).
+- :mod:`bihap_common.diagnostics`: :class:`~bihap_common.diagnostics.DiagnosticsPublisher`
+  for ``/diagnostics``.
+- :mod:`bihap_common.angles`: yaw <-> quaternion and angle wrapping (pure Python).
+
+Only :mod:`bihap_common.angles` and the rclpy-free half of :mod:`bihap_common.params` can be
+imported without ROS; rclpy is imported where it is needed.
+"""

@@ -1,0 +1,251 @@
+"""Unit tests of bihap_common (installed by bihap_msgs): parameter errors, run_node's exit codes,
+diagnostics and angles."""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from bihap_common.angles import unwrap, wrap_angle, yaw_from_quaternion, yaw_to_quaternion
+from bihap_common.params import Param, allowed_texts, exit_bad_parameters, parameter_error_line
+
+# ------------------------------------------------------------------ params: the error lines
+
+RANGE_MSG = ("Invalid parameter value (5.0) for parameter. Reason: Parameter torque_limit out of range "
+             "Min: 0.0, Max: 0.2, value: 5.0: torque_limit")
+INT_RANGE_MSG = ("Invalid parameter value (70000) for parameter. Reason: Parameter tcp_port out of range. "
+                 "Min: 0, Max: 65535, value: 70000: tcp_port")
+TYPE_MSG = "Trying to set parameter 'rate_hz' to 'abc' of type 'STRING', expecting type 'DOUBLE': rate_hz"
+
+
+def test_range_error_line() -> None:
+    assert parameter_error_line(ValueError(RANGE_MSG)) == "torque_limit = 5.0: outside the allowed range [0.0, 0.2]"
+    assert parameter_error_line(ValueError(INT_RANGE_MSG)) == "tcp_port = 70000: outside the allowed range [0, 65535]"
+
+
+def test_type_error_line_with_and_without_allowed() -> None:
+    assert parameter_error_line(ValueError(TYPE_MSG)) == "rate_hz = 'abc' (string): wrong type, allowed: double"
+    assert parameter_error_line(ValueError(TYPE_MSG), {"rate_hz": "[1, 1000]"}) == \
+        "rate_hz = 'abc' (string): wrong type, allowed: double in [1, 1000]"
+
+
+def test_other_messages_pass_on_one_line() -> None:
+    assert parameter_error_line(ValueError("mode = 'x':\n  allowed one of   a, b")) == "mode = 'x': allowed one of a, b"
+
+
+def test_exit_bad_parameters_prints_one_line(capsys) -> None:
+    assert exit_bad_parameters("sim_node", ValueError(RANGE_MSG)) == 2
+    err = capsys.readouterr().err
+    assert err == "sim_node: invalid parameters: torque_limit = 5.0: outside the allowed range [0.0, 0.2]\n"
+
+
+def test_param_table_descriptors_and_allowed() -> None:
+    table = (Param("rate", 25.0, "Hz", 1.0, 1000.0), Param("port", 5, "port", 0, 65535, read_only=True),
+             Param("on", True, "flag"), Param("t", 0.5, "s", 0.1, 60.0, allowed="[0.1, 60.0]"))
+    d = table[0].descriptor()
+    assert d.description == "Hz" and not d.read_only
+    assert (d.floating_point_range[0].from_value, d.floating_point_range[0].to_value) == (1.0, 1000.0)
+    assert not d.integer_range
+    d = table[1].descriptor()
+    assert d.read_only and d.integer_range[0].to_value == 65535 and d.integer_range[0].step == 1
+    assert not table[2].descriptor().floating_point_range and not table[2].descriptor().integer_range
+    assert allowed_texts(table) == {"rate": "[1, 1000]", "port": "[0, 65535]", "t": "[0.1, 60.0]"}
+    with pytest.raises(ValueError):
+        Param("half", 1.0, "only a min", min=0.0)
+
+
+def test_real_rclpy_errors_are_rephrased() -> None:
+    import rclpy
+    from rclpy.exceptions import ParameterException
+    from rclpy.node import Node
+
+    from bihap_common.params import declare_parameters
+
+    table = (Param("rate", 25.0, "Hz", 1.0, 1000.0),)
+    for value, expected in (("5000.0", "rate = 5000.0: outside the allowed range [1.0, 1000.0]"),
+                            ("abc", "rate = 'abc' (string): wrong type, allowed: double in [1, 1000]"),
+                            ("30.0", None)):
+        context = rclpy.Context()
+        rclpy.init(args=["x", "--ros-args", "-p", f"rate:={value}"], context=context)
+        node = Node("bihap_common_test", context=context)
+        try:
+            if expected is None:
+                assert declare_parameters(node, table) == {"rate": 30.0}
+            else:
+                with pytest.raises((ValueError, ParameterException)) as info:
+                    declare_parameters(node, table)
+                assert parameter_error_line(info.value, allowed_texts(table)) == expected
+        finally:
+            node.destroy_node()
+            context.try_shutdown()
+
+
+# ------------------------------------------------------------------ run_node in a real process
+
+NODE_SCRIPT = textwrap.dedent("""
+    import sys
+    from rclpy.node import Node
+    from bihap_common.node_main import run_node
+    from bihap_common.params import Param, declare_parameters
+
+    MODE = sys.argv[1]
+
+    class Probe(Node):
+        def __init__(self):
+            super().__init__("probe_node")
+            values = declare_parameters(self, (Param("period", 0.01, "timer period (s)", 0.001, 1.0),))
+            if MODE == "value_error":
+                raise ValueError("period = 0.01: a core's own check, allowed: nothing")
+            self.pub = self.create_publisher(__import__("std_msgs.msg").msg.Float64, "/bihap_common_probe", 10)
+            self.create_timer(values["period"], self._tick)
+            self.ticks = 0
+
+        def _tick(self):
+            self.ticks += 1
+            if self.ticks == 1:
+                print("READY", flush=True)
+            if MODE == "crash" and self.ticks == 3:
+                raise RuntimeError("a bug in a callback")
+            if MODE == "callback_value_error" and self.ticks == 3:
+                raise ValueError("bad input in a callback")
+            self.pub.publish(__import__("std_msgs.msg").msg.Float64(data=float(self.ticks)))
+
+    sys.exit(run_node(Probe, "probe_node", [sys.argv[0], "--ros-args", *sys.argv[2:]]))
+""")
+
+
+def _start(tmp_path, mode: str, *ros_args: str) -> subprocess.Popen:
+    script = tmp_path / "probe_node.py"
+    script.write_text(NODE_SCRIPT)
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "ROS_DOMAIN_ID": str(100 + os.getpid() % 100),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    # restore_signals (default) + no preexec: the child starts with the default SIGINT disposition
+    return subprocess.Popen([sys.executable, str(script), mode, *ros_args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+
+
+def _wait_ready(proc: subprocess.Popen, timeout: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if line.strip() == "READY":
+            return
+        if not line and proc.poll() is not None:
+            break
+    proc.kill()
+    pytest.fail(f"probe node never ready: {proc.communicate()}")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_stops_cleanly_with_exit_0(tmp_path, sig) -> None:
+    proc = _start(tmp_path, "run", "-p", "period:=0.001")  # a busy timer: the signal lands in callbacks too
+    _wait_ready(proc)
+    time.sleep(0.5)
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err, err
+
+
+def test_range_error_at_construction_exits_2_with_one_line(tmp_path) -> None:
+    proc = _start(tmp_path, "run", "-p", "period:=5.0")
+    _out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2, err
+    assert err.strip().splitlines() == ["probe_node: invalid parameters: period = 5.0: outside the allowed "
+                                        "range [0.001, 1.0]"]
+
+
+def test_value_error_at_construction_exits_2(tmp_path) -> None:
+    proc = _start(tmp_path, "value_error")
+    _out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2, err
+    assert err.strip().splitlines() == ["probe_node: invalid parameters: period = 0.01: a core's own check, "
+                                        "allowed: nothing"]
+
+
+@pytest.mark.parametrize("mode", ["crash", "callback_value_error"])
+def test_exception_in_a_callback_is_a_crash_exit_1(tmp_path, mode) -> None:
+    """Only construction-time errors are bad parameters; a ValueError from a callback is a bug."""
+    proc = _start(tmp_path, mode)
+    _out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err
+    assert "Traceback" in err and "invalid parameters" not in err, err
+
+
+# ------------------------------------------------------------------ diagnostics
+
+def test_diagnostics_publisher_builds_statuses() -> None:
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from rclpy.node import Node
+
+    from bihap_common.diagnostics import ERROR, WARN, DiagnosticsPublisher
+
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    node = Node("bihap_common_diag_test", context=context)
+    try:
+        diag = DiagnosticsPublisher(node, "hw")
+        st = diag.status("pkg: node", WARN, "2 problems", {"count": 2, "mode": "x"})
+        assert (st.name, st.hardware_id, st.level, st.message) == ("pkg: node", "hw", DiagnosticStatus.WARN,
+                                                                   "2 problems")
+        assert [(kv.key, kv.value) for kv in st.values] == [("count", "2"), ("mode", "x")]
+        assert diag.status("n", 2, "m", hardware_id="other").level == ERROR
+        assert diag.status("n", 2, "m", hardware_id="other").hardware_id == "other"
+        diag.publish(st, st)  # no subscriber needed
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+
+
+# ------------------------------------------------------------------ angles
+
+def test_yaw_of_unit_and_non_unit_quaternions() -> None:
+    for yaw in (0.0, 0.3, -1.2, 3.0, -3.0):
+        x, y, z, w = yaw_to_quaternion(yaw)
+        assert yaw_from_quaternion(x, y, z, w) == pytest.approx(yaw, abs=1e-12)
+        for scale in (1e-5, 0.5, 3.0, 1e100):  # homogeneous: the scale does not matter
+            assert yaw_from_quaternion(scale * x, scale * y, scale * z, scale * w) == pytest.approx(yaw, abs=1e-12)
+    # a pitched quaternion: yaw of the z-y'-x'' decomposition
+    half = 0.25
+    assert yaw_from_quaternion(0.0, math.sin(half), 0.0, math.cos(half)) == pytest.approx(0.0, abs=1e-15)
+
+
+def test_yaw_rejects_non_finite_and_zero_quaternions() -> None:
+    for q in ((0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 1e-7, 0.0), (math.nan, 0, 0, 1), (0, 0, math.inf, 1),
+              (0.0, 0.0, 1e200, 1e200)):
+        assert math.isnan(yaw_from_quaternion(*q)), q
+    assert not math.isnan(yaw_from_quaternion(0.0, 0.0, 1e-7, 0.0, min_norm_sq=1e-18))
+    assert yaw_from_quaternion(0.0, 0.0, 1.0, 0.0) == pytest.approx(math.pi)  # yaw pi: +-pi both fine
+
+
+def test_wrap_angle_is_half_open_at_pi() -> None:
+    assert wrap_angle(math.pi) == -math.pi
+    assert wrap_angle(-math.pi) == -math.pi
+    assert wrap_angle(3 * math.pi) == -math.pi
+    assert -math.pi <= wrap_angle(math.nextafter(math.pi, 0.0)) < math.pi  # never +pi, even when a+pi rounds
+    for a in (7.0, -7.0, 1e6, -1e6, 0.0):
+        w = wrap_angle(a)
+        assert -math.pi <= w < math.pi
+        assert math.remainder(w - a, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+    assert math.isnan(wrap_angle(math.nan)) and wrap_angle(math.inf) == math.inf
+
+
+def test_unwrap_across_the_branch_cut() -> None:
+    assert unwrap(3.1, -3.1) == pytest.approx(-3.1 + 2 * math.pi)
+    assert unwrap(-3.1, 3.1) == pytest.approx(3.1 - 2 * math.pi)
+    assert unwrap(10 * math.pi + 0.1, 0.2) == pytest.approx(10 * math.pi + 0.2)
+    assert unwrap(0.0, 0.5) == 0.5
+    assert math.isnan(unwrap(0.0, math.nan))
+    # a stream of wrapped readings through +-pi becomes continuous
+    ref, out = 0.0, []
+    for k in range(40):
+        ref = unwrap(ref, wrap_angle(0.3 * k))
+        out.append(ref)
+    assert out == pytest.approx([0.3 * k for k in range(40)], abs=1e-9)
