@@ -12,48 +12,38 @@ Topics: subscribes ``/bihap/hand/command`` (bihap_msgs/HandCommand) and
 ``/bihap/hand/observation``, ``/bihap/hand/joint_states``, ``/bihap/object/pose``,
 ``/clock`` (lockstep only) and ``/diagnostics`` (realtime: WARN with the age when no valid command
 arrived for ``command_timeout`` s: a dead policy is not "ok"). Service ``/bihap/sim/reset``
-(bihap_msgs/ResetSim). Bad parameters: one line on stderr, exit 2.
+(bihap_msgs/ResetSim). Parameters: :data:`bihap_sim.params.PARAMETERS`. Bad parameters (at
+start-up only): one line on stderr, exit 2; SIGINT/SIGTERM: exit 0 (bihap_common.node_main.run_node).
+A bad message or request in a callback is dropped and counted, never an exit.
 """
 from __future__ import annotations
 
 import math
-import re
 import sys
 import threading
 import time
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from bihap_common.angles import unwrap, yaw_from_quaternion
+from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
+from bihap_common.node_main import run_node
+from bihap_common.params import declare_parameters
 from bihap_msgs.msg import HandCommand, HandObservation
 from bihap_msgs.srv import ResetSim
 from bihap_sim.command_check import CommandCheck, check_command
 from bihap_sim.hand_sim import CONTROL_DT, N_ACTIONS, HandSim, SimState
-from bihap_sim.rotations import unwrap_to, wxyz_to_xyzw, yaw_from_quat, xyzw_to_wxyz
+from bihap_sim.params import MODES, PARAMETERS, check_initial_yaw, sim_node_config
+from bihap_sim.rotations import wxyz_to_xyzw
 
-MODES = ("realtime", "lockstep")
-
-
-def _bad_parameters(node: str, exc: Exception) -> int:
-    """The house rule for bad parameters: one stderr line naming the parameter, its value and what is
-    allowed (rclpy's range/type messages rephrased, a ValueError as is); exit code 2."""
-    text = " ".join(str(exc).split())
-    text = re.sub(r"^Invalid parameter value \((.*)\) for parameter\. Reason: Parameter (\S+) out of range\.? "
-                  r"Min: (\S+), Max: (\S+), value: .*$", r"\2 = \1: outside the allowed range [\3, \4]", text)
-    text = re.sub(r"^Trying to set parameter '(.*)' to '(.*)' of type '(\w+)', expecting type '(\w+)': .*$",
-                  lambda m: f"{m[1]} = '{m[2]}' ({m[3].lower()}): wrong type, allowed: {m[4].lower()}", text)
-    print(f"{node}: invalid parameters: {text}", file=sys.stderr, flush=True)
-    return 2
+__all__ = ["SimNode", "MODES", "main"]
 
 
 def _stamp(seconds: float) -> Time:
@@ -66,20 +56,16 @@ class SimNode(Node):
 
     def __init__(self) -> None:
         super().__init__("sim_node")
-        self._declare()
-        self.mode = str(self.get_parameter("mode").value)  # checked before the (slow, chatty) simulator loads
-        if self.mode not in MODES:
-            raise ValueError(f"parameter mode must be one of {MODES}, got {self.mode!r}")
-        if math.isinf(float(self.get_parameter("initial_yaw").value)):
-            raise ValueError(f"initial_yaw = {self.get_parameter('initial_yaw').value}: allowed a finite yaw (rad), "
-                             "or NaN for a seeded random one")
+        # checked before the (slow, chatty) simulator loads; ValueError -> run_node: one line, exit 2
+        self.config = sim_node_config(declare_parameters(self, PARAMETERS))
+        self.mode = self.config.mode
         self.sim = HandSim()
         self._lock = threading.Lock()
         self._pending: HandCommand | None = None
         self._last_action = np.zeros(N_ACTIONS)
         self._episode = 0
         self._total_steps = 0
-        self._seed = int(self.get_parameter("seed").value)
+        self._seed = self.config.seed
         self._next_seed = self._seed
         self._goal_yaw: float | None = None
         self.counters = {"steps": 0, "commands": 0, "rejected": 0, "stale": 0, "timeouts": 0, "resets": 0,
@@ -92,7 +78,7 @@ class SimNode(Node):
         self.js_pub = self.create_publisher(JointState, "/bihap/hand/joint_states", 10)
         self.pose_pub = self.create_publisher(PoseStamped, "/bihap/object/pose", 10)
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diagnostics = DiagnosticsPublisher(self, "mujoco")
         self._cmd_sub = self.create_subscription(HandCommand, "/bihap/hand/command", self._on_command, qos)
         self.create_subscription(PoseStamped, "/bihap/end_effect_target", self._on_target, 10)
         self.create_service(ResetSim, "/bihap/sim/reset", self._on_reset)
@@ -103,50 +89,22 @@ class SimNode(Node):
         self._tick = 0
         self._published_at = time.monotonic()
         if self.mode == "realtime":
-            self.create_timer(float(self.get_parameter("control_period").value), self._realtime_tick)
+            self.create_timer(self.config.control_period, self._realtime_tick)
         else:
             self._start_timer = self.create_timer(0.02, self._lockstep_start_check)
             # re-armed at every publish: fires only when an answer is late (no idle wake-ups)
-            self._watchdog = self.create_timer(float(self.get_parameter("lockstep_timeout").value),
-                                               self._lockstep_watchdog)
+            self._watchdog = self.create_timer(self.config.lockstep_timeout, self._lockstep_watchdog)
         self.get_logger().info(f"sim_node up: mode={self.mode} seed={self._seed}")
 
     # -------------------------------------------------------------- params
-    def _declare(self) -> None:
-        def fr(lo: float, hi: float) -> list[FloatingPointRange]:
-            return [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-
-        self.declare_parameter("mode", "lockstep", ParameterDescriptor(
-            description="realtime: wall-clock timer, ZOH command; lockstep: wait for the command answering each step",
-            read_only=True))
-        self.declare_parameter("seed", 0, ParameterDescriptor(
-            description="seed of the first reset; later resets use seed+1, seed+2, ...",
-            integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]))
-        self.declare_parameter("control_period", CONTROL_DT, ParameterDescriptor(
-            description="realtime mode: wall-clock period of the step timer (s); physics always advances 0.04 s a step",
-            floating_point_range=fr(0.005, 1.0), read_only=True))
-        self.declare_parameter("lockstep_timeout", 1.0, ParameterDescriptor(
-            description="lockstep: wait this long (s, wall clock) for the command answering a step, then step with the last one",
-            floating_point_range=fr(0.001, 60.0), read_only=True))
-        self.declare_parameter("reset_on_drop", False, ParameterDescriptor(
-            description="reset (next seed) when the cube falls off the palm"))
-        self.declare_parameter("initial_yaw", float("nan"), ParameterDescriptor(
-            description="initial cube yaw at each reset (rad); NaN: drawn from the seeded RNG"))
-        self.declare_parameter("max_steps", 0, ParameterDescriptor(
-            description="lockstep: stop stepping after this many steps (0 = unlimited)",
-            integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]))
-        self.declare_parameter("wait_for_commander", True, ParameterDescriptor(
-            description="lockstep: do not publish the first observation before a commander is matched"))
-        self.declare_parameter("command_timeout", 0.5, ParameterDescriptor(
-            description="realtime: no valid command for this long makes /diagnostics WARN with its age (s); "
-                        "the sim keeps holding the last command",
-            floating_point_range=fr(0.01, 60.0)))
-
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Run-time changes: only ``reset_on_drop`` and ``initial_yaw`` (ranges are checked by rclpy)."""
         for p in params:
-            if p.name == "initial_yaw" and math.isinf(float(p.value)):
-                return SetParametersResult(successful=False, reason="initial_yaw must be finite or NaN")
+            if p.name == "initial_yaw":
+                try:
+                    check_initial_yaw(p.value)
+                except ValueError:
+                    return SetParametersResult(successful=False, reason="initial_yaw must be finite or NaN")
         return SetParametersResult(successful=True)
 
     def _initial_yaw(self) -> float | None:
@@ -177,20 +135,23 @@ class SimNode(Node):
 
     def _on_target(self, msg: PoseStamped) -> None:
         q = msg.pose.orientation
-        vals = (q.x, q.y, q.z, q.w)
-        norm = math.sqrt(sum(v * v for v in vals))
-        if not math.isfinite(norm) or norm < 1e-6:  # NaN/Inf, or squares that overflow: (0, 0, 1e200, 1e200)
+        # NaN for NaN/Inf, a norm below 1e-6, or squares that overflow: (0, 0, 1e200, 1e200)
+        yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w)
+        if math.isnan(yaw):
             with self._lock:
                 self.counters["goals_rejected"] += 1
             return
-        yaw = float(yaw_from_quat(xyzw_to_wxyz(np.array(vals) / norm)))
         with self._lock:
-            self._goal_yaw = yaw if self._goal_yaw is None else unwrap_to(self._goal_yaw, yaw)
+            self._goal_yaw = yaw if self._goal_yaw is None else unwrap(self._goal_yaw, yaw)
             self.sim.set_goal_yaw(self._goal_yaw)
 
     def _on_reset(self, req: ResetSim.Request, resp: ResetSim.Response) -> ResetSim.Response:
         seed = int(req.seed) if req.seed >= 0 else self._take_seed()
         yaw = None if math.isnan(req.initial_yaw) else float(req.initial_yaw)
+        if yaw is not None and math.isinf(yaw):  # a bad request is refused, never a crash of the node
+            resp.success, resp.message, resp.episode, resp.seed_used = (
+                False, f"initial_yaw = {yaw}: allowed a finite yaw (rad), or NaN", self._episode, seed)
+            return resp
         with self._lock:
             self._reset(seed, yaw if yaw is not None else self._initial_yaw())
             self._publish_state(self.sim.state())
@@ -317,45 +278,30 @@ class SimNode(Node):
     def _publish_diagnostics(self) -> None:
         with self._lock:
             c = dict(self.counters)
-        st = DiagnosticStatus(name="bihap_sim: sim_node", hardware_id="mujoco")
         problems = c["rejected"] + c["timeouts"] + c["goals_rejected"]
-        st.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
-        st.message = (f"{c['timeouts']} lockstep timeouts, {c['rejected']} commands rejected"
-                      + (f" (last: {self._last_reject})" if self._last_reject else "")) if problems else "ok"
-        age = None
+        level = WARN if problems else OK
+        message = (f"{c['timeouts']} lockstep timeouts, {c['rejected']} commands rejected"
+                   + (f" (last: {self._last_reject})" if self._last_reject else "")) if problems else "ok"
+        values: dict[str, object] = dict(c)
         if self.mode == "realtime":
             now = time.monotonic()
             age = now - (self._last_command_at if self._last_command_at is not None else self._started_at)
             if age > float(self.get_parameter("command_timeout").value):
-                st.level = DiagnosticStatus.WARN
+                level = WARN
                 stale = (f"command stream stale: last valid command {age:.1f} s ago" if self._last_command_at
                          is not None else f"no valid command received in {age:.1f} s")
-                st.message = stale + ("; " + st.message if problems else "; holding the last command")
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in c.items()]
-        if age is not None:
-            st.values.append(KeyValue(key="command_age_s", value=f"{age:.3f}"))
-        st.values += [KeyValue(key="mode", value=self.mode), KeyValue(key="episode", value=str(self._episode))]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(arr)
+                message = stale + ("; " + message if problems else "; holding the last command")
+            values["command_age_s"] = f"{age:.3f}"
+        values["mode"] = self.mode
+        values["episode"] = self._episode
+        self.diagnostics.publish_status("bihap_sim: sim_node", level, message, values)
 
 
-def main(args: list[str] | None = None) -> None:
-    """Executable entry point (``ros2 run bihap_sim sim_node``)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as exc:  # invalid parameters: one clear line, exit 2
-        raise SystemExit(_bad_parameters("sim_node", exc)) from None
-    except Exception:  # noqa: BLE001 - rclpy may raise RCLError from a spin interrupted by SIGINT
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    """Executable entry point (``ros2 run bihap_sim sim_node``): exit 0 after SIGINT/SIGTERM, 2 for
+    bad parameters, 1 for a crash."""
+    return run_node(SimNode, "sim_node", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
