@@ -7,11 +7,11 @@ goal yaw quaternion, built by the sim's own :func:`bihap_sim.hand_sim.make_goal`
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
 
+from bihap_common.angles import yaw_from_quaternion
 from bihap_sim.hand_sim import make_goal
 
 
@@ -55,10 +55,7 @@ def build_goal(goal_position: Sequence[float], goal_yaw: float) -> np.ndarray:
 
 
 def yaw_from_xyzw(x: float, y: float, z: float, w: float) -> float:
-    """Yaw (rad) of a ROS-order quaternion; NaN when non-finite or of zero norm."""
-    vals = (x, y, z, w)
-    n = math.sqrt(sum(v * v for v in vals))
-    if not all(math.isfinite(v) for v in vals) or n < 1e-9:
-        return float("nan")
-    x, y, z, w = (v / n for v in vals)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    """Yaw (rad) of a ROS-order quaternion; NaN when non-finite or of (near) zero norm (< 1e-9).
+
+    :func:`bihap_common.angles.yaw_from_quaternion` (normalisation-free, same yaw)."""
+    return yaw_from_quaternion(x, y, z, w, min_norm_sq=1e-18)

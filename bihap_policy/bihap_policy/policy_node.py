@@ -13,51 +13,43 @@ or after it, so goal timing is deterministic. Without a fresh target the sim's o
 observation is used and the stale target is counted (diagnostics WARN). Malformed
 observations get no command (counted); a command is never NaN and always within [-1, 1].
 An EF_t target whose quaternion has no finite, non-zero norm (NaN/Inf, or squares that overflow
-like (0, 0, 1e200, 1e200)) is rejected and counted, never read as yaw 0. Bad parameters: one
-line on stderr, exit 2.
+like (0, 0, 1e200, 1e200)) is rejected and counted, never read as yaw 0. Parameters:
+:data:`bihap_policy.params.PARAMETERS`. Bad parameters (an unloadable checkpoint included): one
+line on stderr, exit 2; SIGINT/SIGTERM: exit 0 (bihap_common.node_main.run_node).
 """
 from __future__ import annotations
 
 import math
-import re
 import sys
 import time
 
 import numpy as np
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from bihap_common.angles import yaw_from_quaternion
+from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
+from bihap_common.node_main import run_node
+from bihap_common.params import declare_parameters
 from bihap_msgs.msg import HandCommand, HandObservation
-from bihap_policy.obs_builder import ObservationError, build_goal, build_observation, yaw_from_xyzw
+from bihap_policy.obs_builder import ObservationError, build_goal, build_observation
+from bihap_policy.params import PARAMETERS, policy_node_config
 from bihap_policy.policy import Policy, PolicyLoadError
+
+__all__ = ["PolicyNode", "main"]
+
+#: squared norm below which a quaternion has no yaw (norm 1e-9; NaN/Inf and overflowing squares too)
+_MIN_NORM_SQ = 1e-18
 
 
 def _secs(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def _finite_norm(x: float, y: float, z: float, w: float) -> bool:
-    """True when the quaternion's norm is finite and not ~0 (checked before anything normalises it)."""
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    return math.isfinite(n) and n > 1e-9
-
-
-def _bad_parameters(node: str, exc: Exception) -> int:
-    """The house rule for bad parameters: one stderr line naming the parameter, its value and what is
-    allowed (rclpy's range/type messages rephrased, a ValueError as is); exit code 2."""
-    text = " ".join(str(exc).split())
-    text = re.sub(r"^Invalid parameter value \((.*)\) for parameter\. Reason: Parameter (\S+) out of range\.? "
-                  r"Min: (\S+), Max: (\S+), value: .*$", r"\2 = \1: outside the allowed range [\3, \4]", text)
-    text = re.sub(r"^Trying to set parameter '(.*)' to '(.*)' of type '(\w+)', expecting type '(\w+)': .*$",
-                  lambda m: f"{m[1]} = '{m[2]}' ({m[3].lower()}): wrong type, allowed: {m[4].lower()}", text)
-    print(f"{node}: invalid parameters: {text}", file=sys.stderr, flush=True)
-    return 2
+def _yaw(x: float, y: float, z: float, w: float) -> float:
+    """Yaw (rad) of a ROS-order quaternion; NaN when it has no finite, non-zero norm."""
+    return yaw_from_quaternion(x, y, z, w, min_norm_sq=_MIN_NORM_SQ)
 
 
 class PolicyNode(Node):
@@ -65,24 +57,15 @@ class PolicyNode(Node):
 
     def __init__(self) -> None:
         super().__init__("policy_node")
-        self.declare_parameter("checkpoint", "", ParameterDescriptor(
-            description="policy.pt or training checkpoint to load; empty: the shipped policy", read_only=True))
-        self.declare_parameter("torch_threads", 1, ParameterDescriptor(
-            description="torch intra-op threads for inference (1 keeps latency flat on a busy machine)",
-            integer_range=[IntegerRange(from_value=1, to_value=16, step=1)], read_only=True))
-        self.declare_parameter("target_timeout", 0.5, ParameterDescriptor(
-            description="EF_t targets older than this (s) before the observation are stale",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0, step=0.0)]))
-        self.declare_parameter("wait_for_target", False, ParameterDescriptor(
-            description="lockstep: hold an observation until a target stamped at or after it arrives"))
-        self.declare_parameter("target_wait", 0.5, ParameterDescriptor(
-            description="with wait_for_target: longest wall-clock wait (s) before using the sim's goal",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=10.0, step=0.0)]))
+        self.config = policy_node_config(declare_parameters(self, PARAMETERS))
         import torch
 
-        torch.set_num_threads(int(self.get_parameter("torch_threads").value))
-        path = str(self.get_parameter("checkpoint").value) or None
-        self.policy = Policy.load(path)
+        torch.set_num_threads(self.config.torch_threads)
+        path = self.config.checkpoint
+        try:
+            self.policy = Policy.load(path)
+        except PolicyLoadError as exc:  # a bad checkpoint parameter: run_node prints the one line, exit 2
+            raise ValueError(f"checkpoint: {exc}") from None
         self.counters = {"observations": 0, "commands": 0, "malformed": 0, "stale_target": 0,
                          "no_target": 0, "targets_rejected": 0, "nonfinite_action": 0}
         self._last_error = ""
@@ -91,7 +74,7 @@ class PolicyNode(Node):
         self._latency_ms: list[float] = []
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.cmd_pub = self.create_publisher(HandCommand, "/bihap/hand/command", qos)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diagnostics = DiagnosticsPublisher(self, "cpu")
         self.create_subscription(HandObservation, "/bihap/hand/observation", self._on_obs, qos)
         self.create_subscription(PoseStamped, "/bihap/end_effect_target", self._on_target, 10)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -103,7 +86,7 @@ class PolicyNode(Node):
     # ----------------------------------------------------------- callbacks
     def _on_target(self, msg: PoseStamped) -> None:
         q = msg.pose.orientation
-        yaw = yaw_from_xyzw(q.x, q.y, q.z, q.w) if _finite_norm(q.x, q.y, q.z, q.w) else math.nan
+        yaw = _yaw(q.x, q.y, q.z, q.w)
         if math.isnan(yaw):
             self.counters["targets_rejected"] += 1
             return
@@ -142,9 +125,10 @@ class PolicyNode(Node):
             return self._target[1]
         self.counters["stale_target" if self._target is not None else "no_target"] += 1
         g = msg.goal_orientation
-        if len(g) != 4 or not _finite_norm(g[0], g[1], g[2], g[3]):
+        yaw = _yaw(g[0], g[1], g[2], g[3]) if len(g) == 4 else math.nan
+        if math.isnan(yaw):
             raise ObservationError("goal_orientation has no finite, non-zero norm")
-        return yaw_from_xyzw(g[0], g[1], g[2], g[3])
+        return yaw
 
     def _answer(self, msg: HandObservation, goal_yaw: float | None = None) -> None:
         """Validate, pick the goal (unless given), run the policy and publish the command."""
@@ -173,39 +157,22 @@ class PolicyNode(Node):
 
     def _publish_diagnostics(self) -> None:
         c = self.counters
-        st = DiagnosticStatus(name="bihap_policy: policy_node", hardware_id="cpu")
         bad = c["malformed"] + c["stale_target"] + c["nonfinite_action"]
-        st.level = DiagnosticStatus.WARN if bad else DiagnosticStatus.OK
-        st.message = f"{c['malformed']} malformed observations, {c['stale_target']} stale targets" if bad else "ok"
+        message = f"{c['malformed']} malformed observations, {c['stale_target']} stale targets" if bad else "ok"
         if self._last_error:
-            st.message += f" (last: {self._last_error})"
+            message += f" (last: {self._last_error})"
         lat = np.percentile(self._latency_ms, [50, 99]) if self._latency_ms else [float("nan")] * 2
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in c.items()]
-        st.values += [KeyValue(key="latency_p50_ms", value=f"{lat[0]:.3f}"),
-                      KeyValue(key="latency_p99_ms", value=f"{lat[1]:.3f}")]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(arr)
+        values: dict[str, object] = dict(c)
+        values["latency_p50_ms"] = f"{lat[0]:.3f}"
+        values["latency_p99_ms"] = f"{lat[1]:.3f}"
+        self.diagnostics.publish_status("bihap_policy: policy_node", WARN if bad else OK, message, values)
 
 
-def main(args: list[str] | None = None) -> None:
-    """Executable entry point (``ros2 run bihap_policy policy_node``)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PolicyNode()
-        rclpy.spin(node)
-    except PolicyLoadError as exc:
-        print(f"policy_node: invalid parameters: checkpoint: {exc}", file=sys.stderr, flush=True)
-        raise SystemExit(2) from None
-    except (ValueError, ParameterException) as exc:
-        raise SystemExit(_bad_parameters("policy_node", exc)) from None
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:  # noqa: BLE001 - rclpy may raise RCLError from a spin interrupted by SIGINT
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: list[str] | None = None) -> int:
+    """Executable entry point (``ros2 run bihap_policy policy_node``): exit 0 after SIGINT/SIGTERM,
+    2 for bad parameters (an unloadable checkpoint included), 1 for a crash."""
+    return run_node(PolicyNode, "policy_node", args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
