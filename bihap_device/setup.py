@@ -23,8 +23,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'device_bridge = bihap_device.bridge_node:main',
-            'device_emulator = bihap_device.emulator_node:main',
+            'device_bridge = bihap_device.device_bridge:main',
+            'device_emulator = bihap_device.device_emulator:main',
         ],
     },
 )

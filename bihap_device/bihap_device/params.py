@@ -1,48 +1,206 @@
-"""The house rule for bad node parameters (rclpy-free): one line on stderr, exit 2.
+"""Parameters of the device nodes (rclpy-free): one table per node and the pure functions that
+turn the parameter values into the cores' configurations.
 
-A node catches ``(ValueError, rclpy.exceptions.ParameterException)`` around its
-construction (rclpy's range, type and uninitialised-parameter errors are
-``ParameterException``\\ s, not ``ValueError``\\ s) and returns
-``exit_bad_parameters(name, exc)``. The line names the parameter, its value and what is
-allowed::
+- ``device_bridge``: :data:`BRIDGE_PARAMETERS` -> :func:`bridge_config` (a validated
+  :class:`~bihap_device.bridge_core.BridgeConfig`, its :func:`firmware_config` included).
+  Units: s, N*m, N*m/s, Hz, V, V/s, rad/s.
+- ``device_emulator``: :data:`EMULATOR_PARAMETERS` (the same names as its CLI flags, with
+  underscores) -> :func:`emulator_settings` (:class:`EmulatorSettings`).
 
-    device_bridge: invalid parameters: torque_limit = 5.0: outside the allowed range [0.0, 0.2]
-    device_bridge: invalid parameters: torque_limit = 'abc' (string): wrong type, allowed: double in [0.0, 0.2]
+Bad values raise ValueError naming the parameter; the node turns that into the one stderr line
+and exit 2 (:func:`bihap_common.node_main.run_node`).
 """
 
 from __future__ import annotations
 
-import re
-import sys
+import ipaddress
+import math
 from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
 
-EXIT_BAD_PARAMETERS = 2
+from bihap_common.params import Param
 
-_RANGE = re.compile(r"Invalid parameter value \((.*)\) for parameter\. Reason: (.*): (\S+)")
-_TYPE = re.compile(r"Trying to set parameter '(.*)' to '(.*)' of type '(\w+)', expecting type '(\w+)': .*")
+from . import protocol as p
+from .bridge_core import BridgeConfig
+from .firmware import DEFAULT_GAINS, HARD_LIMITS, ConfigRejected, FirmwareConfig
+
+__all__ = ["BRIDGE_PARAMETERS", "EMULATOR_PARAMETERS", "EmulatorSettings", "bridge_config", "emulator_settings",
+           "firmware_config"]
+
+_MAX = {name: float(f"{v:.6g}") for name, v in HARD_LIMITS.maximum.items()}  # 0.2, not 0.2000000030
+_MIN = {name: float(f"{v:.6g}") for name, v in HARD_LIMITS.minimum.items()}
+
+# ------------------------------------------------------------------ device_bridge
+
+BRIDGE_PARAMETERS: tuple[Param, ...] = (
+    Param("url", "/tmp/bihap_device", "device link for serial_for_url: /dev/ttyUSB0, a pty path or symlink, " "socket://HOST:PORT, loop://", read_only=True),
+    Param("baudrate", 921600, "serial baud rate (real UARTs only)", 1200, 12000000, read_only=True),
+    Param("torque_limit", 0.05, "host-side |torque| limit forwarded to the device (N*m)", 0.0, _MAX["torque_limit"]),
+    Param("torque_rate_limit", 100.0, "host-side torque slew limit (N*m/s; 100: a full +-0.05 N*m reversal in 1 ms, " "the motor's electrical time constant L/R = 0.4 ms; the firmware's output_ramp is the " "device's own slew protection, see bihap_device/README.md)", 0.0, 1000.0),
+    Param("max_vibration_frequency", 400.0, "vibration frequency clamp (Hz)", 1.0, 1000.0),
+    Param("keepalive_period", 0.05, "ping period; must stay below the device watchdog 0.2 s (s)", 0.005, 0.19, read_only=True),
+    Param("link_timeout", 0.5, "device silence that counts as link loss (s)", 0.05, 10.0, read_only=True),
+    Param("handshake_timeout", 1.0, "longest wait for the device's announce and handshake answers before the port " "is reopened (s)", 0.05, 30.0, read_only=True),
+    Param("device_id", "", "the device to talk to (its handshake id); '' = any Bi-Hap device", read_only=True),
+    Param("key_file", "", "shared key file (hex or raw bytes, chmod 600) for an authenticated link; '' = none " "(then only devices that need no key)", read_only=True),
+    Param("command_timeout", 0.5, "age after which the last feedback command is replaced by zero (s)", 0.01, 60.0, read_only=True),
+    Param("backoff_initial", 0.05, "first reconnect delay (s)", 0.001, 10.0, read_only=True),
+    Param("backoff_max", 1.0, "longest reconnect delay (s)", 0.001, 60.0, read_only=True),
+    Param("calibration_time", 1.0, "gyro-bias calibration at rest when no fused orientation (s)", 0.05, 60.0, read_only=True),
+    Param("send_config", True, "send the firmware configuration below at every (re)connection"),
+    Param("rendering_mode", 0, "0: velocity PID (paper), 1: model feed-forward + PID correction", 0, 1),
+    Param("pid_gains_velocity_pid", list(DEFAULT_GAINS[0]), "velocity PID [P V/(rad/s), I V/rad, D V*s/rad], mode 0"),
+    Param("pid_gains_feedforward", list(DEFAULT_GAINS[1]), "correction PID [P, I, D], mode 1"),
+    # firmware values: ranges = the firmware's hard limits (compared in float32 on both ends)
+    Param("voltage_limit", 6.0, "firmware phase-voltage limit (V)", _MIN["voltage_limit"], _MAX["voltage_limit"]),
+    Param("output_ramp", 1000.0, "firmware PID output ramp (V/s)", _MIN["output_ramp"], _MAX["output_ramp"]),
+    Param("lpf_tf", 0.01, "firmware velocity low-pass time constant (s)", _MIN["lpf_tf"], _MAX["lpf_tf"]),
+    Param("device_torque_limit", 0.05, "firmware torque clamp (N*m)", _MIN["torque_limit"], _MAX["torque_limit"]),
+    Param("speed_limit", 120.0, "firmware flywheel speed-target limit (rad/s)", _MIN["speed_limit"], _MAX["speed_limit"]),
+    Param("washout_tau", 0.5, "firmware momentum desaturation time constant (s)", _MIN["washout_tau"], _MAX["washout_tau"]),
+    Param("washout_deadband", 50.0, "flywheel speed below which no desaturation acts (rad/s)", _MIN["washout_deadband"], _MAX["washout_deadband"]),
+    Param("frame_id", "bihap_device", "frame of the IMU and torque-sensor messages", read_only=True),
+    Param("target_frame_id", "bihap_device_origin", "fixed frame of /bihap/end_effect_target and the IMU orientation", read_only=True),
+    Param("state_rate", 100.0, "/bihap/device/state rate (Hz)", 1.0, 1000.0, read_only=True),
+)
 
 
-def parameter_error_line(exc: BaseException, allowed: Mapping[str, str] | None = None) -> str:
-    """One line for a bad parameter: rclpy's exceptions rephrased, a core's ValueError as is.
+_GAIN_FIELDS = ("vel_p", "vel_i", "vel_d")
+_PARAM_OF_FIELD = {"mode": "rendering_mode", "torque_limit": "device_torque_limit"}
 
-    ``allowed`` (name -> text, e.g. ``"[0.0, 0.2]"``) completes type errors, where rclpy
-    names only the expected type.
+
+def firmware_config(values: dict) -> FirmwareConfig:
+    """The FirmwareConfig that the parameter ``values`` describe, validated against the
+    firmware's hard limits exactly as the device will (ValueError naming the parameter)."""
+    mode = int(values["rendering_mode"])
+    for name in ("pid_gains_velocity_pid", "pid_gains_feedforward"):  # both, so a later switch is valid
+        g = list(values[name])
+        allowed = ", ".join(f"{_MIN[f]:g}..{_MAX[f]:g}" for f in _GAIN_FIELDS)
+        if len(g) != 3:
+            raise ValueError(f"{name} = {g}: needs [P, I, D] within [{allowed}]")
+        try:
+            FirmwareConfig(**dict(zip(_GAIN_FIELDS, (float(x) for x in g)))).validate()
+        except ConfigRejected as exc:
+            raise ValueError(f"{name} = {g}: {exc}") from None
+    gains = values["pid_gains_feedforward" if mode == p.MODE_FEEDFORWARD else "pid_gains_velocity_pid"]
+    cfg = FirmwareConfig(mode=mode, vel_p=float(gains[0]), vel_i=float(gains[1]), vel_d=float(gains[2]),
+                         voltage_limit=float(values["voltage_limit"]), output_ramp=float(values["output_ramp"]),
+                         lpf_tf=float(values["lpf_tf"]), torque_limit=float(values["device_torque_limit"]),
+                         speed_limit=float(values["speed_limit"]), washout_tau=float(values["washout_tau"]),
+                         washout_deadband=float(values["washout_deadband"]))
+    try:
+        cfg.validate()
+    except ConfigRejected as exc:
+        raise ValueError(f"{_PARAM_OF_FIELD.get(exc.field, exc.field)}: {exc}") from None
+    return cfg
+
+
+def bridge_config(values: dict, key: bytes | None = None) -> BridgeConfig:
+    """The BridgeConfig that the parameter ``values`` describe (validated); ``key`` from ``key_file``."""
+    cfg = BridgeConfig(
+        url=str(values["url"]), baudrate=int(values["baudrate"]), torque_limit=float(values["torque_limit"]),
+        torque_rate_limit=float(values["torque_rate_limit"]),
+        max_vibration_frequency=float(values["max_vibration_frequency"]),
+        keepalive_period=float(values["keepalive_period"]), link_timeout=float(values["link_timeout"]),
+        command_timeout=float(values["command_timeout"]), backoff_initial=float(values["backoff_initial"]),
+        backoff_max=float(values["backoff_max"]), send_config=bool(values["send_config"]),
+        device_config=firmware_config(values), calibration_time=float(values["calibration_time"]),
+        device_id=str(values["device_id"]), key=key, handshake_timeout=float(values["handshake_timeout"]))
+    cfg.validate()
+    return cfg
+
+
+
+# ------------------------------------------------------------------ device_emulator
+
+@dataclass
+class EmulatorSettings:
+    """Settings shared by the CLI flags and the ROS parameters (same names).
+
+    transport: 'pty' | 'tcp'. tcp_host / tcp_port: TCP listen address (port 0 = any free).
+    pty_link: symlink made to point at the pty ('' = none). pty_path_file: file the pty
+    path is written to ('' = none). clock: 'realtime' | 'lockstep' (lockstep needs ROS).
+    seed: noise seed. torque_sensor: emit rig torque-sensor samples (500 Hz).
+    imu_fused: send the IMU's fused quaternion. rendering_mode: firmware mode at boot
+    (0 velocity PID, 1 feed-forward; a host Config changes it). device_id: the id the
+    device answers the handshake with. key_file: the shared key ('' = an unauthenticated
+    device: any host that can open the pty / reach the port may command it; refused for a
+    TCP address other than loopback). session_timeout: host silence that ends its session, s.
     """
-    text = " ".join(str(exc).split())
-    m = _RANGE.fullmatch(text)
-    if m:
-        value, reason, name = m.groups()
-        r = re.search(r"Min: (\S+), Max: (\S+), value", reason)
-        return f"{name} = {value}: " + (f"outside the allowed range [{r[1]}, {r[2]}]" if r else reason)
-    m = _TYPE.fullmatch(text)
-    if m:
-        name, value, got, want = m.groups()
-        extra = f" in {allowed[name]}" if allowed and name in allowed else ""
-        return f"{name} = {value!r} ({got.lower()}): wrong type, allowed: {want.lower()}{extra}"
-    return text
+
+    transport: str = "pty"
+    tcp_host: str = "127.0.0.1"
+    tcp_port: int = 5760
+    pty_link: str = ""
+    pty_path_file: str = ""
+    clock: str = "realtime"
+    seed: int = 0
+    torque_sensor: bool = True
+    imu_fused: bool = True
+    rendering_mode: int = 0
+    device_id: str = "bihap-emulator"
+    key_file: str = ""
+    session_timeout: float = 1.0
+
+    def validate(self) -> None:
+        """Raise ValueError on an invalid setting (the message names it, its value, what is allowed)."""
+        if self.transport not in ("pty", "tcp"):
+            raise ValueError(f"transport = {self.transport!r}: allowed 'pty' or 'tcp'")
+        if self.clock not in ("realtime", "lockstep"):
+            raise ValueError(f"clock = {self.clock!r}: allowed 'realtime' or 'lockstep'")
+        if not 0 <= self.tcp_port <= 65535:
+            raise ValueError(f"tcp_port = {self.tcp_port}: outside the allowed range [0, 65535]")
+        if self.rendering_mode not in (p.MODE_VELOCITY_PID, p.MODE_FEEDFORWARD):
+            raise ValueError(f"rendering_mode = {self.rendering_mode}: allowed 0 or 1")
+        if not (math.isfinite(self.session_timeout) and 0.1 <= self.session_timeout <= 60.0):
+            raise ValueError(f"session_timeout = {self.session_timeout}: outside the allowed range [0.1, 60] s")
+        try:
+            p.encode_device_id(self.device_id)
+        except p.ProtocolError as exc:
+            raise ValueError(f"device_id = {self.device_id!r}: {exc}") from None
+        if self.transport == "tcp" and not self.key_file and not _loopback(self.tcp_host):
+            raise ValueError(f"tcp_host = {self.tcp_host!r}: an unauthenticated device listens on loopback only; "
+                             "set key_file to listen on a network")
 
 
-def exit_bad_parameters(node: str, exc: BaseException, allowed: Mapping[str, str] | None = None) -> int:
-    """Print the one line to stderr; the exit code (2)."""
-    print(f"{node}: invalid parameters: {parameter_error_line(exc, allowed)}", file=sys.stderr, flush=True)
-    return EXIT_BAD_PARAMETERS
+def _loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+_DESCRIPTIONS = {
+    "transport": "device link: 'pty' or 'tcp'",
+    "tcp_host": "TCP listen address",
+    "tcp_port": "TCP listen port (0 = any free port)",
+    "pty_link": "symlink to the pty slave, '' for none (a bridge can use this fixed path)",
+    "pty_path_file": "file to write the pty slave path to, '' for none",
+    "clock": "'realtime' (wall clock) or 'lockstep' (advance with /clock)",
+    "seed": "noise seed of the IMU and torque sensor",
+    "torque_sensor": "emit the test rig's torque-sensor samples (500 Hz)",
+    "imu_fused": "send the IMU's on-board fused quaternion (else raw gyro/accel only)",
+    "rendering_mode": "firmware rendering mode at boot: 0 velocity PID (paper), 1 feed-forward",
+    "device_id": "the id this device answers the handshake with (printable ASCII, <= 16 bytes)",
+    "key_file": "shared key file (hex or raw, chmod 600); '' = an unauthenticated device (loopback TCP or pty)",
+    "session_timeout": "host silence that ends its session (s)",
+}
+
+
+
+EMULATOR_PARAMETERS: tuple[Param, ...] = tuple(
+    Param(name, getattr(EmulatorSettings(), name), text, read_only=True,
+          **({"min": 0, "max": 65535} if name == "tcp_port" else
+             {"min": 0, "max": 1} if name == "rendering_mode" else
+             {"min": 0.1, "max": 60.0, "allowed": "[0.1, 60.0]"} if name == "session_timeout" else {}))
+    for name, text in _DESCRIPTIONS.items())
+
+
+def emulator_settings(values: Mapping[str, Any]) -> EmulatorSettings:
+    """The validated :class:`EmulatorSettings` of the parameter ``values`` (name -> value)."""
+    settings = EmulatorSettings(**{p.name: values[p.name] for p in EMULATOR_PARAMETERS})
+    settings.validate()
+    return settings

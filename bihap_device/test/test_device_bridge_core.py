@@ -192,7 +192,7 @@ def test_a_pty_that_is_not_a_device_is_opened_but_never_written_to(link_path):
 
 def test_a_dead_emulators_link_is_not_opened(link_path):
     env = dict(os.environ, PYTHONPATH=PKG_ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    proc = subprocess.Popen([sys.executable, "-m", "bihap_device.emulator_node", "--transport", "pty",
+    proc = subprocess.Popen([sys.executable, "-m", "bihap_device.device_emulator", "--transport", "pty",
                              "--pty-link", link_path], stdout=subprocess.PIPE, text=True, env=env)
     try:
         assert proc.stdout.readline().startswith("PTY ")

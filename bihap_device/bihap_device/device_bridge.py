@@ -1,0 +1,248 @@
+"""``device_bridge`` node: ROS 2 shell over :class:`~bihap_device.bridge_core.BridgeCore`.
+
+Publishes ``/bihap/device/imu`` (sensor_msgs/Imu, REP-145: orientation of the device
+frame in a fixed, recentred frame; angular velocity rad/s and specific force m/s^2 in the
+device frame), ``/bihap/end_effect_target`` (geometry_msgs/PoseStamped: pure yaw of the
+device relative to the recentred zero), ``/bihap/device/state`` (bihap_msgs/DeviceState,
+``state_rate`` Hz), ``/bihap/device/torque_sensor`` (geometry_msgs/WrenchStamped, torque
+about z, N*m) and ``/diagnostics`` (1 Hz: link ERROR while down, with why and since when;
+WARN for device faults, a refused configuration or an unauthenticated TCP link;
+orientation WARN when yaw comes from gyro integration). ``DeviceState.connected`` is
+true only while a session (a handshake the device answered) is up and frames arrive.
+Subscribes ``/bihap/feedback/command`` (bihap_msgs/FeedbackCommand). Service
+``/bihap/device/recentre`` (std_srvs/Trigger).
+
+Parameters: :data:`bihap_device.params.BRIDGE_PARAMETERS`. Bad parameters: one line on stderr,
+exit 2. SIGINT/SIGTERM: exit 0; the core (and its link thread) stops in ``destroy_node``, before
+the ROS context goes (bihap_common.node_main.run_node installs no rclpy signal handler), so a
+clean stop logs no link loss and no publisher error.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.time import Time
+from sensor_msgs.msg import Imu
+from std_srvs.srv import Trigger
+
+from bihap_common.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
+from bihap_common.node_main import run_node
+from bihap_common.params import allowed_texts, declare_parameters
+from bihap_msgs.msg import DeviceState, FeedbackCommand
+
+from . import protocol as p
+from . import quaternion as qt
+from .bridge_core import BridgeCore
+from .params import BRIDGE_PARAMETERS, bridge_config
+from .session import load_key
+
+__all__ = ["DeviceBridgeNode", "main"]
+
+
+class DeviceBridgeNode(Node):
+    """ROS shell: parameters <-> BridgeConfig, messages <-> core hooks."""
+
+    def __init__(self) -> None:
+        super().__init__("device_bridge")
+        self._values = declare_parameters(self, BRIDGE_PARAMETERS)
+        self._key = load_key(self._values["key_file"]) if self._values["key_file"] else None  # ValueError
+        cfg = bridge_config(self._values, self._key)  # ValueError -> main: one line, exit 2
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.frame_id = self._values["frame_id"]
+        self.target_frame_id = self._values["target_frame_id"]
+        self._make_messages()
+        self.pub_imu = self.create_publisher(Imu, "/bihap/device/imu", 10)
+        self.pub_target = self.create_publisher(PoseStamped, "/bihap/end_effect_target", 10)
+        self.pub_state = self.create_publisher(DeviceState, "/bihap/device/state", 10)
+        self.pub_torque = self.create_publisher(WrenchStamped, "/bihap/device/torque_sensor", 10)
+        self.diagnostics = DiagnosticsPublisher(self, str(self._values["url"]))
+        self.create_subscription(FeedbackCommand, "/bihap/feedback/command", self._on_command, 10)
+        self.create_service(Trigger, "/bihap/device/recentre", self._on_recentre)
+        self.core = BridgeCore(cfg, on_imu=self._on_imu, on_torque=self._on_torque, on_link=self._on_link,
+                               on_config_result=self._on_config_result)
+        self.create_timer(1.0 / float(self._values["state_rate"]), self._publish_state)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._diag_prev = (time.monotonic(), 0, 0)
+        self._skipped_prev = 0
+        self.core.start()
+        self.get_logger().info(f"device bridge on {self._values['url']}")
+
+    # ------------------------------------------------------------------ parameters
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        values = dict(self._values)
+        for prm in params:
+            if prm.name in values:
+                values[prm.name] = prm.value
+        try:
+            cfg = bridge_config(values, self._key)
+        except (ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._values = values
+        if hasattr(self, "core"):
+            lim = self.core.limiter
+            lim.torque_limit, lim.torque_rate_limit = cfg.torque_limit, cfg.torque_rate_limit
+            lim.max_vibration_frequency = cfg.max_vibration_frequency
+            if cfg.device_config != self.core.config.device_config and cfg.send_config:
+                self.core.send_config(cfg.device_config)
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------ time
+
+    def _stamp(self, host_time: float):
+        """ROS time of a host-monotonic instant."""
+        now = self.get_clock().now()
+        age_ns = int((time.monotonic() - host_time) * 1e9)
+        return Time(nanoseconds=max(0, now.nanoseconds - age_ns), clock_type=now.clock_type).to_msg()
+
+    # ------------------------------------------------------------------ device -> ROS
+
+    def _make_messages(self) -> None:
+        """One message object per stream, filled and published again and again from the link
+        thread (publish serialises at once; building rclpy messages anew costs more than the
+        whole frame decode at 900 messages/s)."""
+        self._imu_msg = Imu()
+        self._imu_msg.header.frame_id = self.frame_id
+        self._imu_msg.orientation_covariance = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-2]
+        self._imu_msg.angular_velocity_covariance = [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6]
+        self._imu_msg.linear_acceleration_covariance = [4e-4, 0.0, 0.0, 0.0, 4e-4, 0.0, 0.0, 0.0, 4e-4]
+        self._target_msg = PoseStamped()
+        self._target_msg.header.frame_id = self.target_frame_id
+        self._torque_msg = WrenchStamped()
+        self._torque_msg.header.frame_id = self.frame_id
+
+    def _on_imu(self, est, sample: p.ImuSample, host_time: float) -> None:
+        stamp = self._stamp(host_time)
+        msg = self._imu_msg
+        msg.header.stamp = stamp
+        q = est.orientation
+        msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = q
+        cov = msg.orientation_covariance
+        cov[8] = 1e-4 if est.source == "fused" else 1e-2
+        cov[0] = 1e-4 if est.calibrated else -1.0  # REP-145: -1 = orientation not known yet
+        w = est.angular_velocity
+        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = w
+        a = est.linear_acceleration
+        msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = a
+        self.pub_imu.publish(msg)
+        if est.calibrated:
+            target = self._target_msg
+            target.header.stamp = stamp
+            o = target.pose.orientation
+            o.x, o.y, o.z, o.w = qt.from_euler(est.yaw)
+            self.pub_target.publish(target)
+
+    def _on_torque(self, sample: p.TorqueSensorSample, host_time: float) -> None:
+        msg = self._torque_msg
+        msg.header.stamp = self._stamp(host_time)
+        msg.wrench.torque.z = float(sample.torque_z)
+        self.pub_torque.publish(msg)
+
+    def _on_link(self, up: bool, reason: str) -> None:
+        if up:
+            self.get_logger().info(f"device link up: {reason}")
+        else:
+            self.get_logger().error(f"device link lost: {reason}; reconnecting")
+
+    def _on_config_result(self, msg: p.ConfigResult) -> None:
+        if not msg.ok:
+            self.get_logger().error(self.core.config_error)
+
+    def _publish_state(self) -> None:
+        s = self.core.snapshot()
+        msg = DeviceState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self.frame_id
+        msg.connected = bool(s["connected"])
+        msg.rendering_mode = int(s["rendering_mode"])
+        for name in ("flywheel_speed", "flywheel_speed_target", "phase_voltage", "torque_command",
+                     "torque_estimate", "battery_voltage"):
+            setattr(msg, name, float(s[name]))
+        for name in ("faults", "watchdog_trips", "frames_received", "frames_corrupt", "commands_sent",
+                     "commands_rejected", "reconnects"):
+            setattr(msg, name, int(s[name]))
+        self.pub_state.publish(msg)
+
+    def _publish_diagnostics(self) -> None:
+        s = self.core.snapshot()
+        t, n_imu, n_torque = time.monotonic(), s["imu_samples"], s["torque_samples"]
+        t0, i0, q0 = self._diag_prev
+        self._diag_prev = (t, n_imu, n_torque)
+        dt = max(t - t0, 1e-6)
+        skipped, self._skipped_prev = s["bytes_skipped"] - self._skipped_prev, s["bytes_skipped"]
+        if s["connected"]:
+            warnings = []
+            if s["faults"]:
+                warnings.append("device faults: " + ",".join(k for k, bit in p.FAULT_BITS.items()
+                                                              if s["faults"] & bit))
+            if s["config_error"]:
+                warnings.append(s["config_error"])
+            if skipped:
+                warnings.append(f"the host fell behind: skipped {skipped} bytes of stale telemetry in the last "
+                                "second (to stay real time)")
+            if not s["authenticated"] and str(self._values["url"]).startswith("socket://"):
+                warnings.append("unauthenticated TCP link: any local process can reach this device (set key_file)")
+            link_level = WARN if warnings else OK
+            link_message = "; ".join([s["link_reason"], *warnings])
+        else:
+            link_level = ERROR
+            detail = "" if s["link_reason"] == s["down_cause"] else f"; now {s['link_state']}: {s['link_reason']}"
+            link_message = f"link down for {s['down_for_s']:.1f} s: {s['down_cause']}{detail}"
+        values = dict(s)
+        values["imu_rate_hz"] = f"{(n_imu - i0) / dt:.1f}"
+        values["torque_sensor_rate_hz"] = f"{(n_torque - q0) / dt:.1f}"
+        values["rtt_ms"] = "nan" if math.isnan(s["rtt_s"]) else f"{s['rtt_s'] * 1e3:.2f}"
+        if s["orientation_source"] == "fused":
+            ori_level, ori_message = OK, "fused orientation from the device IMU"
+        elif s["orientation_source"] == "gyro":
+            ori_level = WARN
+            ori_message = ("yaw from gyro integration (6-DoF, no fused orientation): it drifts; recentre "
+                           "regularly" if s["gyro_calibrated"] else "calibrating gyro bias: hold the device still")
+        else:
+            ori_level, ori_message = WARN, "no IMU data"
+        d = self.diagnostics
+        d.publish(d.status("bihap_device: link", link_level, link_message, values),
+                  d.status("bihap_device: orientation", ori_level, ori_message))
+
+    # ------------------------------------------------------------------ ROS -> device
+
+    def _on_command(self, msg: FeedbackCommand) -> None:
+        if not self.core.set_command(msg.torque, msg.vibration_amplitude, msg.vibration_frequency):
+            self.get_logger().warn("feedback command rejected (NaN/Inf)", throttle_duration_sec=1.0)
+
+    def _on_recentre(self, request, response):
+        self.core.recentre()
+        response.success = True
+        response.message = "yaw zero set at the present heading"
+        return response
+
+    def close(self) -> None:
+        """Zero the device and stop the core (and its link thread, which publishes)."""
+        if hasattr(self, "core"):
+            self.core.stop()
+
+    def destroy_node(self) -> None:
+        """Stop the core first: nothing publishes once the publishers go."""
+        self.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``device_bridge``: 0 after SIGINT/SIGTERM, 2 for bad parameters, 1 for a crash.
+
+    ``run_node`` wakes from the executor's wait at least every 0.2 s of wall time: the timers are
+    on the node clock, so under use_sim_time a wait without a timeout would never return once
+    /clock stops, and Python runs the signal handler only between bytecodes of the main thread.
+    """
+    return run_node(DeviceBridgeNode, "device_bridge", args, spin_timeout_s=0.2,
+                    allowed=allowed_texts(BRIDGE_PARAMETERS))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
