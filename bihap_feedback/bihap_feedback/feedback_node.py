@@ -27,34 +27,38 @@ missing goal, or any non-finite field gives a zero command (state UNKNOWN,
 ``inputs_valid`` false) and a WARN on /diagnostics. The task goal is an on-change
 topic: it holds until replaced, or for ``task_goal_timeout`` seconds when that is
 > 0. Device state and the drop flag are optional: when stale the momentum taper
-is off (washout still applies) and the object is taken as not dropped.
+is off (washout still applies) and the object is taken as not dropped. That logic (goal
+selection, staleness, the keep-alive rule, a pose's yaw) is the rclpy-free core
+:mod:`bihap_feedback.inputs`; this node only wires topics to it.
+
+Parameters: :data:`bihap_feedback.params.PARAMETERS` (node-level ones, then every
+FeedbackParams field). Bad parameters: one line on stderr, exit 2; SIGINT/SIGTERM: exit 0
+(bihap_common.node_main.run_node).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import re
 import sys
-from typing import Any, Callable
+from typing import Any
 
-import rclpy
 from bihap_msgs.msg import DeviceState, FeedbackCommand, FeedbackState, HandObservation
 from bihap_msgs.msg import TaskState as TaskStateMsg
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 
-from .geometry import is_finite, yaw_from_quaternion
-from .inputs import FeedbackInputs, InputSlot
-from .params import FeedbackParams, param_specs
+from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
+from bihap_common.node_main import run_node
+from bihap_common.params import declare_parameters
+
+from .inputs import FeedbackInputs, InputSlot, keepalive_due, pose_yaw
+from .params import NODE_PARAMETERS, PARAMETERS, check_parameter_changes, feedback_node_config, param_specs
 from .strategy import FeedbackOutput, FeedbackStrategy
 
 __all__ = ["FeedbackNode", "NODE_PARAMS", "main"]
@@ -66,28 +70,16 @@ _GOAL_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
-# name: (default, low, high, description) -- node-level parameters (not strategy ones).
+#: name -> (default, low, high, description) of the node-level parameters (a view of NODE_PARAMETERS)
 NODE_PARAMS: dict[str, tuple[Any, float, float, str]] = {
-    "rate_hz": (25.0, 1.0, 1000.0,
-                "keep-alive rate: the command is republished at least this often (Hz, node clock); "
-                "with event_driven false, the only control rate"),
-    "event_driven": (True, 0.0, 0.0,
-                     "step on every new object pose / goal / device connection change (else only on the timer)"),
-    "input_timeout": (0.2, 0.001, 10.0,
-                      "object pose / fallback target / device state older than this is stale (s)"),
-    "task_goal_timeout": (0.0, 0.0, 3600.0,
-                          "a task goal older than this no longer counts (s); 0 = holds until replaced"),
-    "goal_fallback_to_target": (True, 0.0, 0.0,
-                                "use /bihap/end_effect_target as the goal while no task goal is known"),
-}
+    p.name: (p.default, 0.0 if p.min is None else p.min, 0.0 if p.max is None else p.max, p.description)
+    for p in NODE_PARAMETERS}
 
 
 def _pose_yaw(msg: PoseStamped) -> float:
     """Yaw (rad) of a pose, NaN when any pose field is non-finite or the quaternion is zero."""
     p, q = msg.pose.position, msg.pose.orientation
-    if not is_finite(p.x, p.y, p.z):
-        return math.nan
-    return yaw_from_quaternion(q.x, q.y, q.z, q.w)
+    return pose_yaw((p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
 
 
 class FeedbackNode(Node):
@@ -95,31 +87,13 @@ class FeedbackNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("feedback_node", **kwargs)
-        for name, (default, low, high, text) in NODE_PARAMS.items():
-            desc = ParameterDescriptor(name=name, description=text)
-            if isinstance(default, bool):
-                desc.type = ParameterType.PARAMETER_BOOL
-            else:
-                desc.type = ParameterType.PARAMETER_DOUBLE
-                desc.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-            self.declare_parameter(name, default, desc)
-        for spec in param_specs():
-            desc = ParameterDescriptor(
-                name=spec.name, type=ParameterType.PARAMETER_DOUBLE,
-                description=f"{spec.description} ({spec.unit}, {spec.range_text()})",
-                floating_point_range=[FloatingPointRange(
-                    from_value=float(spec.low), to_value=float(spec.high), step=0.0)])
-            self.declare_parameter(spec.name, float(spec.default), desc)
-
-        params = FeedbackParams.from_mapping(
-            {s.name: self.get_parameter(s.name).value for s in param_specs()})  # ValueError -> main
-        self._strategy = FeedbackStrategy(params)
-        self._rate_hz = float(self.get_parameter("rate_hz").value)
-        self._event_driven = bool(self.get_parameter("event_driven").value)
+        config = feedback_node_config(declare_parameters(self, PARAMETERS))  # ValueError -> run_node
+        self._strategy = FeedbackStrategy(config.strategy)
+        self._rate_hz = config.rate_hz
+        self._event_driven = config.event_driven
         self._inputs = FeedbackInputs(
-            input_timeout=float(self.get_parameter("input_timeout").value),
-            task_goal_timeout=float(self.get_parameter("task_goal_timeout").value),
-            goal_fallback_to_target=bool(self.get_parameter("goal_fallback_to_target").value))
+            input_timeout=config.input_timeout, task_goal_timeout=config.task_goal_timeout,
+            goal_fallback_to_target=config.goal_fallback_to_target)
         self._last_step_ns: int | None = None
         self._target_sub = None
         self._last: FeedbackOutput | None = None
@@ -142,7 +116,7 @@ class FeedbackNode(Node):
                                  _STREAM_QOS)
         self._cmd_pub = self.create_publisher(FeedbackCommand, "/bihap/feedback/command", 10)
         self._state_pub = self.create_publisher(FeedbackState, "/bihap/feedback/state", 10)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diagnostics = DiagnosticsPublisher(self, "bihap_feedback")
         self._timer = self.create_timer(1.0 / self._rate_hz, self._on_timer)
         self._diag_timer = self.create_timer(
             1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -205,10 +179,7 @@ class FeedbackNode(Node):
     def _on_timer(self) -> None:
         """Keep-alive (event-driven) or the control rate (timer-driven)."""
         self._update_target_subscription()
-        now_ns = self._now_ns()
-        period_ns = int(1e9 / self._rate_hz)
-        if (not self._event_driven or self._last_step_ns is None or now_ns < self._last_step_ns
-                or now_ns - self._last_step_ns >= period_ns):
+        if keepalive_due(self._now_ns(), self._last_step_ns, int(1e9 / self._rate_hz), self._event_driven):
             self._step()
 
     def _step(self) -> None:
@@ -261,25 +232,8 @@ class FeedbackNode(Node):
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Validate a parameter change as a whole; reject it with a reason."""
         changes = {p.name: p.value for p in parameters}
-        strategy_names = {s.name for s in param_specs()}
         try:
-            for name, value in changes.items():
-                if name in NODE_PARAMS:
-                    default, low, high, _ = NODE_PARAMS[name]
-                    if isinstance(default, bool):
-                        if not isinstance(value, bool):
-                            raise ValueError(f"{name}: expected a bool, got {value!r}")
-                    elif isinstance(value, bool) or not isinstance(value, (int, float)) \
-                            or not math.isfinite(value) or not low <= value <= high:
-                        raise ValueError(f"{name}: {value!r} is outside [{low:g}, {high:g}]")
-            strategy_changes = {k: v for k, v in changes.items() if k in strategy_names}
-            if strategy_changes:
-                for name, value in strategy_changes.items():
-                    if isinstance(value, bool) or not isinstance(value, (int, float)):
-                        raise ValueError(f"{name}: expected a number, got {value!r}")
-                dataclasses.replace(
-                    self._strategy.params,
-                    **{k: float(v) for k, v in strategy_changes.items()}).validate()
+            check_parameter_changes(changes, self._strategy.params)
         except (ValueError, TypeError) as exc:
             self._counts["rejected_parameter_sets"] += 1
             self.get_logger().warning(f"parameter change rejected: {exc}")
@@ -313,9 +267,6 @@ class FeedbackNode(Node):
     def _publish_diagnostics(self) -> None:
         now_ns = self._now_ns()
         out, reason = self._last, self._last_reason
-        status = DiagnosticStatus()
-        status.name = f"{self.get_name()}: error-adaptive feedback"
-        status.hardware_id = "bihap_feedback"
         problems = []
         if out is None:
             problems.append("no control step yet (is the clock running?)")
@@ -325,12 +276,7 @@ class FeedbackNode(Node):
             problems.append(f"{self._window_invalid}/{self._window_updates} steps with invalid inputs")
         if self._window_rejected:
             problems.append(f"{self._window_rejected} non-finite messages rejected")
-        if problems:
-            status.level = DiagnosticStatus.WARN
-            status.message = "; ".join(problems)
-        else:
-            status.level = DiagnosticStatus.OK
-            status.message = f"ok, goal from {self._goal_source}"
+        level, message = (WARN, "; ".join(problems)) if problems else (OK, f"ok, goal from {self._goal_source}")
 
         values = {
             "state": out.state.name if out is not None else "NONE",
@@ -349,50 +295,18 @@ class FeedbackNode(Node):
             "steps_last_period": str(self._window_updates),
         }
         values.update({k: str(v) for k, v in self._counts.items()})
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [status]
-        self._diag_pub.publish(arr)
+        self.diagnostics.publish_status(f"{self.get_name()}: error-adaptive feedback", level, message, values)
         self._window_invalid = self._window_rejected = self._window_updates = 0
-
-
-def _bad_parameters(node: str, exc: Exception) -> int:
-    """The house rule for bad parameters: one stderr line naming the parameter, its value and what is
-    allowed (rclpy's range/type messages rephrased, a ValueError as is); exit code 2."""
-    text = " ".join(str(exc).split())
-    text = re.sub(r"^Invalid parameter value \((.*)\) for parameter\. Reason: Parameter (\S+) out of range\.? "
-                  r"Min: (\S+), Max: (\S+), value: .*$", r"\2 = \1: outside the allowed range [\3, \4]", text)
-    text = re.sub(r"^Trying to set parameter '(.*)' to '(.*)' of type '(\w+)', expecting type '(\w+)': .*$",
-                  lambda m: f"{m[1]} = '{m[2]}' ({m[3].lower()}): wrong type, allowed: {m[4].lower()}", text)
-    print(f"{node}: invalid parameters: {text}", file=sys.stderr, flush=True)
-    return 2
 
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run bihap_feedback feedback_node``.
 
-    Exit codes: 0 after SIGINT / external shutdown, 2 for invalid parameters at start-up.
+    Exit codes: 0 after SIGINT/SIGTERM / external shutdown, 2 for invalid parameters at start-up,
+    1 for a crash.
     """
-    rclpy.init(args=args)
-    node: FeedbackNode | None = None
-    try:
-        try:
-            node = FeedbackNode()
-        except (ValueError, ParameterException) as exc:  # bad value, range or type: one line, exit 2
-            return _bad_parameters("feedback_node", exc)
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:  # noqa: BLE001 - rclpy may raise from a spin interrupted by SIGINT (shutdown race)
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(FeedbackNode, "feedback_node", args)
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())

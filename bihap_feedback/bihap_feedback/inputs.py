@@ -11,13 +11,31 @@ needs (:class:`StepInputs`), with the reason when the output must be zero:
   ``goal_fallback_to_target`` and it is fresh and finite;
 - device state and the drop flag are optional: stale device state (or a disconnected device)
   turns the momentum taper off; a stale drop flag reads as not dropped.
+
+:func:`pose_yaw` turns a pose message's fields into the yaw stored; :func:`keepalive_due` is the
+keep-alive timer's rule (step only when no event did for a period).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
-from .geometry import YawUnwrapper
+from .geometry import YawUnwrapper, is_finite, yaw_from_quaternion
+
+
+def pose_yaw(position: tuple[float, float, float], orientation: tuple[float, float, float, float]) -> float:
+    """Yaw (rad) of a pose (position m, quaternion x, y, z, w); NaN when any field is non-finite
+    or the quaternion has (near) zero norm."""
+    if not is_finite(*position):
+        return math.nan
+    return yaw_from_quaternion(*orientation)
+
+
+def keepalive_due(now_ns: int, last_step_ns: int | None, period_ns: int, event_driven: bool) -> bool:
+    """Whether the timer at ``now_ns`` must step: always when not event-driven; else when no step
+    happened yet, the clock went back (sim time reset), or the last step is a period old (ns)."""
+    return (not event_driven or last_step_ns is None or now_ns < last_step_ns
+            or now_ns - last_step_ns >= period_ns)
 
 
 @dataclass

@@ -13,7 +13,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Iterator, Mapping
 
-__all__ = ["FeedbackParams", "ParamSpec", "param_specs", "markdown_table"]
+__all__ = ["FeedbackParams", "ParamSpec", "param_specs", "markdown_table", "NODE_PARAMETERS", "PARAMETERS",
+           "FeedbackNodeConfig", "feedback_node_config", "check_parameter_changes"]
 
 
 @dataclass(frozen=True)
@@ -282,3 +283,70 @@ def markdown_table() -> str:
 
 # Validate the defaults once at import so a bad edit fails loudly.
 FeedbackParams().validate()
+
+
+# ---------------------------------------------------------------- the node's parameter table
+from bihap_common.params import Param  # noqa: E402 - rclpy-free
+
+#: node-level parameters (not strategy ones); units in the descriptions
+NODE_PARAMETERS: tuple[Param, ...] = (
+    Param("rate_hz", 25.0, "keep-alive rate: the command is republished at least this often (Hz, node clock); "
+          "with event_driven false, the only control rate", 1.0, 1000.0),
+    Param("event_driven", True,
+          "step on every new object pose / goal / device connection change (else only on the timer)"),
+    Param("input_timeout", 0.2, "object pose / fallback target / device state older than this is stale (s)",
+          0.001, 10.0),
+    Param("task_goal_timeout", 0.0, "a task goal older than this no longer counts (s); 0 = holds until replaced",
+          0.0, 3600.0),
+    Param("goal_fallback_to_target", True, "use /bihap/end_effect_target as the goal while no task goal is known"),
+)
+
+#: every parameter of feedback_node: NODE_PARAMETERS, then one per FeedbackParams field
+PARAMETERS: tuple[Param, ...] = NODE_PARAMETERS + tuple(
+    Param(spec.name, float(spec.default), f"{spec.description} ({spec.unit}, {spec.range_text()})",
+          float(spec.low), float(spec.high)) for spec in param_specs())
+
+
+@dataclass(frozen=True)
+class FeedbackNodeConfig:
+    """feedback_node's configuration: the strategy's parameters and the node-level ones (see
+    :data:`NODE_PARAMETERS`)."""
+
+    strategy: FeedbackParams
+    rate_hz: float = 25.0
+    event_driven: bool = True
+    input_timeout: float = 0.2
+    task_goal_timeout: float = 0.0
+    goal_fallback_to_target: bool = True
+
+
+def feedback_node_config(values: Mapping[str, Any]) -> FeedbackNodeConfig:
+    """The :class:`FeedbackNodeConfig` of the parameter ``values`` (name -> value); ValueError
+    (naming the parameter) for a strategy value outside its range (open bounds included)."""
+    strategy = FeedbackParams.from_mapping({s.name: values[s.name] for s in param_specs()})
+    return FeedbackNodeConfig(strategy=strategy, rate_hz=float(values["rate_hz"]),
+                              event_driven=bool(values["event_driven"]),
+                              input_timeout=float(values["input_timeout"]),
+                              task_goal_timeout=float(values["task_goal_timeout"]),
+                              goal_fallback_to_target=bool(values["goal_fallback_to_target"]))
+
+
+def check_parameter_changes(changes: Mapping[str, Any], current: FeedbackParams) -> None:
+    """Validate a run-time parameter change as a whole; ValueError with the reason."""
+    node = {p.name: p for p in NODE_PARAMETERS}
+    strategy_names = {s.name for s in param_specs()}
+    for name, value in changes.items():
+        if name in node:
+            prm = node[name]
+            if isinstance(prm.default, bool):
+                if not isinstance(value, bool):
+                    raise ValueError(f"{name}: expected a bool, got {value!r}")
+            elif isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value) or not prm.min <= value <= prm.max:
+                raise ValueError(f"{name}: {value!r} is outside [{prm.min:g}, {prm.max:g}]")
+    strategy_changes = {k: v for k, v in changes.items() if k in strategy_names}
+    if strategy_changes:
+        for name, value in strategy_changes.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"{name}: expected a number, got {value!r}")
+        dataclasses.replace(current, **{k: float(v) for k, v in strategy_changes.items()}).validate()

@@ -51,3 +51,25 @@ def test_yaws_are_unwrapped_per_input_and_device_state_is_optional() -> None:
     assert inp.step_inputs(6 * MS).flywheel_speed is None            # disconnected: meaningless
     inp.store_dropped(True, 6 * MS)
     assert inp.step_inputs(7 * MS).dropped and not inp.step_inputs(300 * MS).dropped  # stale flag
+
+
+def test_pose_yaw_rejects_non_finite_poses_and_zero_quaternions() -> None:
+    from bihap_feedback.inputs import pose_yaw
+
+    half = 0.35
+    assert abs(pose_yaw((0.0, 0.0, 0.1), (0.0, 0.0, math.sin(half), math.cos(half))) - 0.7) < 1e-12
+    assert abs(pose_yaw((0.0, 0.0, 0.1), (0.0, 0.0, 3 * math.sin(half), 3 * math.cos(half))) - 0.7) < 1e-12
+    assert math.isnan(pose_yaw((math.nan, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)))
+    assert math.isnan(pose_yaw((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0)))
+    assert math.isnan(pose_yaw((0.0, 0.0, 0.0), (0.0, 0.0, math.inf, 1.0)))
+
+
+def test_keepalive_steps_only_when_no_event_did_for_a_period() -> None:
+    from bihap_feedback.inputs import keepalive_due
+
+    period = 40 * MS
+    assert keepalive_due(0, None, period, True)  # no step yet
+    assert not keepalive_due(30 * MS, 0, period, True)  # an event stepped 30 ms ago
+    assert keepalive_due(40 * MS, 0, period, True)
+    assert keepalive_due(5 * MS, 10 * MS, period, True)  # the clock went back (sim time reset)
+    assert keepalive_due(1 * MS, 0, period, False)  # timer-driven: every tick steps

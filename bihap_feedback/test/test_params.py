@@ -103,3 +103,29 @@ def test_readme_table_is_in_sync():
         text = f.read()
     block = text.split("<!-- params-table:begin -->\n", 1)[1].split("<!-- params-table:end -->", 1)[0]
     assert block.strip() == markdown_table().strip(), "regenerate the README table (see README)"
+
+
+def test_node_parameter_table_and_pure_config() -> None:
+    import pytest
+
+    from bihap_feedback.params import (NODE_PARAMETERS, PARAMETERS, FeedbackParams, check_parameter_changes,
+                                       feedback_node_config, param_specs)
+
+    names = [p.name for p in PARAMETERS]
+    assert names[:5] == ["rate_hz", "event_driven", "input_timeout", "task_goal_timeout", "goal_fallback_to_target"]
+    assert names[5:] == [s.name for s in param_specs()] and len(set(names)) == len(names)
+    assert {p.name: (p.min, p.max) for p in NODE_PARAMETERS}["rate_hz"] == (1.0, 1000.0)
+    values = {p.name: p.default for p in PARAMETERS}
+    cfg = feedback_node_config(values)
+    assert cfg.strategy == FeedbackParams() and cfg.rate_hz == 25.0 and cfg.event_driven
+    assert cfg.input_timeout == 0.2 and cfg.task_goal_timeout == 0.0 and cfg.goal_fallback_to_target
+    spec = next(iter(param_specs()))
+    with pytest.raises(ValueError, match=spec.name):
+        feedback_node_config({**values, spec.name: spec.high * 10 + 1})
+    check_parameter_changes({"rate_hz": 50.0, "event_driven": False}, FeedbackParams())
+    with pytest.raises(ValueError, match="rate_hz"):
+        check_parameter_changes({"rate_hz": 5000.0}, FeedbackParams())
+    with pytest.raises(ValueError, match="expected a bool"):
+        check_parameter_changes({"event_driven": 1}, FeedbackParams())
+    with pytest.raises(ValueError, match="expected a number"):
+        check_parameter_changes({spec.name: "x"}, FeedbackParams())
