@@ -26,12 +26,12 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'reference_generator = bihap_eval.reference_generator_node:main',
-            'recorder = bihap_eval.recorder_node:main',
-            'player = bihap_eval.player_node:main',
-            'game = bihap_eval.game_node:main',
-            'simulated_operator = bihap_eval.operator_node:main',
-            'operator_station = bihap_eval.station.node:main',
+            'reference_generator = bihap_eval.reference.reference_generator:main',
+            'recorder = bihap_eval.bags.recorder:main',
+            'player = bihap_eval.bags.player:main',
+            'game = bihap_eval.game.game:main',
+            'simulated_operator = bihap_eval.simulated_operator.simulated_operator:main',
+            'operator_station = bihap_eval.station.operator_station:main',
         ],
     },
 )

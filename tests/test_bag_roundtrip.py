@@ -25,7 +25,7 @@ from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from bihap_eval import bagio
+from bihap_eval.bags import storage as bagio
 
 N_MSGS = 120
 RECORD_TOPICS = ['/bihap/**', '/clock']
@@ -142,7 +142,7 @@ def test_sigint_bag_decodes_with_mcap_ros2_support(tmp_path: Path, launch_node: 
     from mcap_ros2.decoder import DecoderFactory
 
     rec = launch_node.command(
-        [sys.executable, '-m', 'bihap_eval.record_cli', '-o', 'bag', *RECORD_TOPICS, '--poll-period', '0.1'],
+        [sys.executable, '-m', 'bihap_eval.bags.record_cli', '-o', 'bag', *RECORD_TOPICS, '--poll-period', '0.1'],
         label=('bihap', 'record'),
     )
     _publish(_publishers(probe), 50, 100.0)
@@ -230,7 +230,7 @@ def test_second_recorder_on_existing_path_refuses(tmp_path: Path, launch_node: A
 
 def test_player_loop_playback_clock_and_sigint(tmp_path: Path, launch_node: Any, probe: Any) -> None:
     """--loop --clock playback: /clock runs in bag time, SIGINT stops cleanly."""
-    from bihap_eval.bag_types import MessageTypes
+    from bihap_eval.bags.message_types import MessageTypes
 
     types = MessageTypes()
     ts = types.typestore
@@ -250,7 +250,7 @@ def test_player_loop_playback_clock_and_sigint(tmp_path: Path, launch_node: Any,
         for i in range(20):
             w.write('/bihap/object/pose', t0 + i * 25_000_000, data)
     player = launch_node.command(
-        [sys.executable, '-m', 'bihap_eval.play_cli', str(bag), '--loop', '--clock', 'playback', '--clock-rate', '50'],
+        [sys.executable, '-m', 'bihap_eval.bags.play_cli', str(bag), '--loop', '--clock', 'playback', '--clock-rate', '50'],
         label=('bihap', 'play'),
     )
     clocks = probe.wait_for_messages('/clock', Clock, n=40, timeout=60)  # 0.8 s: the 0.5 s bag loops

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from bihap_eval import demo
-from bihap_eval.bagio import BagReader
+from bihap_eval.bags.storage import BagReader
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -54,7 +54,7 @@ def test_demo_runs_the_closed_loop_and_reports(tmp_path: Path, checkpoint: Path,
 def test_demo_ctrl_c_stops_every_node_and_leaves_a_readable_bag(tmp_path: Path, checkpoint: Path):
     out = tmp_path / "demo"
     # its own process group: if the test fails, no node of the demo outlives it
-    proc = subprocess.Popen([sys.executable, "-m", "bihap_eval.cli", "demo", "--out", str(out),
+    proc = subprocess.Popen([sys.executable, str(ROOT / "tools" / "commands.py"), "demo", "--out", str(out),
                              "--duration", "60", "--checkpoint", str(checkpoint)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
                             start_new_session=True)

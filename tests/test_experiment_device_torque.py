@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_device_torque_quick_over_the_graph_from_the_bags(tmp_path: Path):
-    proc = subprocess.run([sys.executable, "-m", "bihap_eval.cli", "experiment", "device-torque", "--quick",
+    proc = subprocess.run([sys.executable, str(ROOT / "tools" / "commands.py"), "experiment", "device-torque", "--quick",
                            "--quiet", "--out", str(tmp_path), "--json"],
                           capture_output=True, text=True, timeout=240, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-4000:]

@@ -39,7 +39,7 @@ def checkpoint(tmp_path_factory) -> Path:
 def _experiment(args: list[str], timeout: float) -> dict:
     """Run ``./bihap experiment ARGS --json`` in its own process group; on a hang, kill the group
     (the experiment's node processes included: none may outlive the test)."""
-    proc = subprocess.Popen([sys.executable, "-m", "bihap_eval.cli", "experiment", *args, "--json"],
+    proc = subprocess.Popen([sys.executable, str(ROOT / "tools" / "commands.py"), "experiment", *args, "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
                             start_new_session=True)
     try:
@@ -72,7 +72,8 @@ def test_policy_tracking_quick_prints_tables_from_the_bag(tmp_path: Path, checkp
 
 def test_policy_tracking_over_the_graph_equals_the_in_process_test(tmp_path: Path, checkpoint: Path):
     from bihap_policy.policy import Policy
-    from bihap_policy.tracking import PAPER_ROWS, run_tracking_test
+    from bihap_eval.experiments.policy_tracking import run_tracking_test
+    from bihap_eval.paper import POLICY_TRACKING_ROWS as PAPER_ROWS
     from bihap_sim.hand_sim import HandSim
 
     steps = 40
@@ -115,7 +116,7 @@ def test_game_quick_over_the_graph_prints_table_iii_from_the_bag(tmp_path: Path,
 
 
 def test_game_in_process_is_still_available_and_labelled(tmp_path: Path, checkpoint: Path):
-    proc = subprocess.run([sys.executable, "-m", "bihap_eval.exp_game", "--in-process", "--quick", "--steps", "25",
+    proc = subprocess.run([sys.executable, "-m", "bihap_eval.experiments.game.experiment", "--in-process", "--quick", "--steps", "25",
                            "--out", str(tmp_path), "--checkpoint", str(checkpoint), "--quiet", "--json"],
                           capture_output=True, text=True, timeout=240, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-4000:]

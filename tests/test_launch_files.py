@@ -86,7 +86,7 @@ def test_checker_accepts_the_real_reference_generator_files():
 
 def test_declared_parameters_of_the_reference_generator():
     mod = ROOT / "bihap_eval" / "bihap_eval" / "reference_generator_node.py"
-    declared = declared_parameters("bihap_eval.reference_generator_node", mod)
+    declared = declared_parameters("bihap_eval.reference.reference_generator", mod)
     assert not declared.unresolved
     assert declared.params["rate"] == 25.0 and declared.params["waveform"] == "sine"
     assert "use_sim_time" in declared.params

@@ -10,7 +10,7 @@ import pytest
 
 from harness import GraphProbe, NodeLauncher, stamp_to_seconds
 
-from bihap_eval.reference import ReferenceConfig, quaternion_to_yaw, reference_yaw
+from bihap_eval.reference.waveforms import ReferenceConfig, quaternion_to_yaw, reference_yaw
 
 TOPIC = "/bihap/end_effect_target"
 ROOT = Path(__file__).resolve().parent.parent

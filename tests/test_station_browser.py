@@ -137,7 +137,7 @@ def test_the_game_in_chromium_and_a_recorded_study(launch_node, probe, browser, 
     from selenium.webdriver.common.by import By
     from selenium.webdriver.common.keys import Keys
 
-    from bihap_eval.cli import main as bihap
+    from bihap_eval.experiments.cli import main as experiment
     from bihap_eval.station.client import OperatorStyle, StationClient, run_session
 
     # the game's targets lie within +-0.01 rad of 0 (a cube held near 0 can score) ...
@@ -215,7 +215,7 @@ def test_the_game_in_chromium_and_a_recorded_study(launch_node, probe, browser, 
 
     # ./bihap experiment game --from-bags (the command's own entry point, in this process)
     out = tmp_path / "out"
-    assert bihap(["experiment", "game", "--from-bags", str(study), "--out", str(out)]) == 0
+    assert experiment(["game", "--from-bags", str(study), "--out", str(out)]) == 0
     r = json.loads((out / "game.json").read_text())
     assert r["operators"] == "simulated operators" and len(r["trials"]) == 4
     assert [s["reason"] for s in r["skipped"]] == ["trial aborted"]           # the browser's stopped trial
@@ -223,5 +223,5 @@ def test_the_game_in_chromium_and_a_recorded_study(launch_node, probe, browser, 
     assert all(set(row["ours"]) == {"P1", "P2"} for row in r["rows"])
     assert r["cross_check"]["node_matches_bag"] == 4        # the bag's replay equals the game node's score
     assert r["model"]["n"] == 4 and "feedback" in r["model"]["formula"]
-    from bihap_eval.exp_game import table_lines
+    from bihap_eval.experiments.game.experiment import table_lines
     print("\n".join(table_lines(r)), file=sys.stderr)

@@ -18,7 +18,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-from bihap_eval.game import GameConfig
+from bihap_eval.game.rules import GameConfig
 from bihap_eval.station.client import StationClient, StationClientError
 
 TARGET = "/bihap/end_effect_target"
@@ -218,7 +218,7 @@ def test_a_trial_is_recorded_and_ctrl_c_closes_its_bag(launch_node, probe, tmp_p
     SIGINT while it records: the station exits 0 and the bag is complete, marked interrupted."""
     import threading
 
-    from bihap_eval.bagio import BagReader, read_custom_data
+    from bihap_eval.bags.storage import BagReader, read_custom_data
 
     launch_node("bihap_eval", "game", params={"trigger": "pose", "trial_duration": 600.0})
     station, url = start_station(launch_node, {"study_dir": str(tmp_path / "study"), "countdown": 0.2,

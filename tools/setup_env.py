@@ -23,7 +23,8 @@ Commands (``python3 tools/setup_env.py COMMAND ...``)::
     ensure [--rebuild] [--reinstall]   make the environment current
     exec CMD [ARGS...]                 ensure, then exec CMD inside the environment
     cli [ARGS...]                      what ./bihap does: setup/python/shell handled
-                                       here, everything else by ``bihap_eval.cli``
+                                       here, every other command by the table of
+                                       ``tools/commands.py`` (run with the venv's Python)
     env                                print the environment as shell ``export`` lines
 """
 from __future__ import annotations
@@ -406,7 +407,7 @@ def print_help() -> int:
     import importlib.util  # noqa: PLC0415
 
     spec = importlib.util.spec_from_file_location(
-        "_bihap_cli", ROOT / "bihap_eval" / "bihap_eval" / "cli.py")
+        "_bihap_commands", ROOT / "tools" / "commands.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -474,7 +475,7 @@ def main(argv: list[str]) -> int:
                                   'PS1="(bihap) $PS1"\n')
                     exec_in_env([shell, "--rcfile", rc, "-i", *rest])
                 exec_in_env([shell, *rest])
-            exec_in_env([venv_python(), "-m", "bihap_eval.cli", *args])
+            exec_in_env([venv_python(), ROOT / "tools" / "commands.py", *args])
         raise SetupError(f"unknown command {command!r} (ensure, exec, cli, env)")
     except SetupError as exc:
         say(f"setup failed: {exc}")

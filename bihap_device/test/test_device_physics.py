@@ -9,7 +9,6 @@ from bihap_device import protocol as p
 from bihap_device.emulator import DeviceEmulator, EmulatorOptions
 from bihap_device.firmware import FirmwareConfig
 from bihap_device.physics import FlywheelMotor, MotorParams
-from bihap_device.torque_experiment import run_trial
 
 
 def _cmd(emu, torque, amp=0.0, freq=0.0):
@@ -175,14 +174,6 @@ def test_firmware_torque_estimate_tracks_the_sensor_in_steady_acceleration():
             _cmd(emu, 0.008)
         emu.step(0.001)
     assert emu.firmware.torque_estimate == pytest.approx(0.008, rel=0.3)
-
-
-def test_feedforward_mode_tracks_a_sine_better_than_the_paper_pid():
-    pid = run_trial("sine", 0.015, 16.0, p.MODE_VELOCITY_PID, seed=1, duration_s=2.0)
-    ff = run_trial("sine", 0.015, 16.0, p.MODE_FEEDFORWARD, seed=1, duration_s=2.0)
-    rmse = lambda r: float(np.sqrt(np.mean((r.measured - r.desired) ** 2)))
-    assert rmse(ff) < rmse(pid)
-    assert rmse(ff) < 0.003
 
 
 def test_emulator_runs_faster_than_real_time_and_rejects_bad_rates():

@@ -11,7 +11,7 @@ on a private ROS domain; real time, wall clock)::
         --> /bihap/device/torque_sensor --> operator (the torque on the hand)
     recorder: /bihap/**, /clock, /diagnostics -> DIR/bag/ (MCAP rosbag2)
 
-The operator is a **simulated operator** (:mod:`bihap_eval.operator`, subject A by
+The operator is a **simulated operator** (:mod:`bihap_eval.simulated_operator.model`, subject A by
 default): every number in the report comes from it, not from a person. The run lasts
 one game trial (``--duration`` s scored, after the game's 2 s warm-up); progress is
 printed every 2 s. Ctrl-C stops every node with SIGINT; the recorder finalises the bag,
@@ -60,12 +60,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def full_loop_available() -> bool:
     """The game and operator node modules exist."""
     return all(importlib.util.find_spec(m) is not None
-               for m in ("bihap_eval.game_node", "bihap_eval.operator_node"))
+               for m in ("bihap_eval.game.game", "bihap_eval.simulated_operator.simulated_operator"))
 
 
 def graph_specs(args: argparse.Namespace, out: Path, checkpoint: str, full: bool) -> list:
     """The demo's nodes (recorder first: it stops last)."""
-    from bihap_eval.graph_runner import NodeSpec  # noqa: PLC0415
+    from bihap_eval.graph.runner import NodeSpec  # noqa: PLC0415
 
     link = out / "device.pty"
     specs = [
@@ -133,8 +133,8 @@ class _Watch:
 
 def run_demo(args: argparse.Namespace) -> dict:
     """Start the graph, run one game trial, stop everything; what happened (for the report)."""
-    from bihap_eval.experiments import default_checkpoint  # noqa: PLC0415
-    from bihap_eval.graph_runner import Graph, GraphClient, Progress  # noqa: PLC0415
+    from bihap_eval.experiments.cli import default_checkpoint  # noqa: PLC0415
+    from bihap_eval.graph.runner import Graph, GraphClient, Progress  # noqa: PLC0415
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -205,8 +205,8 @@ def run_demo(args: argparse.Namespace) -> dict:
 def analyse_bag(bag: Path) -> dict:
     """Numbers of the run, computed from the bag."""
     from bihap_eval import metrics  # noqa: PLC0415
-    from bihap_eval.bagio import BagReader, read_bag_decoded  # noqa: PLC0415
-    from bihap_eval.signals import extract_signals, tracking_pairs  # noqa: PLC0415
+    from bihap_eval.bags.storage import BagReader, read_bag_decoded  # noqa: PLC0415
+    from bihap_eval.bags.signals import extract_signals, tracking_pairs  # noqa: PLC0415
 
     res: dict[str, Any] = {}
     reader = BagReader(bag)
@@ -279,7 +279,7 @@ def write_plot(res: dict, path: Path) -> str:
 
 def write_report(info: dict, out: Path) -> Path:
     """report.md (and demo.json) from the run info and the bag."""
-    from bihap_eval.graph_runner import git_revision  # noqa: PLC0415
+    from bihap_eval.graph.runner import git_revision  # noqa: PLC0415
 
     bag = Path(info["bag"])
     lines = ["# Bi-Hap demo report", "",
@@ -349,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
     if not (args.duration > 0 and math.isfinite(args.duration)):
         print("bihap demo: --duration must be a positive number of seconds", file=sys.stderr)
         return 2
-    from bihap_eval.graph_runner import GraphError, sigterm_as_interrupt  # noqa: PLC0415
+    from bihap_eval.graph.runner import GraphError, sigterm_as_interrupt  # noqa: PLC0415
 
     undo = sigterm_as_interrupt()
     try:

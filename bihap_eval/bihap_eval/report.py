@@ -138,7 +138,7 @@ def provenance_lines(result: dict) -> list[str]:
 
 def build_report(d: Path) -> Path:
     """Write ``d/report.md``; returns its path."""
-    from bihap_eval.graph_runner import git_revision  # noqa: PLC0415
+    from bihap_eval.graph.runner import git_revision  # noqa: PLC0415
 
     results = {}
     for name, fname in FILES.items():
@@ -152,7 +152,7 @@ def build_report(d: Path) -> Path:
         lines.append(f"No experiment results in {d} (run `./bihap experiment NAME --out {d}`).")
     lines += ["## The simulated hand", "", render_hand(d), ""]
     if "policy-tracking" in results:
-        from bihap_eval.exp_policy_tracking import table_lines  # noqa: PLC0415
+        from bihap_eval.experiments.policy_tracking import table_lines  # noqa: PLC0415
 
         r = results["policy-tracking"]
         lines += ["## Policy tracking (Tables I and II)", "",
@@ -164,7 +164,7 @@ def build_report(d: Path) -> Path:
             lines += [f"![{name}]({name})", ""]
         lines += provenance_lines(r) + [""]
     if "device-torque" in results:
-        from bihap_eval.exp_device_torque import table_lines  # noqa: PLC0415
+        from bihap_eval.experiments.device_torque import table_lines  # noqa: PLC0415
 
         r = results["device-torque"]
         lines += ["## Device torque (Tables IV and V)", ""]
@@ -174,7 +174,7 @@ def build_report(d: Path) -> Path:
             lines += [f"![torque]({name})", ""]
         lines += provenance_lines(r) + [""]
     if "game" in results:
-        from bihap_eval.exp_game import table_lines  # noqa: PLC0415
+        from bihap_eval.experiments.game.experiment import table_lines  # noqa: PLC0415
 
         r = results["game"]
         lines += ["## Telemanipulation game (Table III)", "",

@@ -1,7 +1,7 @@
 # Parameters of bihap_eval/game for `ros2 launch bihap_eval game.launch.py` (full ROS installs).
 # Only the commonly tuned ones; every other parameter keeps the node's default
 # (`ros2 param describe /game <name>` lists them with units). Units: SI (s, rad, Hz).
-# Defaults and why: see bihap_eval/bihap_eval/game.py (module docstring).
+# Defaults and why: see bihap_eval/bihap_eval/game/rules.py (module docstring).
 game:
   ros__parameters:
     scene: discrete           # discrete (jumping targets) | continuous (moving target)

@@ -1,7 +1,7 @@
 # Parameters of bihap_eval/operator_station for `ros2 launch bihap_eval operator_station.launch.py`
 # (full ROS installs). Only the commonly tuned ones; every other parameter keeps the node's default
 # (`ros2 param describe /operator_station <name>` lists them with units). Units: SI (s, rad, Hz).
-# What the station does: bihap_eval/bihap_eval/station/node.py (module docstring) and the README.
+# What the station does: bihap_eval/bihap_eval/station/operator_station.py (module docstring) and the README.
 operator_station:
   ros__parameters:
     host: 127.0.0.1           # loopback only; another address needs allow_remote: true

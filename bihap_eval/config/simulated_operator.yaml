@@ -1,7 +1,7 @@
 # Parameters of bihap_eval/simulated_operator for `ros2 launch bihap_eval simulated_operator.launch.py`
 # (full ROS installs). Only the commonly tuned ones; every other parameter keeps the node's default
 # (`ros2 param describe /simulated_operator <name>` lists them with units). Units: SI.
-# The model and the five subjects: bihap_eval/bihap_eval/operator.py. Results obtained with it come
+# The model and the five subjects: bihap_eval/bihap_eval/simulated_operator/model.py. Results obtained with it come
 # from a SIMULATED operator, not from people.
 simulated_operator:
   ros__parameters:

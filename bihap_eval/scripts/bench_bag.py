@@ -8,7 +8,7 @@
    without loss" = the highest offered rate with every message recorded.
 2. Offline: write a large synthetic torque-test bag (500 Hz sensor + 100 Hz
    command + 25 Hz poses), then time signal extraction (decode) and all metrics
-   (``bihap_eval.metrics_cli.analyse_bag``): messages/s.
+   (``bihap_eval.bags.metrics_cli.analyse_bag``): messages/s.
 
 Run with the workspace environment, e.g.::
 
@@ -86,12 +86,12 @@ def _env() -> dict[str, str]:
 
 def bench_recorder(rate: float, seconds: float, size: int, executor: str, reliable: bool, tmp: Path) -> dict:
     """One recorder run: offered rate/size -> recorded fraction."""
-    from bihap_eval import bagio
+    from bihap_eval.bags import storage as bagio
 
     env = _env()
     bag = tmp / f'rec_{executor}_{int(rate)}_{size}_{int(reliable)}'
     rec = subprocess.Popen(
-        [sys.executable, '-m', 'bihap_eval.recorder_node', '--ros-args', '-p', f'output:={bag}',
+        [sys.executable, '-m', 'bihap_eval.bags.recorder', '--ros-args', '-p', f'output:={bag}',
          '-p', 'topics:=["/bihap/bench"]', '-p', 'poll_period:=0.1', '-p', f'executor:={executor}'],
         env=env, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
@@ -126,8 +126,8 @@ def make_big_bag(path: Path, messages: int) -> float:
     """A torque test bag: sensor 500 Hz, command 100 Hz, object/goal poses 25 Hz. Returns write msg/s."""
     import numpy as np
 
-    from bihap_eval import bagio
-    from bihap_eval.bag_types import MessageTypes
+    from bihap_eval.bags import storage as bagio
+    from bihap_eval.bags.message_types import MessageTypes
 
     types = MessageTypes()
     ts = types.typestore
@@ -205,9 +205,9 @@ def main() -> int:
                         print(f"{executor:>8} {size:>7} {r['offered_msg_s']:>14.0f} {r['offered_MB_s']:>13.2f} "
                               f"{r['recorded']:>10} {r['fraction']:>9.4f}")  # fmt: skip
         if not args.skip_offline:
-            from bihap_eval import metrics_cli
-            from bihap_eval.bagio import read_bag
-            from bihap_eval.signals import extract_signals
+            from bihap_eval.bags import metrics_cli as metrics_cli
+            from bihap_eval.bags.storage import read_bag
+            from bihap_eval.bags.signals import extract_signals
 
             bag = tmp / 'big'
             wrate = make_big_bag(bag, args.messages)

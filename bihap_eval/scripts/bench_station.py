@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from bihap_eval.graph_runner import Graph, GraphClient, NodeSpec
+    from bihap_eval.graph.runner import Graph, GraphClient, NodeSpec
     from bihap_eval.station.client import StationClient
 
     work = Path(tempfile.mkdtemp(prefix="bench_station_"))

@@ -29,9 +29,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scene", choices=("discrete", "continuous"), default="discrete")
     args = ap.parse_args(argv)
 
-    from bihap_eval.cli import main as bihap
-    from bihap_eval.experiments import default_checkpoint
-    from bihap_eval.graph_runner import Graph
+    from bihap_eval.experiments.cli import main as experiment
+    from bihap_eval.experiments.cli import default_checkpoint
+    from bihap_eval.graph.runner import Graph
     from bihap_eval.station import cli as station_cli
     from bihap_eval.station.client import OperatorStyle, StationClient, run_session
 
@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             page.close()
         graph.stop()
-    return bihap(["experiment", "game", "--from-bags", str(study), "--out", str(out)])
+    return experiment(["game", "--from-bags", str(study), "--out", str(out)])
 
 
 if __name__ == "__main__":

@@ -10,8 +10,12 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from bihap_eval import bagio, metrics_cli, signals
-from bihap_eval.bag_types import MessageTypes
+from bihap_eval.bags import storage as bagio
+
+from bihap_eval.bags import metrics_cli as metrics_cli
+
+from bihap_eval.bags import signals as signals
+from bihap_eval.bags.message_types import MessageTypes
 
 DELAY = 0.12  # s, object yaw behind the goal
 YAW0 = 3.0  # rad, initial yaw: the goal wraps past pi, the unwrapping must cope

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from bihap_eval import bagio
-from bihap_eval.bag_player import Playback, PlaybackOptions, bag_time_range
-from bihap_eval.bag_types import MessageTypes
+from bihap_eval.bags import storage as bagio
+from bihap_eval.bags.playback import Playback, PlaybackOptions, bag_time_range
+from bihap_eval.bags.message_types import MessageTypes
 
 T0 = 5_000_000_000
 

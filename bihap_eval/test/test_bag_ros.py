@@ -13,7 +13,7 @@ from rclpy.qos import (  # noqa: E402
     qos_profile_sensor_data,
 )
 
-from bihap_eval import bag_ros  # noqa: E402
+from bihap_eval.bags import ros_io as bag_ros  # noqa: E402
 
 
 def test_patterns() -> None:

@@ -15,8 +15,8 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bihap_eval import bagio
-from bihap_eval.bag_types import MessageDefinitionError, MessageTypes
+from bihap_eval.bags import storage as bagio
+from bihap_eval.bags.message_types import MessageDefinitionError, MessageTypes
 
 PKG_ROOT = Path(__file__).resolve().parents[1]
 
@@ -260,8 +260,8 @@ _CHILD = textwrap.dedent(
     """
     import sys, time
     sys.path.insert(0, {pkg!r})
-    from bihap_eval import bagio
-    from bihap_eval.bag_types import MessageTypes
+    from bihap_eval.bags import storage as bagio
+    from bihap_eval.bags.message_types import MessageTypes
     types = MessageTypes()
     ts = types.typestore
     Clock = ts.types['rosgraph_msgs/msg/Clock']; T = ts.types['builtin_interfaces/msg/Time']

@@ -1,6 +1,6 @@
 """The in-process closed loop: simulated operator <-> DeviceEmulator <-> stand-in plant <-> feedback <-> game.
 
-Numbers here come from a simulated operator and a stand-in plant (see bihap_eval.closed_loop).
+Numbers here come from a simulated operator and a stand-in plant (see bihap_eval.experiments.game.in_process).
 """
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from bihap_eval import metrics
-from bihap_eval.closed_loop import FirstOrderPlant, LoopConfig, PlantParams, run_trial, sweep, table
-from bihap_eval.game import GameConfig
+from bihap_eval.experiments.game.in_process import FirstOrderPlant, LoopConfig, PlantParams, run_trial, sweep, table
+from bihap_eval.game.rules import GameConfig
 
 SHORT = GameConfig(scene="discrete", trial_duration=20.0)
 
@@ -87,7 +87,7 @@ def test_sweep_rows_and_table():
 def test_the_real_hand_can_stand_in_for_the_plant():
     pytest.importorskip("mujoco")
     pytest.importorskip("gymnasium_robotics")
-    from bihap_eval.closed_loop import HandSimPlant
+    from bihap_eval.experiments.game.in_process import HandSimPlant
 
     calls = []
 

@@ -8,8 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bihap_eval import exp_game, exp_policy_tracking, experiments, report
-from bihap_eval.graph_runner import Progress, write_params_file
+from bihap_eval import report
+
+from bihap_eval.experiments.game import experiment as exp_game
+
+from bihap_eval.experiments import policy_tracking as exp_policy_tracking
+
+from bihap_eval.experiments import cli as experiments
+from bihap_eval.graph.runner import Progress, write_params_file
 
 
 def _synthetic_game(effect: float, seed: int = 1, trials: int = 5) -> list[dict]:
@@ -125,7 +131,7 @@ def test_report_puts_tables_plots_and_provenance(tmp_path: Path, monkeypatch):
 
 
 def test_game_graph_plans_pair_on_off_and_share_seeds_with_the_in_process_version():
-    from bihap_eval import exp_game_graph
+    from bihap_eval.experiments.game import over_graph as exp_game_graph
 
     plans = exp_game_graph.make_plans("AB", ("discrete", "continuous"), 2, seed=5)
     assert len(plans) == 2 * 2 * 2 * 2 and [p.index for p in plans] == list(range(16))
@@ -144,3 +150,15 @@ def test_game_in_process_flag(monkeypatch):
     assert exp_game.in_process_requested(SimpleNamespace(in_process=True))
     monkeypatch.setenv(exp_game.IN_PROCESS_ENV, "1")
     assert exp_game.in_process_requested(SimpleNamespace())
+
+
+def test_align_branch_removes_a_whole_turn_only() -> None:
+    from bihap_eval.experiments.policy_tracking import align_branch
+
+    goal = np.array([3.1, 3.14, -3.1])  # wraps across π
+    yaw = np.array([-3.18, -3.12, -3.05])  # the same orientations, read one turn lower
+    g = align_branch(goal, yaw)
+    assert np.allclose(g, [3.1 - 2 * np.pi, 3.14 - 2 * np.pi, -3.1])
+    assert np.max(np.abs(g - yaw)) < 0.1
+    # a real tracking error is kept
+    assert np.allclose(align_branch(np.zeros(3), np.full(3, 0.5)), 0.0)

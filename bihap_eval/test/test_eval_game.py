@@ -1,4 +1,4 @@
-"""The telemanipulation game core (bihap_eval.game) on scripted yaw traces."""
+"""The telemanipulation game core (bihap_eval.game.rules) on scripted yaw traces."""
 from __future__ import annotations
 
 import math
@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bihap_eval import metrics
-from bihap_eval.game import (FIT_TOLERANCE_RAD, ContinuousTarget, Game, GameConfig, GameError, Region,
+from bihap_eval.game.rules import (FIT_TOLERANCE_RAD, ContinuousTarget, Game, GameConfig, GameError, Region,
                              discrete_targets, play, region_of, wrap_angle)
 
 DT = 0.04

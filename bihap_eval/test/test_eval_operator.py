@@ -1,4 +1,4 @@
-"""The simulated operator (bihap_eval.operator): delays, stability, haptic cue, vibration, robustness.
+"""The simulated operator (bihap_eval.simulated_operator.model): delays, stability, haptic cue, vibration, robustness.
 
 "Perfect plant" below: the cube yaw is the hand yaw at each 25 Hz screen frame.
 """
@@ -10,7 +10,7 @@ from typing import Callable
 import numpy as np
 import pytest
 
-from bihap_eval.operator import (SUBJECTS, OperatorError, SimulatedOperator, SubjectParams,
+from bihap_eval.simulated_operator.model import (SUBJECTS, OperatorError, SimulatedOperator, SubjectParams,
                                  params_from_mapping, subject)
 
 DT = 0.04       # screen frame / control step (s)

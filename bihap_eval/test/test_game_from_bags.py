@@ -13,9 +13,13 @@ from types import SimpleNamespace
 
 import pytest
 
-from bihap_eval import bagio, exp_game, exp_game_bags
-from bihap_eval.bag_types import MessageTypes
-from bihap_eval.game import Game, GameConfig
+from bihap_eval.bags import storage as bagio
+
+from bihap_eval.experiments.game import experiment as exp_game
+
+from bihap_eval.experiments.game import from_bags as exp_game_bags
+from bihap_eval.bags.message_types import MessageTypes
+from bihap_eval.game.rules import Game, GameConfig
 
 T0 = 1_797_316_126.0
 
@@ -121,7 +125,7 @@ def test_station_trials_of_people_make_table_iii(tmp_path: Path, types: MessageT
 
 
 def test_simulated_operator_bags_are_labelled_so_and_a_mix_says_both(tmp_path: Path, types: MessageTypes):
-    from bihap_eval.exp_game_graph import TrialPlan, bag_metadata
+    from bihap_eval.experiments.game.over_graph import TrialPlan, bag_metadata
 
     cfg = GameConfig(trial_duration=2.0, warmup=0.5)
     plans = [TrialPlan(0, "discrete", "A", True, 0, 3), TrialPlan(1, "discrete", "B", False, 0, 3)]

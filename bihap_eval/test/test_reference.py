@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from bihap_eval.reference import (CONTROL_PERIOD, PAPER_POLICY_SINE, PAPER_POLICY_SQUARE,
+from bihap_eval.reference.waveforms import (CONTROL_PERIOD, PAPER_POLICY_SINE, PAPER_POLICY_SQUARE,
                                   ReferenceConfig, ReferenceError, quaternion_to_yaw,
                                   reference_yaw, unwrap_to, yaw_to_quaternion)
 

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from bihap_eval.game import GameConfig, Region, region_of, wrap_angle
+from bihap_eval.game.rules import GameConfig, Region, region_of, wrap_angle
 from bihap_eval.station import core
 from bihap_eval.station.core import Limits, Rejected, Study, StudySettings, parse_message
 

@@ -15,8 +15,10 @@ import hashlib
 import json
 import math
 import subprocess
+from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from bihap_policy.checkpoint import package_versions, read_config_changes, read_sessions, save_policy_file
@@ -37,17 +39,21 @@ def sha256_of(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE, tests: int = 20,
-         out: Path = SHIPPED_POLICY, note: str = "", selection: Path | None = None) -> dict:
+def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE,
+         out: Path = SHIPPED_POLICY, note: str = "", selection: Path | None = None,
+         tracking: Callable[[Callable[[np.ndarray, np.ndarray], np.ndarray]], list[dict]] | None = None,
+         tracking_command: str = "") -> dict:
     """Evaluate ``checkpoint`` once on the report block and write the shipped policy + metadata.
 
     ``selection``: the ``policy select`` file that chose ``checkpoint`` (its candidates, their
     selection-block scores and the reason go into the metadata); the checkpoint must be its winner.
-    The tracking tables are measured after the choice and never take part in it.
+    ``tracking(act)``: the paper's Table I/II rows for the policy (``./bihap policy ship`` passes
+    ``bihap_eval.experiments.policy_tracking.run_paper_tracking``), recorded with
+    ``tracking_command``; None records no tracking. The tracking tables are measured after the
+    choice and never take part in it.
     """
     import bihap_sim
     from bihap_policy.evaluation import evaluate_standard_task
-    from bihap_policy.tracking import run_paper_tracking
 
     d = torch.load(checkpoint, map_location="cpu", weights_only=False)
     if "agent" not in d:
@@ -61,7 +67,7 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE, test
         raise ValueError(f"seed {seed} is in the {block_of(seed)} block; report numbers use the report block")
     policy = Policy.load(checkpoint)
     success = evaluate_standard_task(policy.act, "upstream", episodes, seed)
-    tracking = run_paper_tracking(policy.act, tests=tests)
+    tracking_rows = tracking(policy.act) if tracking is not None else None
     agent = d["agent"]
     payload = {"actor": {k: v.numpy() for k, v in agent["actor"].items()}, "inputs": agent["inputs"]}
     counters = d["counters"]
@@ -85,8 +91,7 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE, test
         "evaluation": {"standard_rotate_z": success,
                        "command": f"./bihap policy eval --env upstream --checkpoint {checkpoint} "
                                   f"--episodes {episodes} --seed {seed} --json"},
-        "tracking": {"rows": tracking,
-                     "command": f"./bihap policy track --checkpoint {checkpoint} --tests {tests} --json"},
+        "tracking": {"rows": tracking_rows, "command": tracking_command} if tracking_rows is not None else None,
         "train_config": d["config"],
         "train_config_changes": changes,
     }

@@ -152,7 +152,14 @@ def test_ship_writes_policy_and_metadata_with_config_changes(tmp_path) -> None:
     assert train_main(["--run-dir", str(run), "--total-steps", "100", "--quiet", "--set", *TINY]) == 0
     assert train_main(["--run-dir", str(run), "--total-steps", "140", "--quiet", "--set", "batch_size=16"]) == 0
     out = tmp_path / "shipped" / "policy.pt"
-    meta = ship(run / "last.pt", episodes=2, tests=1, out=out)
+    calls = []
+
+    def tracking(act):  # what ./bihap policy ship passes: the Table I/II rows of the policy
+        calls.append(act(np.zeros(61), np.r_[np.zeros(3), 1.0, 0, 0, 0]).shape)
+        return [{"waveform": "sine", "ours": {"rmse": 0.1}}]
+
+    meta = ship(run / "last.pt", episodes=2, out=out, tracking=tracking, tracking_command="track")
+    assert calls == [(20,)]
     on_disk = json.loads((out.parent / "metadata.json").read_text())
     assert on_disk["env_steps"] == meta["env_steps"] >= 140
     assert [c["overrides"] for c in on_disk["train_config_changes"]] == [["batch_size=16"]]
@@ -167,13 +174,3 @@ def test_rolling_mean_is_trailing() -> None:
     assert np.allclose(rolling_mean([1.0, 3.0, 5.0, 7.0], 2), [1.0, 2.0, 4.0, 6.0])
 
 
-def test_align_branch_removes_a_whole_turn_only() -> None:
-    from bihap_policy.tracking import align_branch
-
-    goal = np.array([3.1, 3.14, -3.1])  # wraps across π
-    yaw = np.array([-3.18, -3.12, -3.05])  # the same orientations, read one turn lower
-    g = align_branch(goal, yaw)
-    assert np.allclose(g, [3.1 - 2 * np.pi, 3.14 - 2 * np.pi, -3.1])
-    assert np.max(np.abs(g - yaw)) < 0.1
-    # a real tracking error is kept
-    assert np.allclose(align_branch(np.zeros(3), np.full(3, 0.5)), 0.0)

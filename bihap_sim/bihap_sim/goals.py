@@ -25,6 +25,23 @@ GOAL_MODES = ("uniform", "offset", "sine", "square", "mixed", "external")
 MIXED_WEIGHTS = {"uniform": 0.6, "offset": 0.1, "sine": 0.15, "square": 0.15}
 
 
+WAVEFORM_KINDS = ("sine", "square")
+
+
+def waveform(kind: str, arg: float) -> float:
+    """The unit waveform at phase ``arg`` (rad): ``sin(arg)`` or ``sgn(sin(arg))`` (0 at the zeros).
+
+    The one formula of the paper's references: goal yaws (Tables I, II: θ = c + A·shape(ω k)),
+    the reference generator's EF_t and the device's reference torques (Tables IV, V: A·shape(ω t)).
+    """
+    s = math.sin(arg)
+    if kind == "sine":
+        return s
+    if kind == "square":
+        return 1.0 if s > 0 else (-1.0 if s < 0 else 0.0)
+    raise ValueError(f"unknown waveform {kind!r} (one of {', '.join(WAVEFORM_KINDS)})")
+
+
 @dataclass(frozen=True)
 class GoalSchedule:
     """A goal yaw trajectory theta(k) = centre + amplitude * shape(omega * k + phase) (rad).
@@ -47,13 +64,8 @@ class GoalSchedule:
         """Goal yaw (rad, unwrapped) at control step ``k``."""
         if self.kind == "constant":
             return self.centre
-        arg = self.omega * k + self.phase
-        if self.kind == "sine":
-            return self.centre + self.amplitude * math.sin(arg)
-        if self.kind == "square":
-            s = math.sin(arg)
-            sign = 1.0 if s > 0 else (-1.0 if s < 0 else 0.0)
-            return self.centre + self.amplitude * sign
+        if self.kind in WAVEFORM_KINDS:
+            return self.centre + self.amplitude * waveform(self.kind, self.omega * k + self.phase)
         raise ValueError(f"unknown schedule kind {self.kind!r}")
 
 

@@ -1,7 +1,7 @@
 """``./bihap station [--device none|emulated|serial://PORT|socket://HOST:PORT]``: a person plays the game.
 
 Starts the graph in real time (wall clock), every node its own process found through
-the ament index (:mod:`bihap_eval.graph_runner`), on a private ROS domain:
+the ament index (:mod:`bihap_eval.graph.runner`), on a private ROS domain:
 
     sim_node (MuJoCo hand, realtime) <-> policy_node;  feedback_node;  game;
     operator_station (http://127.0.0.1:PORT/);
@@ -57,7 +57,7 @@ def device_link(device: str) -> str | None:
 
 def graph_specs(args: argparse.Namespace, work: Path, checkpoint: str) -> list:
     """The station's nodes."""
-    from bihap_eval.graph_runner import NodeSpec  # noqa: PLC0415
+    from bihap_eval.graph.runner import NodeSpec  # noqa: PLC0415
 
     link = device_link(args.device)
     pty = work / "device.pty"
@@ -88,8 +88,8 @@ def graph_specs(args: argparse.Namespace, work: Path, checkpoint: str) -> list:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the station until Ctrl-C; 0 on a clean stop, 1 when a node failed, 2 on bad options."""
-    from bihap_eval.experiments import default_checkpoint  # noqa: PLC0415
-    from bihap_eval.graph_runner import Graph, GraphError, sigterm_as_interrupt  # noqa: PLC0415
+    from bihap_eval.experiments.cli import default_checkpoint  # noqa: PLC0415
+    from bihap_eval.graph.runner import Graph, GraphError, sigterm_as_interrupt  # noqa: PLC0415
 
     args = parse_args(argv)
     ckpt = args.checkpoint or default_checkpoint()

@@ -28,7 +28,7 @@ compressed far from it, so that the regions are visible at the paper's threshold
 The regions are concentric discs of radius ``m(θ_s)`` (white, Target Reached) and
 ``m(θ_n)`` (blue, Near Target) with ``m(a) = a / (a + a0)``; green (Far From Target)
 is beyond. ``a0`` puts θ_n at :data:`NEAR_RADIUS` of the radius. The dot is in the
-white disc exactly when the game counts the step as WHITE (:func:`bihap_eval.game.region_of`).
+white disc exactly when the game counts the step as WHITE (:func:`bihap_eval.game.rules.region_of`).
 """
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
-from bihap_eval.game import SCENES, GameConfig, Region, region_of, wrap_angle
+from bihap_eval.game.rules import SCENES, GameConfig, Region, region_of, wrap_angle
 
 # ------------------------------------------------------------------ topics (DESIGN.md)
 TARGET_TOPIC = "/bihap/end_effect_target"   #: EF_t, geometry_msgs/PoseStamped (published from the page)

@@ -1,0 +1,10 @@
+"""rosbag2 (v9, MCAP) bags: writing, reading, re-indexing, replay, signal extraction.
+
+- :mod:`.storage`: :class:`BagWriter` / :class:`BagReader`, ``reindex`` (rclpy-free);
+- :mod:`.message_types`: message definitions from the installed interface files (rclpy-free);
+- :mod:`.signals`: the evaluation signals of a bag (goal, object, EF_t, torque), rclpy-free;
+- :mod:`.playback`: replay timing (rclpy-free core of the ``player`` node);
+- :mod:`.ros_io`: the rclpy helpers the two nodes share (message classes, QoS, stop signals);
+- :mod:`.recorder`, :mod:`.player`: the ``recorder`` and ``player`` nodes;
+- :mod:`.record_cli`, :mod:`.play_cli`, :mod:`.metrics_cli`: ``./bihap record|play|metrics``.
+"""

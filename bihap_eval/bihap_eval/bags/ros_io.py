@@ -1,0 +1,214 @@
+"""rclpy helpers shared by the recorder and player nodes (the only bag module importing rclpy).
+
+- :func:`get_message`: the Python message class of ``pkg/msg/Name`` (what
+  ``rosidl_runtime_py.utilities.get_message`` does; that package is not among the
+  ROS wheels here, so it is re-done with importlib).
+- QoS conversion between rclpy endpoint info and the bag's ``offered_qos_profiles``.
+- :class:`StopSignals` / :func:`spin_until_signal`: SIGINT/SIGTERM handled on the
+  main thread between executor iterations.
+- :func:`compile_patterns`: topic selection by patterns (``*`` within one name
+  segment, ``**`` across segments, ``?`` one character).
+"""
+
+from __future__ import annotations
+
+import importlib
+import re
+import signal
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import Qos, QosDurability, QosReliability
+
+from bihap_eval.bags.storage import INFINITE_NS, make_qos
+
+__all__ = [
+    'StopSignals',
+    'compile_patterns',
+    'get_message',
+    'publisher_qos',
+    'qos_from_endpoint',
+    'spin_until_signal',
+    'subscription_qos',
+]
+
+
+def get_message(msgtype: str) -> type:
+    """The rosidl Python class for ``pkg/msg/Name``.
+
+    Raises:
+        LookupError: the interface package is not built/installed or lacks the type.
+    """
+    parts = msgtype.split('/')
+    if len(parts) == 2:
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3 or not all(parts):
+        raise LookupError(f'not a message type name: {msgtype!r}')
+    pkg, sub, name = parts
+    try:
+        module = importlib.import_module(f'{pkg}.{sub}')
+    except ImportError as err:
+        raise LookupError(f'cannot import {pkg}.{sub} for {msgtype}: {err}') from err
+    try:
+        cls = getattr(module, name)
+    except AttributeError:
+        raise LookupError(f'{pkg}.{sub} has no {name}') from None
+    return cls
+
+
+def _pattern_regex(pattern: str) -> str:
+    out = []
+    i = 0
+    while i < len(pattern):
+        c = pattern[i]
+        if pattern.startswith('**', i):
+            out.append('.*')
+            i += 2
+            continue
+        if c == '*':
+            out.append('[^/]*')
+        elif c == '?':
+            out.append('[^/]')
+        else:
+            out.append(re.escape(c))
+        i += 1
+    return ''.join(out)
+
+
+def compile_patterns(patterns: Iterable[str]) -> re.Pattern[str]:
+    """One regex matching any of the topic ``patterns`` (full match).
+
+    Raises:
+        ValueError: no non-empty pattern, or one that does not start with '/' or '*'.
+    """
+    pats = [p.strip() for p in patterns if p and p.strip()]
+    if not pats:
+        raise ValueError('no topic patterns given')
+    for p in pats:
+        if not (p.startswith('/') or p.startswith('*')):
+            raise ValueError(f'topic pattern must be absolute (start with /): {p!r}')
+    return re.compile('(?:' + '|'.join(f'(?:{_pattern_regex(p)})' for p in pats) + r')\Z')
+
+
+def _dur_ns(d: Any) -> int:
+    ns = int(d.nanoseconds) if hasattr(d, 'nanoseconds') else int(d)
+    return INFINITE_NS if ns >= INFINITE_NS or ns < 0 else ns
+
+
+def _enum_name(value: Any, enum_type: Any) -> str:
+    try:
+        return enum_type(value).name.lower()
+    except ValueError:
+        return 'unknown'
+
+
+def qos_from_endpoint(profile: QoSProfile) -> Qos:
+    """A publisher's QoS (from ``get_publishers_info_by_topic``) as the bag records it."""
+    from rclpy.qos import LivelinessPolicy  # noqa: PLC0415
+
+    return make_qos(
+        history=_enum_name(profile.history, HistoryPolicy),
+        depth=int(profile.depth),
+        reliability=_enum_name(profile.reliability, ReliabilityPolicy),
+        durability=_enum_name(profile.durability, DurabilityPolicy),
+        deadline_ns=_dur_ns(profile.deadline),
+        lifespan_ns=_dur_ns(profile.lifespan),
+        liveliness=_enum_name(profile.liveliness, LivelinessPolicy),
+        liveliness_lease_duration_ns=_dur_ns(profile.liveliness_lease_duration),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions),
+    )
+
+
+def subscription_qos(offered: Sequence[QoSProfile], depth: int) -> QoSProfile:
+    """A subscription that matches every offered profile, as ``ros2 bag record`` picks it.
+
+    Reliable only when every publisher is reliable, transient-local only when every
+    publisher is (a reliable / transient-local reader would not match a best-effort /
+    volatile writer); keep-last ``depth``.
+    """
+    reliable = bool(offered) and all(_enum_name(p.reliability, ReliabilityPolicy) == 'reliable' for p in offered)
+    transient = bool(offered) and all(
+        _enum_name(p.durability, DurabilityPolicy) == 'transient_local' for p in offered
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE,
+    )
+
+
+def publisher_qos(recorded: Sequence[Qos], depth: int) -> QoSProfile:
+    """A player's publisher QoS from the bag's recorded profiles (first one wins).
+
+    Reliability and durability are copied (deadline, lifespan and liveliness are
+    left at their defaults); history is keep-last ``depth``; a bag without
+    profiles gets reliable / volatile.
+    """
+    reliability = ReliabilityPolicy.RELIABLE
+    durability = DurabilityPolicy.VOLATILE
+    if recorded:
+        q = recorded[0]
+        if q.reliability == QosReliability.BEST_EFFORT:
+            reliability = ReliabilityPolicy.BEST_EFFORT
+        if q.durability == QosDurability.TRANSIENT_LOCAL:
+            durability = DurabilityPolicy.TRANSIENT_LOCAL
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability, durability=durability)
+
+
+class StopSignals:
+    """SIGINT/SIGTERM as a flag, checked between executor iterations.
+
+    rclpy's own signal handling shuts the context down from its signal thread
+    while the executor may still be taking messages; with raw subscriptions under
+    load that crashed the process here (a segfault in the middle of finalising the
+    bag). With ``SignalHandlerOptions.NO`` and this flag, the node finalises on the
+    main thread after the current ``spin_once`` returns (<= 0.1 s).
+    """
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def install(self) -> StopSignals:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, _frame: object) -> None:
+        if self.received is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt  # a second Ctrl-C: give up waiting
+        self.received = signum
+
+    def restore(self) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+
+def spin_until_signal(node: Node, stop: StopSignals, *, until: Any = None, executor_kind: str = 'single') -> None:
+    """Spin ``node`` until SIGINT/SIGTERM (``stop``), ``until()`` is true, or the context ends.
+
+    ``executor_kind``: 'single' (``SingleThreadedExecutor``) or 'events'
+    (``rclpy.experimental.EventsExecutor``, cheaper per callback; its ``spin()``
+    hangs in the rclpy 7.1.6 wheels, so both are driven by ``spin_once``).
+    """
+    if executor_kind == 'events':
+        from rclpy.experimental import EventsExecutor  # noqa: PLC0415
+
+        executor: Any = EventsExecutor(context=node.context)
+    else:
+        executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while stop.received is None and rclpy.ok(context=node.context) and not (until and until()):
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.remove_node(node)
+        executor.shutdown(timeout_sec=1.0)

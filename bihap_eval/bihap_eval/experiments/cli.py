@@ -1,0 +1,171 @@
+"""``./bihap experiment NAME [--quick] [--out DIR] [--json] [--checkpoint PATH] [--seed S]``.
+
+NAME is one of :data:`EXPERIMENTS`; each lives in its own module with
+``run(opts) -> dict`` (the JSON result) and ``table_lines(result) -> list[str]``:
+
+- ``policy-tracking`` (:mod:`bihap_eval.experiments.policy_tracking`): Tables I and II;
+- ``device-torque`` (:mod:`bihap_eval.experiments.device_torque`): Tables IV and V;
+- ``game`` (:mod:`bihap_eval.experiments.game.experiment`): Table III and the mixed-effects model
+  (``--from-bags DIR``: from recorded trials, e.g. people at the operator station).
+
+The result is written to ``DIR/<name>.json`` (default DIR ``out/experiments``), with
+the command line, git revision, checkpoint, seed and date, for ``./bihap report DIR``;
+``--json`` prints it on stdout (progress goes to stderr). Exit code 0 on success, 1
+when the experiment failed, 2 on bad options, 130 on Ctrl-C (nodes stopped, the bag
+finalised).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+#: experiment name -> module
+EXPERIMENTS: dict[str, str] = {
+    "policy-tracking": "bihap_eval.experiments.policy_tracking",
+    "device-torque": "bihap_eval.experiments.device_torque",
+    "game": "bihap_eval.experiments.game.experiment",
+}
+DEFAULT_OUT = Path("out/experiments")
+
+
+@dataclass
+class Options:
+    """What every experiment gets."""
+
+    name: str
+    quick: bool
+    out: Path
+    json: bool
+    checkpoint: str
+    seed: int | None
+    tests: int | None = None
+    steps: int | None = None
+    quiet: bool = False
+    argv: tuple[str, ...] = ()
+    in_process: bool = False
+    """Run the in-process version instead of the ROS graph (labelled over_ros_graph: false)."""
+    from_bags: Path | None = None
+    """game: analyse the trials recorded under this folder instead of running (people or simulated operators)."""
+
+
+def default_checkpoint() -> str:
+    """The shipped policy's path ('' when it is missing)."""
+    from bihap_policy.policy import SHIPPED_POLICY  # noqa: PLC0415 - lazy: the module imports torch
+
+    return str(Path(SHIPPED_POLICY).resolve()) if Path(SHIPPED_POLICY).is_file() else ""
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    """The command line."""
+    ap = argparse.ArgumentParser(prog="bihap experiment", description=__doc__.splitlines()[0])
+    ap.add_argument("name", choices=sorted(EXPERIMENTS), help="which experiment")
+    ap.add_argument("--quick", action="store_true", help="reduced version (a few minutes)")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
+    ap.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
+    ap.add_argument("--checkpoint", default=None,
+                    help="policy checkpoint (default: the shipped policy)")
+    ap.add_argument("--seed", type=int, default=None, help="base seed (default: the experiment's)")
+    ap.add_argument("--tests", type=int, default=None, help="override tests (trials) per condition")
+    ap.add_argument("--steps", type=int, default=None, help="override control steps per test")
+    ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument("--in-process", action="store_true",
+                    help="device-torque / game: the in-process version instead of the ROS graph (labelled as such)")
+    ap.add_argument("--from-bags", type=Path, default=None, metavar="DIR",
+                    help="game: Table III and the mixed model from the trials recorded under DIR (operator "
+                         "station or a previous run); the report says who played, from the bags' metadata")
+    return ap.parse_args(argv)
+
+
+def jsonable(x: Any) -> Any:
+    """Plain JSON values (NaN/inf -> None, numpy -> Python)."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, Path):
+        return str(x)
+    if hasattr(x, "item") and not isinstance(x, (str, bytes)):
+        try:
+            x = x.item()
+        except (TypeError, ValueError):
+            return str(x)
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def provenance(opts: Options) -> dict:
+    """How the numbers were produced."""
+    from bihap_eval.graph.runner import git_revision  # noqa: PLC0415
+
+    return {"command": "./bihap experiment " + " ".join(opts.argv), "git_revision": git_revision(),
+            "date": time.strftime("%Y-%m-%d %H:%M:%S"), "checkpoint": opts.checkpoint,
+            "seed": opts.seed, "quick": opts.quick}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one experiment; see the module docstring."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parse_args(argv)
+    for opt in ("tests", "steps"):
+        v = getattr(args, opt)
+        if v is not None and v < 1:
+            print(f"bihap experiment: --{opt} must be >= 1", file=sys.stderr)
+            return 2
+    ckpt = args.checkpoint if args.checkpoint is not None else default_checkpoint()
+    if args.from_bags is not None and args.name != "game":
+        print("bihap experiment: --from-bags is for the game experiment", file=sys.stderr)
+        return 2
+    if args.from_bags is not None and not args.from_bags.is_dir():
+        print(f"bihap experiment: --from-bags {args.from_bags}: no such folder", file=sys.stderr)
+        return 2
+    if args.name in ("policy-tracking", "game") and args.from_bags is None and not (ckpt and Path(ckpt).is_file()):
+        print(f"bihap experiment: no policy checkpoint at {ckpt!r} (use --checkpoint PATH)", file=sys.stderr)
+        return 2
+    opts = Options(args.name, args.quick, args.out.resolve(), args.json,
+                   str(Path(ckpt).resolve()) if ckpt else "", args.seed, args.tests, args.steps,
+                   args.quiet, tuple(argv), args.in_process,
+                   args.from_bags.resolve() if args.from_bags is not None else None)
+    opts.out.mkdir(parents=True, exist_ok=True)
+    module = importlib.import_module(EXPERIMENTS[args.name])
+    from bihap_eval.graph.runner import GraphError, sigterm_as_interrupt  # noqa: PLC0415
+
+    undo = sigterm_as_interrupt()
+    t0 = time.monotonic()
+    try:
+        result = module.run(opts)
+    except KeyboardInterrupt:
+        print(f"bihap experiment {args.name}: interrupted (nodes stopped; bag finalised)", file=sys.stderr)
+        return 130
+    except (GraphError, RuntimeError) as exc:
+        print(f"bihap experiment {args.name}: failed: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        undo()
+    result["provenance"] = provenance(opts)
+    result["wall_s"] = round(time.monotonic() - t0, 1)
+    result = jsonable(result)
+    path = opts.out / f"{module.NAME.replace('-', '_')}.json"
+    path.write_text(json.dumps(result, indent=1))
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for line in module.table_lines(result):
+            print(line)
+    print(f"bihap experiment {args.name}: {result['wall_s']} s; results {path}", file=sys.stderr)
+    bad = {k: v for k, v in (result.get("exit_codes") or {}).items() if v != 0}
+    if bad:
+        print(f"bihap experiment {args.name}: unclean node exits {bad}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,560 @@
+"""Experiment ``game`` over the ROS graph in lockstep (Table III), recorded to a bag.
+
+**All numbers come from simulated operators (bihap_eval.simulated_operator.model), not from people.**
+
+Graph (every node its own process, one set of processes for the whole experiment, one
+bag; ``sim_node`` in lockstep drives ``/clock``, 0.04 s per step; every other node has
+``use_sim_time``)::
+
+    simulated_operator (clock:=lockstep: integrates up to each /clock tick)
+        --/bihap/operator/hand_yaw--> device_emulator (clock:=lockstep: 1 kHz firmware +
+        physics advanced with /clock; pty) ==wire protocol==> device_bridge
+        --/bihap/device/end_effect_target (remapped)--> [conductor]
+        --/bihap/end_effect_target (stamped = the observation's stamp)--> policy_node
+        (wait_for_target) --/bihap/hand/command--> sim_node
+        --/bihap/object/pose--> game (trigger:=pose), feedback_node, operator
+    game --/bihap/task/goal--> feedback_node, operator;  --/bihap/game/score-->
+    feedback_node --/bihap/feedback/command--> device_bridge --> emulator flywheel
+        --> /bihap/device/torque_sensor --> operator (the torque on the hand)
+    recorder: the topics of :data:`RECORDED` -> <out>/bags/game/
+
+**The conductor** (this process's node) is the lockstep barrier. Under sim time the
+bridge stamps EF_t with the sim clock minus a wall-clock age computed from a device
+clock that runs at the lockstep's pace, not the wall's (lower-envelope offset, reset
+past 1 s of disagreement), so its stamps can lag the sim time by up to ~1 s and cannot
+tell which step an EF_t belongs to. The conductor therefore answers observation k
+(stamp t_k) with the bridge's latest yaw, re-stamped t_k, only once the step is
+complete: the emulator has advanced to t_k (the bridge delivered the 8 EF_t samples of
+the 40 ms step: IMU 200 Hz), the game scored pose k (GameScore stamped t_k), the
+feedback node published its command for t_k and the operator published its hand yaw
+for the tick. Only then does the policy answer and the sim step, so the next /clock
+tick starts with every node done with the last one. A part missing for
+``barrier_timeout`` s (wall) releases the step anyway and is counted
+(``barrier_misses``). What the barrier does not fix: the feedback node's sim-time timer
+may fire before pose k reaches it (then it used pose k-1), and the emulator holds the
+operator's hand yaw for the whole 40 ms step (the in-process loop interleaves operator
+and device every 1 ms); the torque samples of a step reach the operator stamped at the
+tick they arrive in. Those are the graph's inherent 25 Hz couplings, and small races
+between runs remain.
+
+Between trials the conductor holds the last step, sets the game's parameters (scene,
+seed, trial, trial_duration, warmup: restarts the trial), the operator's (subject,
+seed, feedback_enabled) and calls ``/bihap/operator/reset`` (hand back to rest at yaw
+0), then resets the sim (``/bihap/sim/reset``: seed, initial yaw 0). The game's first
+pose after the restart is the reset observation's, so t0 of trial n is that stamp. The
+device emulator, the bridge and the feedback node run on across trials (flywheel state
+and the feedback strategy's filters carry over; the game's warm-up lets them settle).
+Seeds as in the in-process version: trial i of every (subject, scene, feedback) cell
+has game and sim seed ``seed + i`` and operator seed ``(seed + i) * 7919 + 1``.
+
+**Fit counts from the bag**: per trial, the poses on ``/bihap/object/pose`` stamped
+from the trial's t0 (its first ``/bihap/game/score``, which carries the trial index; it must be the
+sim reset's observation, ``t0_is_reset_observation``) to its final score are replayed through a fresh
+:class:`bihap_eval.game.rules.Game` with the trial's config and seed
+(:func:`bihap_eval.game.rules.play`); its Eq. 10 count is the trial's fit count. Cross-checks,
+also from the bag: the node's final ``/bihap/game/score`` fit count must equal it, and
+the replayed goal of every step must equal the goal recorded on ``/bihap/task/goal``
+with the step's stamp (``goal_max_abs_diff``).
+"""
+from __future__ import annotations
+
+import math
+import shutil
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bihap_sim.hand_sim import CONTROL_DT
+
+IMU_RATE = 200.0
+EF_PER_STEP = int(round(CONTROL_DT * IMU_RATE))   # EF_t samples the bridge sends per lockstep step
+DEVICE_TARGET_TOPIC = "/bihap/device/end_effect_target"
+TARGET_TOPIC = "/bihap/end_effect_target"
+POSE_TOPIC = "/bihap/object/pose"
+GOAL_TOPIC = "/bihap/task/goal"
+SCORE_TOPIC = "/bihap/game/score"
+#: GameScore.trial of the warm-up before the first trial (trials are numbered from 0)
+WARM_UP_TRIAL = 2**31 - 1
+RECORDED = [POSE_TOPIC, GOAL_TOPIC, SCORE_TOPIC, TARGET_TOPIC, DEVICE_TARGET_TOPIC,
+            "/bihap/feedback/command", "/bihap/device/torque_sensor", "/bihap/operator/hand_yaw", "/clock"]
+
+
+@dataclass
+class TrialPlan:
+    """One trial as run: its condition and where it lies in the bag."""
+
+    index: int
+    scene: str
+    subject: str
+    feedback: bool
+    rep: int
+    seed: int
+    episode: int = -1
+    t0_ns: int = -1
+    t_end_ns: int = -1
+    node_fit_count: int = -1
+    dropped: bool = False
+    wall_s: float = 0.0
+    steps: int = 0
+
+
+@dataclass
+class _Barrier:
+    """What the conductor has seen since the last released step."""
+
+    ef_count: int = 0
+    ef_yaw: float | None = None
+    ef_base: int = 0
+    hand_count: int = 0
+    hand_base: int = 0
+    score_ns: int = -1
+    score_trial: int = -1
+    score_finished: bool = False
+    score_fit: int = 0
+    score_elapsed: float = math.nan
+    feedback_ns: int = -1
+    pending: tuple[int, int, int] | None = None     # (episode, step, stamp ns) waiting
+    pending_since: float = 0.0
+    misses: dict[str, int] = field(default_factory=lambda: {"ef": 0, "score": 0, "feedback": 0, "hand": 0})
+
+
+class GameConductor:
+    """The lockstep barrier and EF_t relay (see the module docstring); callbacks on the client's thread."""
+
+    def __init__(self, client: Any, barrier_timeout: float = 2.0) -> None:
+        from bihap_msgs.msg import FeedbackCommand, GameScore, HandObservation  # noqa: PLC0415
+        from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
+        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
+        from std_msgs.msg import Float64  # noqa: PLC0415
+
+        self.client = client
+        node = client.node
+        qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+        self._PoseStamped = PoseStamped
+        self.pub = node.create_publisher(PoseStamped, TARGET_TOPIC, QoSProfile(
+            depth=50, reliability=ReliabilityPolicy.RELIABLE))
+        self._cond = threading.Condition()
+        self.b = _Barrier()
+        self.barrier_timeout = barrier_timeout
+        self.hold = True                   # main thread: do not release (reconfiguring)
+        self.episode: int | None = None    # release only observations of this episode (None: any)
+        self.stop_trial: int | None = None  # hold when this trial's final score is in
+        self.trial_done = threading.Event()
+        self.last_obs: tuple[int, int, int] = (-1, -1, -1)
+        self.obs_count = 0
+        self.released = 0
+        self.dropped_episodes: set[int] = set()
+        self.step_wall: list[float] = []
+        node.create_subscription(HandObservation, "/bihap/hand/observation", self._on_obs, qos)
+        node.create_subscription(PoseStamped, DEVICE_TARGET_TOPIC, self._on_ef, qos)
+        node.create_subscription(GameScore, SCORE_TOPIC, self._on_score, qos)
+        node.create_subscription(FeedbackCommand, "/bihap/feedback/command", self._on_feedback, qos)
+        node.create_subscription(Float64, "/bihap/operator/hand_yaw", self._on_hand, qos)
+        node.create_timer(0.05, self._on_timer)
+
+    @staticmethod
+    def _ns(stamp: Any) -> int:
+        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+    # ------------------------------------------------------------ inputs
+    def _on_obs(self, msg: Any) -> None:
+        with self._cond:
+            ns = self._ns(msg.header.stamp)
+            self.last_obs = (int(msg.episode), int(msg.step), ns)
+            self.obs_count += 1
+            if msg.object_dropped:
+                self.dropped_episodes.add(int(msg.episode))
+            self.b.pending = self.last_obs
+            self.b.pending_since = time.monotonic()
+            self._try_release()
+            self._cond.notify_all()
+
+    def _on_ef(self, msg: Any) -> None:
+        from bihap_eval.game.game import yaw_of  # noqa: PLC0415
+
+        y = yaw_of(msg.pose.orientation)
+        with self._cond:
+            if math.isfinite(y):
+                self.b.ef_yaw = y
+            self.b.ef_count += 1
+            self._try_release()
+
+    def _on_score(self, msg: Any) -> None:
+        with self._cond:
+            b = self.b
+            b.score_ns, b.score_trial = self._ns(msg.header.stamp), int(msg.trial)
+            b.score_finished, b.score_fit, b.score_elapsed = bool(msg.finished), int(msg.fit_count), float(msg.elapsed)
+            self._try_release()
+            self._cond.notify_all()
+
+    def _on_feedback(self, msg: Any) -> None:
+        with self._cond:
+            self.b.feedback_ns = max(self.b.feedback_ns, self._ns(msg.header.stamp))
+            self._try_release()
+
+    def _on_hand(self, _msg: Any) -> None:
+        with self._cond:
+            self.b.hand_count += 1
+            self._try_release()
+
+    def _on_timer(self) -> None:
+        with self._cond:
+            self._try_release(check_timeout=True)
+
+    # ------------------------------------------------------------ barrier
+    def _missing(self, ns: int) -> list[str]:
+        b = self.b
+        out = []
+        if b.ef_count - b.ef_base < EF_PER_STEP or b.ef_yaw is None:
+            out.append("ef")
+        if b.score_ns < ns and not (b.score_finished and b.score_trial == self.stop_trial):
+            out.append("score")
+        if b.feedback_ns < ns:
+            out.append("feedback")
+        if b.hand_count - b.hand_base < 1:
+            out.append("hand")
+        return out
+
+    def _try_release(self, check_timeout: bool = False) -> None:
+        """Release the pending step when complete (or after the barrier timeout). Caller holds the lock."""
+        b = self.b
+        if b.pending is None:
+            return
+        episode, _step, ns = b.pending
+        missing = self._missing(ns)
+        timed_out = check_timeout and time.monotonic() - b.pending_since > self.barrier_timeout
+        if missing and not timed_out:
+            return
+        # the step is complete (or given up on): the current trial may be over
+        if (self.stop_trial is not None and b.score_trial == self.stop_trial and b.score_finished
+                and b.score_ns <= ns and not self.trial_done.is_set()):
+            b.ef_base, b.hand_base = b.ef_count, b.hand_count
+            self.trial_done.set()
+            self.hold = True
+            self._cond.notify_all()
+            return
+        if self.hold or (self.episode is not None and episode != self.episode):
+            return
+        if b.ef_yaw is None:
+            return
+        for m in missing:
+            b.misses[m] += 1
+        self._publish(ns, b.ef_yaw)
+        b.ef_base, b.hand_base = b.ef_count, b.hand_count
+        b.pending = None
+        self.released += 1
+        self.step_wall.append(time.monotonic())
+
+    def _publish(self, stamp_ns: int, yaw: float) -> None:
+        from bihap_eval.reference.waveforms import yaw_to_quaternion  # noqa: PLC0415
+
+        msg = self._PoseStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        msg.header.frame_id = "bihap_device_origin"
+        q = yaw_to_quaternion(float(yaw))
+        o = msg.pose.orientation
+        o.x, o.y, o.z, o.w = q
+        self.pub.publish(msg)
+
+    def release_now(self) -> None:
+        """Let the held step go (the main thread is done reconfiguring)."""
+        with self._cond:
+            self.hold = False
+            self._try_release()
+
+    def wait(self, pred: Any, timeout: float, what: str, graph: Any = None, tick: Any = None) -> None:
+        """Wait for ``pred()`` (under the lock), nodes watched, ``tick()`` every 0.5 s."""
+        from bihap_eval.graph.runner import GraphError  # noqa: PLC0415
+
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while not pred():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise GraphError(f"{what} within {timeout:g} s (last observation {self.last_obs}, "
+                                     f"score trial {self.b.score_trial} elapsed {self.b.score_elapsed:.2f})")
+                self._cond.wait(min(left, 0.5))
+                self._cond.release()
+                try:
+                    if graph is not None:
+                        graph.check_alive()
+                    if tick is not None:
+                        tick()
+                finally:
+                    self._cond.acquire()
+
+
+# ------------------------------------------------------------------ graph
+def bag_metadata(plans: list[TrialPlan], duration: float | None, warmup: float | None) -> dict[str, str]:
+    """The bag's ``custom_data``: who played and every trial's plan, so that
+    ``./bihap experiment game --from-bags`` can replay it (:mod:`bihap_eval.experiments.game.from_bags`)."""
+    import json  # noqa: PLC0415
+
+    return {"bihap.operators": "simulated operators",
+            "bihap.game.plans": json.dumps([{"index": p.index, "scene": p.scene, "subject": p.subject,
+                                             "feedback": "on" if p.feedback else "off", "trial": p.rep,
+                                             "seed": p.seed} for p in plans]),
+            "bihap.game.config": json.dumps({"trial_duration": duration, "warmup": warmup})}
+
+
+def graph_specs(work: Path, bag: Path, checkpoint: str, seed: int, metadata: dict[str, str] | None = None) -> list:
+    """The experiment's nodes (recorder first, so it stops last); ``metadata`` goes into the bag."""
+    import json  # noqa: PLC0415
+
+    from bihap_eval.graph.runner import NodeSpec  # noqa: PLC0415
+
+    link = work / "device.pty"
+    return [
+        NodeSpec("bihap_eval", "recorder", params={"output": str(bag), "poll_period": 0.1, "topics": RECORDED,
+                                                   "metadata": json.dumps(metadata or {})}),
+        NodeSpec("bihap_sim", "sim_node", params={
+            "mode": "lockstep", "seed": int(seed), "lockstep_timeout": 30.0, "max_steps": 0,
+            "wait_for_commander": True, "reset_on_drop": False, "initial_yaw": 0.0}),
+        NodeSpec("bihap_device", "device_emulator", use_sim_time=True, params={
+            "transport": "pty", "pty_link": str(link), "clock": "lockstep", "seed": int(seed)}),
+        NodeSpec("bihap_device", "device_bridge", use_sim_time=True,
+                 params={"url": str(link), "link_timeout": 5.0, "command_timeout": 5.0},
+                 remaps={TARGET_TOPIC: DEVICE_TARGET_TOPIC}),
+        NodeSpec("bihap_policy", "policy_node", use_sim_time=True, params={
+            "checkpoint": checkpoint, "wait_for_target": True, "target_wait": 10.0,
+            "target_timeout": 0.5, "torch_threads": 1}),
+        NodeSpec("bihap_feedback", "feedback_node", use_sim_time=True),
+        NodeSpec("bihap_eval", "game", use_sim_time=True, params={
+            "trigger": "pose", "seed": int(seed), "trial": WARM_UP_TRIAL}),
+        NodeSpec("bihap_eval", "simulated_operator", use_sim_time=True, params={
+            "clock": "lockstep", "subject": "A", "seed": int(seed), "initial_yaw": 0.0}),
+    ]
+
+
+def _game_config(scene: str, duration: float | None, warmup: float | None) -> Any:
+    from bihap_eval.game.rules import GameConfig  # noqa: PLC0415
+
+    kw: dict[str, Any] = {"scene": scene}
+    if duration is not None:
+        kw["trial_duration"] = float(duration)
+    if warmup is not None:
+        kw["warmup"] = float(warmup)
+    return GameConfig(**kw)
+
+
+def run_graph(opts: Any, plans: list[TrialPlan], duration: float | None, warmup: float | None,
+              progress_label: str = "game") -> dict:
+    """Start the graph, play every trial of ``plans`` (filled in), stop; run info."""
+    from bihap_msgs.srv import ResetSim  # noqa: PLC0415
+    from std_srvs.srv import Trigger  # noqa: PLC0415
+
+    from bihap_eval.graph.runner import Graph, GraphClient, Progress  # noqa: PLC0415
+
+    work = opts.out / "game"
+    bag = opts.out / "bags" / "game"
+    if bag.exists():
+        shutil.rmtree(bag)
+    bag.parent.mkdir(parents=True, exist_ok=True)
+    work.mkdir(parents=True, exist_ok=True)
+    base = int(plans[0].seed - plans[0].rep) if plans else 0
+    info: dict[str, Any] = {"bag": str(bag)}
+    t_start = time.monotonic()
+    with Graph(work, verbose=not opts.quiet) as graph:
+        graph.start_all(graph_specs(work.resolve(), bag, opts.checkpoint, base,
+                                    bag_metadata(plans, duration, warmup)))
+        client = GraphClient("bihap_game_experiment")
+        try:
+            cond = GameConductor(client)
+            rec = graph.get("recorder")
+            cond.wait(lambda: cond.obs_count > 0, 180.0, "the sim published no observation", graph)
+            for topic in (POSE_TOPIC, TARGET_TOPIC, "/clock"):
+                rec.wait_for_output(rf"recording {topic} ", timeout=90.0)
+            # warm-up: the loop runs (any episode) until the device's EF_t flows in full bursts
+            cond.episode = None
+            cond.release_now()
+            cond.wait(lambda: cond.released >= 25 and cond.b.ef_count >= 4 * EF_PER_STEP, 120.0,
+                      "the lockstep loop did not start (no EF_t from the device bridge?)", graph)
+            with cond._cond:
+                cond.hold = True
+            # quiet: the held step is complete everywhere (its pose scored), so no pose of the
+            # warm-up can reach the game after its restart and become the first trial's t0
+            cond.wait(lambda: cond.b.pending is not None and not cond._missing(cond.b.pending[2]), 30.0,
+                      "the warm-up's last step did not complete", graph)
+            info["warm_up_misses"] = dict(cond.b.misses)
+            cond.b.misses = {k: 0 for k in cond.b.misses}
+            info["startup_s"] = round(time.monotonic() - t_start, 2)
+            game_cfg0 = _game_config("discrete", duration, warmup)
+            steps_per_trial = int(round((game_cfg0.trial_duration + game_cfg0.warmup) / CONTROL_DT)) + 1
+            prog = Progress(progress_label, len(plans) * steps_per_trial, enabled=not opts.quiet)
+            t_run = time.monotonic()
+            released0 = cond.released
+            for n, plan in enumerate(plans):
+                t_trial = time.monotonic()
+                # the graph is held at the last step: reconfigure the game and the operator
+                cfg = _game_config(plan.scene, duration, warmup)
+                client.set_parameters("game", {
+                    "scene": cfg.scene, "seed": int(plan.seed), "trial": int(plan.index),
+                    "trial_duration": float(cfg.trial_duration), "warmup": float(cfg.warmup)})
+                client.set_parameters("simulated_operator", {
+                    "subject": plan.subject, "seed": int(plan.seed) * 7919 + 1,
+                    "feedback_enabled": bool(plan.feedback)})
+                client.call(Trigger, "/bihap/operator/reset", Trigger.Request(), timeout=30.0)
+                with cond._cond:
+                    cond.trial_done.clear()
+                    cond.stop_trial = plan.index
+                    cond.episode = -2            # nothing released until the reset's episode is known
+                with cond._cond:     # this step's EF_t burst and hand yaw count from here
+                    cond.b.ef_base, cond.b.hand_base = cond.b.ef_count, cond.b.hand_count
+                req = ResetSim.Request()
+                req.seed, req.initial_yaw = int(plan.seed), 0.0
+                resp = client.call(ResetSim, "/bihap/sim/reset", req, timeout=30.0)
+                if not resp.success:
+                    raise RuntimeError(f"sim reset refused: {resp.message}")
+                plan.episode = int(resp.episode)
+                with cond._cond:
+                    cond.episode = plan.episode
+                cond.wait(lambda: cond.last_obs[0] == plan.episode, 30.0,
+                          f"no observation of episode {plan.episode}", graph)
+                plan.t0_ns = cond.last_obs[2] if cond.last_obs[1] == 0 else -1
+                r0 = cond.released
+                cond.release_now()
+
+                def tick(n: int = n, plan: TrialPlan = plan, r0: int = r0) -> None:
+                    b = cond.b
+                    prog.update(n * steps_per_trial + (cond.released - r0),
+                                f"{plan.scene} {plan.subject} feedback {'on' if plan.feedback else 'off'} "
+                                f"rep {plan.rep + 1}: fit {b.score_fit if b.score_trial == plan.index else 0}")
+
+                limit = max(120.0, steps_per_trial * 1.5)
+                cond.wait(cond.trial_done.is_set, limit, f"trial {plan.index} did not finish", graph, tick)
+                with cond._cond:
+                    plan.t_end_ns = cond.b.score_ns
+                    plan.node_fit_count = cond.b.score_fit
+                    plan.steps = cond.released - r0 + 1
+                plan.dropped = plan.episode in cond.dropped_episodes
+                plan.wall_s = round(time.monotonic() - t_trial, 2)
+                tick()
+            run_s = time.monotonic() - t_run
+            prog.update(len(plans) * steps_per_trial, "done", force=True)
+            info["run_s"] = round(run_s, 2)
+            info["steps_released"] = cond.released - released0
+            info["steps_per_s"] = round((cond.released - released0) / run_s, 2) if run_s > 0 else None
+            info["barrier_misses"] = dict(cond.b.misses)
+            w = np.diff(np.asarray(cond.step_wall[released0:]))
+            info["step_wall_ms_median"] = round(float(np.median(w)) * 1e3, 1) if w.size else None
+        finally:
+            client.close()
+        info["exit_codes"] = graph.stop()
+    return info
+
+
+# ------------------------------------------------------------------ analysis (bag only)
+@dataclass
+class GameTopics:
+    """The game's topics of one bag, by header stamp (ns): what every trial is replayed from."""
+
+    poses: dict[int, float]       #: object yaw per pose stamp
+    goals: dict[int, float]       #: the first goal per stamp (the step's own goal)
+    firsts: dict[int, int]        #: GameScore.trial -> its first score's stamp (the trial's t0)
+    finals: dict[int, Any]        #: GameScore.trial -> its first finished score
+    stamps: np.ndarray            #: the pose stamps, sorted
+
+
+def read_game_topics(bag: Path) -> GameTopics:
+    """Poses, goals and scores of a bag (any number of trials, told apart by GameScore.trial)."""
+    from bihap_eval.bags.storage import read_bag_decoded  # noqa: PLC0415
+    from bihap_eval.game.game import yaw_of  # noqa: PLC0415
+
+    def ns(stamp: Any) -> int:
+        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+    poses: dict[int, float] = {}
+    goals: dict[int, float] = {}
+    finals: dict[int, Any] = {}
+    firsts: dict[int, int] = {}
+    for m in read_bag_decoded(bag, [POSE_TOPIC, GOAL_TOPIC, SCORE_TOPIC]):
+        if m.topic == POSE_TOPIC:
+            poses[ns(m.msg.header.stamp)] = yaw_of(m.msg.pose.orientation)
+        elif m.topic == GOAL_TOPIC:
+            # first per stamp: the step's own goal (a restart re-sends the new start goal with the
+            # previous trial's last stamp; periodic re-sends repeat the same value)
+            goals.setdefault(ns(m.msg.header.stamp), yaw_of(m.msg.pose.orientation))
+        else:
+            k, s = int(m.msg.trial), ns(m.msg.header.stamp)
+            firsts[k] = min(firsts.get(k, s), s)
+            if m.msg.finished and k not in finals:
+                finals[k] = m.msg
+    return GameTopics(poses, goals, firsts, finals, np.asarray(sorted(poses), dtype=np.int64))
+
+
+#: how far a GameScore's stamp may lie from its pose's stamp (ns): float rounding of wall-clock times
+STAMP_TOLERANCE_NS = 2_000
+
+
+def replay_trial(topics: GameTopics, index: int, cfg: Any, seed: int) -> dict:
+    """Trial ``index`` (GameScore.trial) replayed through a fresh game (``cfg``, ``seed``), and its cross-checks.
+
+    The trial's steps are the poses stamped from its first score (t0) to its final one;
+    their Eq. 10 count is the fit count. ``node_matches_bag``: the node's final score
+    equals it; ``goal_max_abs_diff``: the replayed goal against the recorded one.
+    """
+    from bihap_eval.game.rules import play, wrap_angle  # noqa: PLC0415
+
+    final = topics.finals.get(index)
+    t0 = topics.firsts.get(index, -1)
+    t1 = int(final.header.stamp.sec) * 1_000_000_000 + int(final.header.stamp.nanosec) if final is not None else -1
+    st = topics.stamps
+    # a score's stamp is the game's float step time rounded to ns: on wall-clock stamps (~1.8e9 s, a
+    # double's step there is ~240 ns) it can miss its pose's stamp by that much (poses are 40 ms apart)
+    tol = STAMP_TOLERANCE_NS
+    sel = st[(st >= t0 - tol) & (st <= t1 + tol)] if t0 >= 0 and t1 >= 0 else st[:0]
+    # step times exactly as the game node computes them (sec + nanosec * 1e-9), so the replay decides alike
+    times = [int(s) // 1_000_000_000 + (int(s) % 1_000_000_000) * 1e-9 for s in sel]
+    steps = play(cfg, seed, times, [topics.poses[int(s)] for s in sel])
+    last = steps[-1] if steps else None
+    scored = [s for s in steps if s.scoring]
+    err = np.asarray([s.error for s in scored if math.isfinite(s.error)])
+    diffs = [abs(wrap_angle(topics.goals[int(round(s.t * 1e9))] - s.next_goal)) for s in steps
+             if int(round(s.t * 1e9)) in topics.goals]
+    return {
+        "t0_ns": t0, "t0_s": t0 * 1e-9,
+        "fit_count": int(last.fit_count) if last is not None else 0,
+        "targets_completed": int(last.targets_completed) if last is not None else 0,
+        "scored_steps": len(scored), "finished": bool(last is not None and last.finished),
+        "rmse_error": float(np.sqrt(np.mean(err ** 2))) if err.size else math.nan,
+        "node_fit_count": int(final.fit_count) if final is not None else None,
+        "node_matches_bag": bool(final is not None and last is not None
+                                 and int(final.fit_count) == int(last.fit_count)),
+        "goal_steps_checked": len(diffs),
+        "goal_max_abs_diff": float(max(diffs)) if diffs else None,
+    }
+
+
+def analyse_bag(bag: Path, plans: list[TrialPlan], duration: float | None, warmup: float | None) -> list[dict]:
+    """Per trial: the fit count replayed from the bag's poses, and the cross-checks."""
+    topics = read_game_topics(bag)
+    rows = []
+    for p in plans:
+        r = replay_trial(topics, p.index, _game_config(p.scene, duration, warmup), p.seed)
+        t0 = r.pop("t0_ns")
+        rows.append({
+            "scene": p.scene, "subject": p.subject, "feedback": "on" if p.feedback else "off", "trial": p.rep,
+            "seed": p.seed, "episode": p.episode, "t0_s": r.pop("t0_s"), "t0_is_reset_observation": t0 == p.t0_ns,
+            **r, "dropped": p.dropped, "wall_s": p.wall_s,
+            "source": "simulated operator, ROS graph in lockstep (MuJoCo hand + policy), from the bag",
+        })
+    return rows
+
+
+def make_plans(subjects: str, scenes: tuple[str, ...], trials: int, seed: int) -> list[TrialPlan]:
+    """Every (scene, subject, feedback, rep), in the in-process version's order."""
+    plans = []
+    for sc in scenes:
+        for s in subjects:
+            for fb in (True, False):
+                for i in range(trials):
+                    plans.append(TrialPlan(len(plans), sc, s, fb, i, seed + i))
+    return plans
+
+
+__all__ = ["EF_PER_STEP", "GameConductor", "GameTopics", "RECORDED", "TrialPlan", "analyse_bag", "bag_metadata",
+           "graph_specs", "make_plans", "read_game_topics", "replay_trial", "run_graph"]

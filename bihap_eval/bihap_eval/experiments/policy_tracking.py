@@ -1,0 +1,638 @@
+"""Experiment ``policy-tracking``: the paper's Tables I and II over the ROS graph, in lockstep.
+
+Graph (one set of processes for the whole experiment, one bag, one sim reset per test)::
+
+    reference_generator (use_sim_time) --/bihap/experiment/reference--> [conductor]
+        --/bihap/end_effect_target--> policy_node (wait_for_target) --/bihap/hand/command-->
+    sim_node (lockstep, publishes /clock) --/bihap/hand/observation, /bihap/object/pose--> ...
+    recorder: every /bihap/** topic and /clock -> <out>/bags/policy_tracking/
+
+The *conductor* is this process's node. It relays the generator's EF_t to
+``/bihap/end_effect_target`` only inside the current test's window of sim time, and
+between tests it resets the sim (``/bihap/sim/reset``: seed, initial yaw = centre) and
+re-configures the generator (waveform, A, ω, offset = centre, time_origin = the reset's
+sim time) through its parameter service. While no target is relayed the lockstep graph
+waits (the policy holds its observation, ``target_wait``), so every test starts from the
+same state and the run is deterministic for a seed. The generator cannot publish at the
+reset instant itself (its clock does not advance there), so the conductor publishes the
+test's first target θ(0) with the same formula (:func:`bihap_eval.reference.waveforms.reference_yaw`).
+
+Test j of row i: seed = base + 1000 i + j, centre c ~ U(-π, π) from that seed (the same
+convention as the in-process :func:`run_tracking_test`), goal θ(k) = c + A sin(ω k)
+(sine) or c + A sgn(sin(ω k)) (square), k the control step (time base: ω per control
+step, Δt = 0.04 s), ``steps`` steps.
+
+Metrics are computed from the bag only: object yaw from ``/bihap/hand/observation``
+(``object_yaw``, with ``episode`` and ``step`` to cut the tests apart) against the goal
+yaw on ``/bihap/end_effect_target`` with the same header stamp (the target the policy
+answered that observation with); t = k · 0.04 s. RMSE, latency, overshoot and rise time
+as in :func:`row_metrics`, averaged over the tests of a row.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+from collections.abc import Callable
+
+import numpy as np
+
+from bihap_eval import metrics, paper
+from bihap_sim.goals import GoalSchedule
+from bihap_sim.hand_sim import CONTROL_DT
+
+NAME = "policy-tracking"
+RAW_TOPIC = "/bihap/experiment/reference"
+TARGET_TOPIC = "/bihap/end_effect_target"
+FULL = {"tests": 20, "steps": 250}
+QUICK = {"tests": 2, "steps": 250}
+DEFAULT_SEED = 2_000_000
+
+
+def paper_rows() -> list[dict]:
+    """Table I/II conditions and the paper's numbers (:data:`bihap_eval.paper.POLICY_TRACKING_ROWS`)."""
+    return [dict(r) for r in paper.POLICY_TRACKING_ROWS]
+
+
+def test_seed(base: int, row: int, test: int) -> int:
+    """Seed of test ``test`` of row ``row``."""
+    return base + 1000 * row + test
+
+
+def test_centre(seed: int) -> float:
+    """Centre yaw c (rad) of a test, drawn from its seed (as :func:`run_tracking_test` does)."""
+    return float(np.random.default_rng(seed).uniform(-np.pi, np.pi))
+
+
+@dataclass
+class TestPlan:
+    """One test as run: where it lies in the bag."""
+
+    row: int
+    index: int
+    seed: int
+    centre: float
+    episode: int = -1
+    t0_ns: int = -1
+
+
+@dataclass
+class _ObsState:
+    episode: int = -1
+    step: int = -1
+    stamp_ns: int = -1
+    count: int = 0
+
+
+class Conductor:
+    """Relays EF_t inside the current test window; resets and re-configures between tests."""
+
+    def __init__(self, client: Any) -> None:
+        from bihap_msgs.msg import HandObservation  # noqa: PLC0415
+        from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
+        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
+
+        self.client = client
+        node = client.node
+        qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        self._PoseStamped = PoseStamped
+        self.pub = node.create_publisher(PoseStamped, TARGET_TOPIC, qos)
+        node.create_subscription(PoseStamped, RAW_TOPIC, self._on_reference, qos)
+        node.create_subscription(HandObservation, "/bihap/hand/observation", self._on_obs, qos)
+        self._cond = threading.Condition()
+        self.obs = _ObsState()
+        self.window: tuple[int, int] | None = None  # (lo exclusive, hi inclusive) ns
+        self.relayed = 0
+        self.dropped_outside = 0
+
+    @staticmethod
+    def _ns(stamp: Any) -> int:
+        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+    def _on_reference(self, msg: Any) -> None:
+        s = self._ns(msg.header.stamp)
+        with self._cond:
+            w = self.window
+            ok = w is not None and w[0] < s <= w[1]
+        if ok:
+            self.pub.publish(msg)
+            self.relayed += 1
+        else:
+            self.dropped_outside += 1
+
+    def _on_obs(self, msg: Any) -> None:
+        with self._cond:
+            self.obs = _ObsState(int(msg.episode), int(msg.step), self._ns(msg.header.stamp),
+                                 self.obs.count + 1)
+            self._cond.notify_all()
+
+    def wait_obs(self, pred: Any, timeout: float, what: str, graph: Any = None,
+                 tick: Any = None) -> _ObsState:
+        """Wait for an observation state satisfying ``pred`` (nodes watched, ``tick()`` every 0.5 s)."""
+        from bihap_eval.graph.runner import GraphError  # noqa: PLC0415
+
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while not pred(self.obs):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise GraphError(f"{what} within {timeout:g} s (last observation: episode "
+                                     f"{self.obs.episode}, step {self.obs.step})")
+                self._cond.wait(min(left, 0.5))
+                if graph is not None or tick is not None:
+                    self._cond.release()
+                    try:
+                        if graph is not None:
+                            graph.check_alive()
+                        if tick is not None:
+                            tick()
+                    finally:
+                        self._cond.acquire()
+            return self.obs
+
+    def publish_target(self, stamp_ns: int, yaw: float) -> None:
+        """Publish one EF_t (pure yaw) stamped ``stamp_ns``."""
+        from bihap_eval.reference.waveforms import yaw_to_quaternion  # noqa: PLC0415
+
+        msg = self._PoseStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        msg.header.frame_id = "world"
+        q = yaw_to_quaternion(float(yaw))
+        o = msg.pose.orientation
+        o.x, o.y, o.z, o.w = q
+        self.pub.publish(msg)
+
+    def warm_up(self, graph: Any, timeout: float = 60.0) -> int:
+        """Step the graph past sim time 0 until the generator publishes on sim time.
+
+        The conductor answers each observation with a target (yaw 0) stamped like it,
+        so the lockstep loop advances; it stops once two generator messages with
+        non-zero stamps have arrived (its sim-time timer runs). Returns the steps taken.
+        """
+        from bihap_eval.graph.runner import GraphError  # noqa: PLC0415
+
+        deadline = time.monotonic() + timeout
+        # sim, policy and recorder must have matched the EF_t publisher (else targets are lost)
+        graph.wait_until(lambda: self.pub.get_subscription_count() >= 3, timeout,
+                         "the EF_t relay did not match sim, policy and recorder")
+        answered, last_pub = -1, 0.0
+        seen0 = self.dropped_outside + self.relayed
+        steps = 0
+        while self.dropped_outside + self.relayed - seen0 < 2:
+            if time.monotonic() > deadline:
+                raise GraphError(f"reference_generator published nothing on sim time within {timeout:g} s")
+            with self._cond:
+                c = self.obs.count
+                st = self.obs
+            if st.count and (st.stamp_ns != answered or time.monotonic() - last_pub > 1.0):
+                answered, last_pub = st.stamp_ns, time.monotonic()  # (re-)answer this observation
+                self.publish_target(st.stamp_ns, 0.0)
+                steps += 1
+            try:
+                self.wait_obs(lambda o, c=c: o.count > c, 1.0, "no observation during warm-up", graph)
+            except GraphError:
+                continue
+        return steps
+
+    def run_test(self, plan: TestPlan, row: dict, steps: int, graph: Any, timeout: float,
+                 on_step: Any = None) -> None:
+        """Reset, configure, release one test of ``steps`` steps; fills plan.episode/t0_ns."""
+        from bihap_msgs.srv import ResetSim  # noqa: PLC0415
+
+        from bihap_eval.reference.waveforms import ReferenceConfig, reference_yaw  # noqa: PLC0415
+
+        with self._cond:
+            self.window = None
+        req = ResetSim.Request()
+        req.seed, req.initial_yaw = int(plan.seed), float(plan.centre)
+        resp = self.client.call(ResetSim, "/bihap/sim/reset", req, timeout=30.0)
+        if not resp.success:
+            raise RuntimeError(f"sim reset refused: {resp.message}")
+        episode = int(resp.episode)
+        st = self.wait_obs(lambda o: o.episode == episode and o.step == 0, 30.0,
+                           f"no observation of episode {episode}", graph)
+        t0 = st.stamp_ns
+        cfg = ReferenceConfig(waveform=row["waveform"], amplitude=float(row["amplitude"]),
+                              omega=float(row["omega"]), time_base="step", control_period=CONTROL_DT,
+                              offset=float(plan.centre))
+        self.client.set_parameters("reference_generator", {
+            "waveform": cfg.waveform, "amplitude": cfg.amplitude, "omega": cfg.omega,
+            "time_base": "step", "control_period": CONTROL_DT, "phase": 0.0,
+            "offset": cfg.offset, "time_origin": t0 * 1e-9})
+        plan.episode, plan.t0_ns = episode, t0
+        hi = t0 + int(round(steps * CONTROL_DT * 1e9)) + 1000
+        with self._cond:
+            self.window = (t0, hi)
+        self.publish_target(t0, float(reference_yaw(0.0, cfg)))
+        def tick() -> None:
+            if on_step is not None:
+                on_step(max(self.obs.step, 0) if self.obs.episode == episode else 0)
+
+        # wait for observation steps + 1: the sim has stepped past the last scored one, so
+        # the next reset gets a fresh stamp (the reset observation keeps the sim time)
+        st = self.wait_obs(lambda o: o.episode != episode or o.step > steps, timeout,
+                           f"test (episode {episode}) did not finish {steps} steps", graph, tick)
+        if st.episode != episode:
+            raise RuntimeError(f"episode changed to {st.episode} during a test (drop reset?)")
+        with self._cond:
+            self.window = None
+
+
+# ------------------------------------------------------------------ in-process (the simulation core)
+ActFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+@dataclass
+class TrackRun:
+    """One test's time series: t (s), goal and object yaw (rad), dropped flag."""
+
+    t: np.ndarray
+    goal: np.ndarray
+    yaw: np.ndarray
+    dropped: bool
+
+
+def align_branch(goal: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """``goal`` (rad) unwrapped and shifted by the multiple of 2π that puts it on ``yaw``'s branch.
+
+    The measured yaw starts wrapped to (-π, π]: a test centred near ±π can read its start 2π
+    away from the schedule's centre, which is the same orientation, not an error of 2π.
+    """
+    g = np.unwrap(np.asarray(goal, dtype=float))
+    y = np.asarray(yaw, dtype=float)
+    if g.size == 0:
+        return g
+    return g + 2 * np.pi * round(float(np.mean(y - g)) / (2 * np.pi))
+
+
+def run_tracking_test(sim: Any, act: ActFn, waveform: str, amplitude: float, omega: float,
+                      seed: int, steps: int = 250) -> TrackRun:
+    """One test on a :class:`bihap_sim.hand_sim.HandSim`: reset (seeded), the cube at the centre
+    yaw c drawn from the seed, goal θ(k) = c + A·shape(ω k) for ``steps`` control steps."""
+    centre = test_centre(seed)
+    sched = GoalSchedule(waveform, centre, amplitude, omega)
+    st = sim.reset(seed=seed, initial_yaw=centre, goal_yaw=sched.yaw(0))
+    t, goal, yaw = [0.0], [sched.yaw(0)], [st.object_yaw]
+    dropped = False
+    for k in range(steps):
+        a = act(st.observation, st.goal)
+        sim.set_goal_yaw(sched.yaw(k + 1))
+        st = sim.step(a)
+        dropped |= st.dropped
+        t.append((k + 1) * CONTROL_DT)
+        goal.append(sched.yaw(k + 1))
+        yaw.append(st.object_yaw)
+    return TrackRun(np.asarray(t), align_branch(goal, yaw), np.asarray(yaw), dropped)
+
+
+def row_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> dict[str, float]:
+    """The paper's metrics of one condition, averaged over its runs.
+
+    A metric a run does not define (no rise, no lag found) is left out of the mean and counted
+    in ``<metric>_undefined``; ``drops`` counts the runs in which the cube fell.
+    """
+    out: dict[str, list[float]] = {"rmse": []}
+    for r in runs:
+        out["rmse"].append(metrics.rmse(r.yaw, r.goal))
+        if waveform == "sine":
+            out.setdefault("latency", []).append(metrics.latency(r.t, r.yaw, r.goal))
+        else:
+            centre = float(r.goal[0])
+            out.setdefault("overshoot", []).append(metrics.overshoot(r.yaw, amplitude, reference=centre))
+            out.setdefault("rise_time", []).append(metrics.rise_time(r.t, r.yaw, r.goal))
+    res: dict[str, float] = {}
+    for k, v in out.items():
+        a = np.asarray(v, dtype=float)
+        ok = np.isfinite(a)
+        res[k] = float(a[ok].mean()) if ok.any() else float("nan")
+        if k != "rmse":
+            res[f"{k}_undefined"] = int((~ok).sum())
+    res["drops"] = int(sum(r.dropped for r in runs))
+    return res
+
+
+def run_paper_tracking(act: ActFn, *, tests: int = 20, steps: int = 250, seed: int = DEFAULT_SEED,
+                       rows: list[dict] | None = None, progress: bool = False) -> list[dict]:
+    """All Table I/II rows in-process: our metrics beside the paper's (``tests`` seeded tests each).
+
+    Test ``j`` of row ``i`` uses seed ``seed + 1000 i + j`` (:func:`test_seed`), as over the graph.
+    """
+    from bihap_sim.hand_sim import HandSim  # noqa: PLC0415 - lazy: MuJoCo loads the model
+
+    sim = HandSim()
+    results = []
+    for i, row in enumerate(rows or paper_rows()):
+        runs = []
+        for j in range(tests):
+            runs.append(run_tracking_test(sim, act, row["waveform"], row["amplitude"], row["omega"],
+                                          test_seed(seed, i, j), steps))
+            if progress:
+                print(f"[track] {row['waveform']} A={row['amplitude']} w={row['omega']}: test {j + 1}/{tests}",
+                      file=sys.stderr, flush=True)
+        ours = row_metrics(runs, row["waveform"], row["amplitude"])
+        results.append({"waveform": row["waveform"], "amplitude": row["amplitude"], "omega": row["omega"],
+                        "time_base": "per control step (0.04 s)", "tests": tests, "steps": steps,
+                        "ours": ours, "paper": row["paper"],
+                        "ratio": {k: ours[k] / v for k, v in row["paper"].items() if k in ours and v}})
+    sim.close()
+    return results
+
+
+def _load_policy(checkpoint: str | None) -> Any:
+    """The policy of ``checkpoint`` (default: the shipped one), one torch thread."""
+    import torch  # noqa: PLC0415 - lazy: heavy
+
+    from bihap_policy.policy import Policy, PolicyLoadError  # noqa: PLC0415 - lazy: imports torch
+
+    torch.set_num_threads(1)
+    try:
+        return Policy.load(checkpoint or None)
+    except PolicyLoadError as exc:
+        print(f"bihap policy: {exc}", file=sys.stderr)
+        raise SystemExit(2) from exc
+
+
+def run_in_process(opts: Any) -> dict:
+    """The experiment on the simulation core, no ROS graph (labelled ``over_ros_graph: false``)."""
+    size = dict(QUICK if opts.quick else FULL)
+    if opts.tests:
+        size["tests"] = int(opts.tests)
+    if opts.steps:
+        size["steps"] = int(opts.steps)
+    base = DEFAULT_SEED if opts.seed is None else int(opts.seed)
+    policy = _load_policy(opts.checkpoint)
+    rows = run_paper_tracking(policy.act, tests=size["tests"], steps=size["steps"], seed=base,
+                              progress=not opts.quiet)
+    for r in rows:
+        r["table"] = "I" if r["waveform"] == "sine" else "II"
+    return {"experiment": NAME, "tables": ["I", "II"], "rows": rows, "over_ros_graph": False,
+            "mode": "in-process (bihap_sim.hand_sim.HandSim, no ROS)",
+            "time_base": "per control step (0.04 s): ω in rad/step, t = k · 0.04 s",
+            "metrics_source": "in-process series (object yaw vs the goal schedule)", "seed": base,
+            "quick": bool(opts.quick), "tests_per_row": size["tests"], "steps_per_test": size["steps"],
+            "checkpoint": opts.checkpoint}
+
+
+def track_main(argv: list[str] | None = None) -> int:
+    """``./bihap policy track``: Tables I/II in-process for a checkpoint; rows as JSON with ``--json``."""
+    ap = argparse.ArgumentParser(prog="bihap policy track", description=track_main.__doc__)
+    ap.add_argument("--checkpoint", help="policy.pt or a training checkpoint (default: the shipped policy)")
+    ap.add_argument("--tests", type=int, default=FULL["tests"], help="tests per row")
+    ap.add_argument("--steps", type=int, default=FULL["steps"], help="control steps per test (0.04 s each)")
+    ap.add_argument("--seed", type=int, default=DEFAULT_SEED, help="base seed (test j of row i: seed + 1000 i + j)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    if args.tests < 1 or args.steps < 1:
+        ap.error("--tests and --steps must be >= 1")
+    policy = _load_policy(args.checkpoint)
+    rows = run_paper_tracking(policy.act, tests=args.tests, steps=args.steps, seed=args.seed,
+                              progress=not args.json)
+    if args.json:
+        print(json.dumps(rows))
+    else:
+        for r in rows:
+            print(f"{r['waveform']:6s} A={r['amplitude']:.2f} w={r['omega']:.2f}  ours={r['ours']}  paper={r['paper']}")
+    return 0
+
+
+def ship_main(argv: list[str] | None = None) -> int:
+    """``./bihap policy ship``: :func:`bihap_policy.ship.ship` with the Table I/II tracking measured here."""
+    from bihap_policy.seeds import REPORT_BASE  # noqa: PLC0415 - lazy: bihap_policy imports torch
+    from bihap_policy.ship import ship  # noqa: PLC0415
+
+    ap = argparse.ArgumentParser(prog="bihap policy ship", description=ship_main.__doc__)
+    ap.add_argument("--checkpoint", required=True)
+    ap.add_argument("--selection", help="the `policy select` JSON that chose this checkpoint")
+    ap.add_argument("--episodes", type=int, default=200)
+    ap.add_argument("--tests", type=int, default=FULL["tests"])
+    ap.add_argument("--seed", type=int, default=REPORT_BASE, help="first report-block seed")
+    ap.add_argument("--note", default="")
+    args = ap.parse_args(argv)
+    _load_policy(args.checkpoint)  # one torch thread; a checkpoint that does not load fails here
+
+    def tracking(act: ActFn) -> list[dict]:
+        return run_paper_tracking(act, tests=args.tests)
+
+    meta = ship(Path(args.checkpoint), episodes=args.episodes, seed=args.seed, note=args.note,
+                selection=Path(args.selection) if args.selection else None, tracking=tracking,
+                tracking_command=f"./bihap policy track --checkpoint {args.checkpoint} --tests {args.tests} --json")
+    print(json.dumps({"standard_rotate_z": meta["evaluation"]["standard_rotate_z"],
+                      "tracking": [{k: r[k] for k in ("waveform", "amplitude", "omega", "ours", "paper")}
+                                   for r in meta["tracking"]["rows"]]}))
+    return 0
+
+
+# ------------------------------------------------------------------ analysis (bag only)
+def extract_tests(bag: Path, plans: list[TestPlan], steps: int) -> list[dict]:
+    """Per test: t (s), goal and object yaw (rad), dropped flag, missing goals; from the bag."""
+    from bihap_eval.bags.storage import read_bag_decoded  # noqa: PLC0415
+    from bihap_eval.bags.signals import extract_signals  # noqa: PLC0415
+
+    sig = extract_signals(bag, names=["target_yaw"])
+    tgt = sig.series.get("target_yaw")
+    goal_by_ns: dict[int, float] = {}
+    if tgt is not None:
+        for th, v in zip(tgt.t_header, tgt.value):
+            if math.isfinite(th):
+                goal_by_ns[int(round(th * 1e9))] = float(v)
+    by_episode: dict[int, dict[int, tuple[int, float, bool]]] = {}
+    wanted = {p.episode for p in plans}
+    for m in read_bag_decoded(bag, ["/bihap/hand/observation"]):
+        o = m.msg
+        if int(o.episode) not in wanted or int(o.step) > steps:
+            continue
+        ns = int(o.header.stamp.sec) * 1_000_000_000 + int(o.header.stamp.nanosec)
+        by_episode.setdefault(int(o.episode), {})[int(o.step)] = (ns, float(o.object_yaw),
+                                                                  bool(o.object_dropped))
+    out = []
+    for p in plans:
+        obs = by_episode.get(p.episode, {})
+        t, goal, yaw, missing, dropped = [], [], [], 0, False
+        for k in range(steps + 1):
+            if k not in obs:
+                missing += 1
+                continue
+            ns, y, d = obs[k]
+            g = goal_by_ns.get(ns)
+            if g is None:
+                # a stamp off by the float rounding of the stamps (< 1 µs)
+                g = next((goal_by_ns[n] for n in (ns - 1, ns + 1) if n in goal_by_ns), None)
+            if g is None:
+                missing += 1
+                continue
+            t.append(k * CONTROL_DT)
+            goal.append(g)
+            yaw.append(y)
+            dropped |= d
+        yaw_a = np.asarray(yaw, dtype=float)
+        goal_a = align_branch(np.asarray(goal, dtype=float), yaw_a)
+        out.append({"t": np.asarray(t), "goal": goal_a, "yaw": yaw_a, "dropped": dropped,
+                    "missing": missing})
+    return out
+
+
+def analyse(bag: Path, rows: list[dict], plans: list[TestPlan], steps: int) -> list[dict]:
+    """Table rows (ours beside the paper's) computed from the bag."""
+
+    series = extract_tests(bag, plans, steps)
+    results = []
+    for i, row in enumerate(rows):
+        idx = [n for n, p in enumerate(plans) if p.row == i]
+        runs = [TrackRun(series[n]["t"], series[n]["goal"], series[n]["yaw"], series[n]["dropped"])
+                for n in idx if series[n]["t"].size > 10]
+        ours = row_metrics(runs, row["waveform"], row["amplitude"]) if runs else {}
+        first = series[idx[0]] if idx else None
+        results.append({
+            "table": "I" if row["waveform"] == "sine" else "II",
+            "waveform": row["waveform"], "amplitude": row["amplitude"], "omega": row["omega"],
+            "time_base": "per control step (0.04 s)", "tests": len(runs), "steps": steps,
+            "ours": ours, "paper": row["paper"],
+            "ratio": {k: (ours[k] / v if k in ours and v else None) for k, v in row["paper"].items()},
+            "per_test_rmse": [float(np.sqrt(np.mean(np.square(
+                np.asarray(series[n]["yaw"]) - series[n]["goal"])))) if series[n]["t"].size else None
+                for n in idx],
+            "missing_samples": int(sum(series[n]["missing"] for n in idx)),
+            "seeds": [plans[n].seed for n in idx],
+            "episodes": [plans[n].episode for n in idx],
+            "plot": None if first is None else {
+                "t": [round(float(x), 4) for x in first["t"]],
+                "goal": [round(float(x), 6) for x in first["goal"]],
+                "yaw": [round(float(x), 6) for x in first["yaw"]]},
+        })
+    return results
+
+
+# ------------------------------------------------------------------ run
+def graph_specs(bag: Path, checkpoint: str, seed: int) -> list:
+    """The experiment graph's nodes (recorder first, so it stops last)."""
+    from bihap_eval.graph.runner import NodeSpec  # noqa: PLC0415
+
+    return [
+        NodeSpec("bihap_eval", "recorder", params={"output": str(bag), "poll_period": 0.1}),
+        NodeSpec("bihap_sim", "sim_node", params={
+            "mode": "lockstep", "seed": int(seed), "lockstep_timeout": 30.0, "max_steps": 0,
+            "wait_for_commander": True, "reset_on_drop": False}),
+        NodeSpec("bihap_policy", "policy_node", params={
+            "checkpoint": checkpoint, "wait_for_target": True, "target_wait": 10.0,
+            "target_timeout": 0.5, "torch_threads": 1}),
+        NodeSpec("bihap_eval", "reference_generator", use_sim_time=True,
+                 params={"rate": 1.0 / CONTROL_DT, "time_base": "step", "control_period": CONTROL_DT},
+                 remaps={TARGET_TOPIC: RAW_TOPIC}),
+    ]
+
+
+def run(opts: Any) -> dict:
+    """Run the experiment (``opts``: bihap_eval.experiments.cli.Options); the JSON result.
+
+    ``opts.in_process``: :func:`run_in_process` (the simulation core, no ROS graph).
+    """
+    if getattr(opts, "in_process", False):
+        return run_in_process(opts)
+    from bihap_eval.graph.runner import Graph, GraphClient, Progress  # noqa: PLC0415
+
+    size = dict(QUICK if opts.quick else FULL)
+    if opts.tests:
+        size["tests"] = int(opts.tests)
+    if opts.steps:
+        size["steps"] = int(opts.steps)
+    tests, steps = size["tests"], size["steps"]
+    base = DEFAULT_SEED if opts.seed is None else int(opts.seed)
+    rows = paper_rows()
+    plans = [TestPlan(i, j, test_seed(base, i, j), test_centre(test_seed(base, i, j)))
+             for i in range(len(rows)) for j in range(tests)]
+    work = opts.out / "policy_tracking"
+    bag = opts.out / "bags" / "policy_tracking"
+    if bag.exists():
+        import shutil  # noqa: PLC0415
+
+        shutil.rmtree(bag)
+    bag.parent.mkdir(parents=True, exist_ok=True)
+    t_start = time.monotonic()
+    with Graph(work, verbose=not opts.quiet) as graph:
+        graph.start_all(graph_specs(bag, opts.checkpoint, base))
+        client = GraphClient("bihap_experiment")
+        try:
+            cond = Conductor(client)
+            rec = graph.get("recorder")
+            # ready: the sim published its first observation (policy matched), every
+            # recorded topic subscribed by the recorder, the generator's service up
+            cond.wait_obs(lambda o: o.count > 0, 120.0, "the sim published no observation", graph)
+            for topic in ("/bihap/hand/observation", TARGET_TOPIC, "/bihap/object/pose", "/clock"):
+                rec.wait_for_output(rf"recording {topic} ", timeout=60.0)
+            warm = cond.warm_up(graph)
+            startup = time.monotonic() - t_start
+            prog = Progress(NAME, len(plans) * steps, enabled=not opts.quiet)
+            for n, plan in enumerate(plans):
+                row = rows[plan.row]
+
+                def on_step(k: int, n: int = n, row: dict = row) -> None:
+                    prog.update(n * steps + k, f"{row['waveform']} A={row['amplitude']} "
+                                f"ω={row['omega']} test {plan.index + 1}/{tests}")
+
+                cond.run_test(plan, row, steps, graph, timeout=max(120.0, steps * 1.0), on_step=on_step)
+            prog.update(len(plans) * steps, "done", force=True)
+            run_s = time.monotonic() - t_start - startup
+        finally:
+            client.close()
+        codes = graph.stop()
+    results = analyse(bag, rows, plans, steps)
+    return {
+        "experiment": NAME,
+        "tables": ["I", "II"],
+        "rows": results,
+        "over_ros_graph": True,
+        "mode": "lockstep",
+        "time_base": "per control step (0.04 s): ω in rad/step, t = k · 0.04 s",
+        "metrics_source": f"bag {bag} (/bihap/hand/observation object_yaw vs /bihap/end_effect_target "
+                          "with the same header stamp)",
+        "bag": str(bag),
+        "seed": base,
+        "quick": bool(opts.quick),
+        "tests_per_row": tests,
+        "steps_per_test": steps,
+        "checkpoint": opts.checkpoint,
+        "startup_s": round(startup, 2),
+        "run_s": round(run_s, 2),
+        "steps_per_s": round(len(plans) * steps / run_s, 1) if run_s > 0 else None,
+        "exit_codes": codes,
+        "relayed_targets": cond.relayed,
+        "warm_up_steps": warm,
+    }
+
+
+def table_lines(result: dict) -> list[str]:
+    """Human-readable Markdown tables (ours / paper / ratio)."""
+    lines = []
+    for table, keys in (("I", ("rmse", "latency")), ("II", ("rmse", "overshoot", "rise_time"))):
+        rows = [r for r in result["rows"] if r["table"] == table]
+        if not rows:
+            continue
+        head = " | ".join(f"{k} ours | paper | ratio" for k in keys)
+        lines += [f"Table {table} ({rows[0]['waveform']}, ω per control step)", "",
+                  f"| A (rad) | ω | {head} | tests | drops |",
+                  "|---|---|" + "---|" * (3 * len(keys)) + "---|---|"]
+        for r in rows:
+            cells = []
+            for k in keys:
+                o, p, q = r["ours"].get(k), r["paper"].get(k), r["ratio"].get(k)
+                cells += [_fmt(o), _fmt(p), _fmt(q, 2)]
+            lines.append(f"| {r['amplitude']:g} | {r['omega']:g} | " + " | ".join(cells)
+                         + f" | {r['tests']} | {r['ours'].get('drops', '')} |")
+        lines.append("")
+    return lines
+
+
+def _fmt(x: Any, digits: int = 4) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "–"
+    return f"{x:.{digits}f}"
+
+
+__all__ = ["NAME", "Conductor", "TestPlan", "analyse", "extract_tests", "graph_specs", "run",
+           "table_lines", "test_centre", "test_seed"]

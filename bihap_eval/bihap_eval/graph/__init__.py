@@ -1,0 +1,1 @@
+"""Running node executables as one ROS graph (experiments, the demo, the station, tests/)."""
