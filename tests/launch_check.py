@@ -17,7 +17,8 @@ What a node declares is found in its module's source: ``declare_parameter("name"
 calls with a literal name, and calls inside a ``for`` loop over a module-level
 collection (``for name, spec in PARAMETERS.items(): self.declare_parameter(name, ...)``),
 evaluated as a comprehension in the imported module's namespace (nothing is
-constructed; no node runs). A module may also list its names in
+constructed; no node runs), and ``declare_parameters(self, TABLE)`` (bihap_common.params) with
+a table of ``Param``\ s evaluable in the module's namespace. A module may also list its names in
 ``DECLARED_PARAMETERS``. ``use_sim_time`` is declared by rclpy on every node.
 """
 from __future__ import annotations
@@ -214,6 +215,13 @@ def declared_parameters(module_name: str, module_path: Path) -> Declared:
                         params[_const_str(e.elts[0])] = d
                     else:
                         unresolved_here = True
+            elif len(call.args) >= 2:  # bihap_common.params.declare_parameters(node, TABLE of Params)
+                try:
+                    table = _eval(ast.unparse(call.args[1]), namespace)
+                    params.update({str(prm.name): prm.default for prm in table})
+                    unresolved_here = False
+                except Exception:  # noqa: BLE001
+                    pass
             if unresolved_here:
                 unresolved.append(f"line {call.lineno}: declare_parameters(...)")
     return Declared(params, unresolved)
