@@ -16,7 +16,12 @@
   <depend>rosgraph_msgs</depend>
   <depend>diagnostic_msgs</depend>
   <depend>std_srvs</depend>
-  <depend>bihap_msgs</depend>
+  <depend>bihap_msgs</depend>  <!-- also installs bihap_common (node helpers, angles) -->
+  <!-- the evaluation composes the other packages; none of them depends on bihap_eval -->
+  <exec_depend>bihap_sim</exec_depend>
+  <exec_depend>bihap_policy</exec_depend>
+  <exec_depend>bihap_device</exec_depend>
+  <exec_depend>bihap_feedback</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -14,6 +14,7 @@
   <depend>geometry_msgs</depend>
   <depend>diagnostic_msgs</depend>
   <depend>bihap_msgs</depend>
+  <exec_depend>bihap_sim</exec_depend>  <!-- the environment, HandSim, goals -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- From pip (no rosdep key, or a version the distro does not ship):

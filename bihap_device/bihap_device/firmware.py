@@ -110,6 +110,10 @@ class ConfigRejected(ValueError):
         return p.Config.FIELDS.index(self.field) if self.field in p.Config.FIELDS else 255
 
 
+#: The firmware defaults: those of the wire Config frame.
+_WIRE_DEFAULTS = p.Config()
+
+
 @dataclass(frozen=True)
 class FirmwareConfig:
     """Run-time configuration (what a :class:`~bihap_device.protocol.Config` frame sets).
@@ -119,17 +123,18 @@ class FirmwareConfig:
     washout_tau: s. washout_deadband: rad/s.
     """
 
-    mode: int = p.MODE_VELOCITY_PID
-    vel_p: float = 0.2
-    vel_i: float = 20.0
-    vel_d: float = 0.0
-    voltage_limit: float = 6.0
-    output_ramp: float = 1000.0
-    lpf_tf: float = 0.01
-    torque_limit: float = 0.05
-    speed_limit: float = 120.0
-    washout_tau: float = 0.5
-    washout_deadband: float = 50.0
+    # the defaults are the wire Config frame's (one set: bihap_device.protocol.Config)
+    mode: int = _WIRE_DEFAULTS.mode
+    vel_p: float = _WIRE_DEFAULTS.vel_p
+    vel_i: float = _WIRE_DEFAULTS.vel_i
+    vel_d: float = _WIRE_DEFAULTS.vel_d
+    voltage_limit: float = _WIRE_DEFAULTS.voltage_limit
+    output_ramp: float = _WIRE_DEFAULTS.output_ramp
+    lpf_tf: float = _WIRE_DEFAULTS.lpf_tf
+    torque_limit: float = _WIRE_DEFAULTS.torque_limit
+    speed_limit: float = _WIRE_DEFAULTS.speed_limit
+    washout_tau: float = _WIRE_DEFAULTS.washout_tau
+    washout_deadband: float = _WIRE_DEFAULTS.washout_deadband
 
     @classmethod
     def for_mode(cls, mode: int, **overrides: float) -> "FirmwareConfig":

@@ -29,6 +29,8 @@ __all__ = ["BRIDGE_PARAMETERS", "EMULATOR_PARAMETERS", "EmulatorSettings", "brid
            "firmware_config"]
 
 _MAX = {name: float(f"{v:.6g}") for name, v in HARD_LIMITS.maximum.items()}  # 0.2, not 0.2000000030
+#: The firmware defaults (one set: bihap_device.protocol.Config, via FirmwareConfig).
+_FW = FirmwareConfig()
 _MIN = {name: float(f"{v:.6g}") for name, v in HARD_LIMITS.minimum.items()}
 
 # ------------------------------------------------------------------ device_bridge
@@ -53,13 +55,13 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
     Param("pid_gains_velocity_pid", list(DEFAULT_GAINS[0]), "velocity PID [P V/(rad/s), I V/rad, D V*s/rad], mode 0"),
     Param("pid_gains_feedforward", list(DEFAULT_GAINS[1]), "correction PID [P, I, D], mode 1"),
     # firmware values: ranges = the firmware's hard limits (compared in float32 on both ends)
-    Param("voltage_limit", 6.0, "firmware phase-voltage limit (V)", _MIN["voltage_limit"], _MAX["voltage_limit"]),
-    Param("output_ramp", 1000.0, "firmware PID output ramp (V/s)", _MIN["output_ramp"], _MAX["output_ramp"]),
-    Param("lpf_tf", 0.01, "firmware velocity low-pass time constant (s)", _MIN["lpf_tf"], _MAX["lpf_tf"]),
-    Param("device_torque_limit", 0.05, "firmware torque clamp (N*m)", _MIN["torque_limit"], _MAX["torque_limit"]),
-    Param("speed_limit", 120.0, "firmware flywheel speed-target limit (rad/s)", _MIN["speed_limit"], _MAX["speed_limit"]),
-    Param("washout_tau", 0.5, "firmware momentum desaturation time constant (s)", _MIN["washout_tau"], _MAX["washout_tau"]),
-    Param("washout_deadband", 50.0, "flywheel speed below which no desaturation acts (rad/s)", _MIN["washout_deadband"], _MAX["washout_deadband"]),
+    Param("voltage_limit", _FW.voltage_limit, "firmware phase-voltage limit (V)", _MIN["voltage_limit"], _MAX["voltage_limit"]),
+    Param("output_ramp", _FW.output_ramp, "firmware PID output ramp (V/s)", _MIN["output_ramp"], _MAX["output_ramp"]),
+    Param("lpf_tf", _FW.lpf_tf, "firmware velocity low-pass time constant (s)", _MIN["lpf_tf"], _MAX["lpf_tf"]),
+    Param("device_torque_limit", _FW.torque_limit, "firmware torque clamp (N*m)", _MIN["torque_limit"], _MAX["torque_limit"]),
+    Param("speed_limit", _FW.speed_limit, "firmware flywheel speed-target limit (rad/s)", _MIN["speed_limit"], _MAX["speed_limit"]),
+    Param("washout_tau", _FW.washout_tau, "firmware momentum desaturation time constant (s)", _MIN["washout_tau"], _MAX["washout_tau"]),
+    Param("washout_deadband", _FW.washout_deadband, "flywheel speed below which no desaturation acts (rad/s)", _MIN["washout_deadband"], _MAX["washout_deadband"]),
     Param("frame_id", "bihap_device", "frame of the IMU and torque-sensor messages", read_only=True),
     Param("target_frame_id", "bihap_device_origin", "fixed frame of /bihap/end_effect_target and the IMU orientation", read_only=True),
     Param("state_rate", 100.0, "/bihap/device/state rate (Hz)", 1.0, 1000.0, read_only=True),

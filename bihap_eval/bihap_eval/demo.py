@@ -202,7 +202,7 @@ def run_demo(args: argparse.Namespace) -> dict:
 
 
 # ------------------------------------------------------------------ report (from the bag)
-def analyse_bag(bag: Path) -> dict:
+def demo_bag_metrics(bag: Path) -> dict:
     """Numbers of the run, computed from the bag."""
     from bihap_eval import metrics  # noqa: PLC0415
     from bihap_eval.bags.storage import BagReader, read_bag_decoded  # noqa: PLC0415
@@ -306,7 +306,7 @@ def write_report(info: dict, out: Path) -> Path:
     res: dict[str, Any] = {}
     if bag.exists():
         try:
-            res = analyse_bag(bag)
+            res = demo_bag_metrics(bag)
         except Exception as exc:  # noqa: BLE001 - the report says what failed
             lines += [f"Bag analysis failed: {exc}", ""]
     else:

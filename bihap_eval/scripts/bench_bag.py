@@ -8,7 +8,7 @@
    without loss" = the highest offered rate with every message recorded.
 2. Offline: write a large synthetic torque-test bag (500 Hz sensor + 100 Hz
    command + 25 Hz poses), then time signal extraction (decode) and all metrics
-   (``bihap_eval.bags.metrics_cli.analyse_bag``): messages/s.
+   (``bihap_eval.bags.metrics_cli.bag_metrics``): messages/s.
 
 Run with the workspace environment, e.g.::
 
@@ -222,7 +222,7 @@ def main() -> int:
             t_dec = time.perf_counter() - t0
             print(f'decode signals: {sig.messages_decoded:,} messages at {sig.messages_decoded / t_dec:,.0f} msg/s')
             t0 = time.perf_counter()
-            res = metrics_cli.analyse_bag(bag)
+            res = metrics_cli.bag_metrics(bag)
             t_all = time.perf_counter() - t0
             print(f'decode + all metrics: {t_all:.2f} s = {res["decode"]["messages"] / t_all:,.0f} msg/s')
             for name, p in res['pairs'].items():

@@ -84,7 +84,7 @@ def _sine_bag(path: Path, types: MessageTypes) -> None:
 def test_sine_bag_yaw_metrics(tmp_path: Path, types: MessageTypes) -> None:
     bag = tmp_path / 'sine'
     _sine_bag(bag, types)
-    res = metrics_cli.analyse_bag(bag)
+    res = metrics_cli.bag_metrics(bag)
     yaw = res['pairs']['yaw']
     assert yaw['kind'] == 'continuous' and yaw['time_base'] == 'header'
     assert yaw['latency_s'] == pytest.approx(DELAY, abs=2e-3)
@@ -161,7 +161,7 @@ def test_signals_fallbacks_and_drops(tmp_path: Path, types: MessageTypes) -> Non
     pairs = signals.tracking_pairs(sig)
     assert pairs['yaw'].time_base == 'receive'
     assert pairs['yaw'].t.size == 50
-    res = metrics_cli.analyse_bag(bag)
+    res = metrics_cli.bag_metrics(bag)
     assert res['pairs']['yaw']['kind'] == 'constant'
     assert res['pairs']['yaw']['fit_count'] > 0
 
@@ -196,7 +196,7 @@ def test_torque_sine_latency_uses_own_sample_times(tmp_path: Path, types: Messag
             if k % 5 == 0:
                 w.write('/bihap/feedback/command', int(t * 1e9), _feedback(ts, t, amp * math.sin(omega * t)))
             w.write('/bihap/device/torque_sensor', int(t * 1e9) + 10, _wrench(ts, t, amp * math.sin(omega * (t - delay))))
-    tq = metrics_cli.analyse_bag(bag)['pairs']['torque']
+    tq = metrics_cli.bag_metrics(bag)['pairs']['torque']
     assert tq['kind'] == 'continuous'
     assert tq['latency_s'] == pytest.approx(delay, abs=2e-4)
     assert tq['gain'] == pytest.approx(1.0, abs=0.01)

@@ -105,7 +105,7 @@ def test_station_trials_of_people_make_table_iii(tmp_path: Path, types: MessageT
     with bagio.BagWriter(tmp_path / "study" / "other", types=types) as w:
         w.add_topic("/bihap/object/pose", "geometry_msgs/msg/PoseStamped")
 
-    a = exp_game_bags.analyse(tmp_path / "study")
+    a = exp_game_bags.analyse_recorded_trials(tmp_path / "study")
     assert a["bags"] == 6 and a["operators"] == ["people"]
     got = {(r["subject"], r["feedback"]): r["fit_count"] for r in a["rows"]}
     assert got == want and len(set(want.values())) > 1
@@ -154,7 +154,7 @@ def test_simulated_operator_bags_are_labelled_so_and_a_mix_says_both(tmp_path: P
                     fits.append(step.fit_count)
                     break
                 yaw += 0.5 * (step.next_goal - yaw)
-    a = exp_game_bags.analyse(sim)
+    a = exp_game_bags.analyse_recorded_trials(sim)
     assert a["operators"] == ["simulated operators"]
     assert [r["fit_count"] for r in a["rows"]] == fits and [r["subject"] for r in a["rows"]] == ["A", "B"]
     # people beside them

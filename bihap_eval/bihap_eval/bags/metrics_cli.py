@@ -35,7 +35,7 @@ from bihap_eval import metrics as mt
 from bihap_eval.bags.storage import BagError, BagReader
 from bihap_eval.bags.signals import TrackingPair, extract_signals, tracking_pairs
 
-__all__ = ['analyse_bag', 'analyse_pair', 'main']
+__all__ = ['bag_metrics', 'analyse_pair', 'main']
 
 
 def _f(x: float) -> float | None:
@@ -111,7 +111,7 @@ def analyse_pair(
     return res
 
 
-def analyse_bag(
+def bag_metrics(
     path: Path | str,
     *,
     time_base: str = 'header',
@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     if not (args.hold >= 0 and math.isfinite(args.hold)):
         ap.error('--hold must be finite and >= 0')
     try:
-        res = analyse_bag(
+        res = bag_metrics(
             args.bag, time_base=args.time_base, tolerance=math.radians(args.tolerance_deg), hold_time=args.hold
         )
     except BagError as err:

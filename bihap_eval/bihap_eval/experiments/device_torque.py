@@ -91,7 +91,7 @@ def run(opts: Any) -> dict:
 
 # ------------------------------------------------------------------ plan
 @dataclass
-class TestPlan:
+class TorqueTestPlan:
     """One test: condition, the ROS time (ns) of its reference phase 0, its window (s)."""
 
     mode: str
@@ -234,7 +234,7 @@ class ReferencePublisher:
         self.stream(lambda _t: 0.0, ZERO_HOLD_S, graph=graph)
 
 
-def run_mode(mode: str, plans: list[TestPlan], work: Path, bag: Path, seed: int, quiet: bool,
+def run_mode(mode: str, plans: list[TorqueTestPlan], work: Path, bag: Path, seed: int, quiet: bool,
              prog: Any, done0: int) -> dict:
     """One graph for one rendering mode; fills the plans' t0_ns; returns run facts."""
 
@@ -284,7 +284,7 @@ def run_mode(mode: str, plans: list[TestPlan], work: Path, bag: Path, seed: int,
 
 
 # ------------------------------------------------------------------ analysis (bag only)
-def analyse_bag(bag: Path, plans: list[TestPlan]) -> list[dict]:
+def torque_rows_from_bag(bag: Path, plans: list[TorqueTestPlan]) -> list[dict]:
     """Per-test metrics from the bag's commanded vs measured torque (header stamps)."""
     from bihap_eval import metrics as m  # noqa: PLC0415
     from bihap_eval.bags.signals import extract_signals, tracking_pairs, zoh_resample  # noqa: PLC0415
@@ -360,7 +360,7 @@ def run_graph(opts: Any) -> dict:
     tests = int(opts.tests or size["tests"])
     duration = float(size["duration_s"])
     seed = 0 if opts.seed is None else int(opts.seed)
-    plans = {mode: [TestPlan(mode, s, a, w, j, duration) for s, a, w in conditions() for j in range(tests)]
+    plans = {mode: [TorqueTestPlan(mode, s, a, w, j, duration) for s, a, w in conditions() for j in range(tests)]
              for mode in MODES}
     prog = Progress(NAME, sum(len(p) for p in plans.values()), unit="tests", enabled=not opts.quiet)
     t0 = time.monotonic()
@@ -372,7 +372,7 @@ def run_graph(opts: Any) -> dict:
         facts[mode] = run_mode(mode, plans[mode], opts.out / "device_torque" / mode, bag, seed + k,
                                opts.quiet, prog, done)
         done += len(plans[mode])
-        per_test += analyse_bag(bag, plans[mode])
+        per_test += torque_rows_from_bag(bag, plans[mode])
     prog.update(done, "done", force=True)
     failed = [r for r in per_test if r.get("error")]
     if failed:
@@ -650,6 +650,6 @@ def _fmt(x: Any, digits: int = 4) -> str:
 
 
 __all__ = ["MODE_NAMES", "NAME", "PAPER_TABLE_IV", "PAPER_TABLE_V", "SINE_CONDITIONS", "SQUARE_CONDITIONS",
-           "ReferencePublisher", "TestPlan", "TrialResult", "analyse_bag", "analysis_window", "conditions",
+           "ReferencePublisher", "TorqueTestPlan", "TrialResult", "torque_rows_from_bag", "analysis_window", "conditions",
            "graph_specs", "reference", "run", "run_device_torque", "run_graph", "run_in_process", "run_trial",
            "summarize", "table_lines", "trial_metrics"]

@@ -71,7 +71,7 @@ def test_centre(seed: int) -> float:
 
 
 @dataclass
-class TestPlan:
+class TrackingTestPlan:
     """One test as run: where it lies in the bag."""
 
     row: int
@@ -200,7 +200,7 @@ class Conductor:
                 continue
         return steps
 
-    def run_test(self, plan: TestPlan, row: dict, steps: int, graph: Any, timeout: float,
+    def run_test(self, plan: TrackingTestPlan, row: dict, steps: int, graph: Any, timeout: float,
                  on_step: Any = None) -> None:
         """Reset, configure, release one test of ``steps`` steps; fills plan.episode/t0_ns."""
         from bihap_msgs.srv import ResetSim  # noqa: PLC0415
@@ -429,7 +429,7 @@ def ship_main(argv: list[str] | None = None) -> int:
 
 
 # ------------------------------------------------------------------ analysis (bag only)
-def extract_tests(bag: Path, plans: list[TestPlan], steps: int) -> list[dict]:
+def extract_tests(bag: Path, plans: list[TrackingTestPlan], steps: int) -> list[dict]:
     """Per test: t (s), goal and object yaw (rad), dropped flag, missing goals; from the bag."""
     from bihap_eval.bags.storage import read_bag_decoded  # noqa: PLC0415
     from bihap_eval.bags.signals import extract_signals  # noqa: PLC0415
@@ -477,7 +477,7 @@ def extract_tests(bag: Path, plans: list[TestPlan], steps: int) -> list[dict]:
     return out
 
 
-def analyse(bag: Path, rows: list[dict], plans: list[TestPlan], steps: int) -> list[dict]:
+def tracking_rows_from_bag(bag: Path, rows: list[dict], plans: list[TrackingTestPlan], steps: int) -> list[dict]:
     """Table rows (ours beside the paper's) computed from the bag."""
 
     series = extract_tests(bag, plans, steps)
@@ -544,7 +544,7 @@ def run(opts: Any) -> dict:
     tests, steps = size["tests"], size["steps"]
     base = DEFAULT_SEED if opts.seed is None else int(opts.seed)
     rows = paper_rows()
-    plans = [TestPlan(i, j, test_seed(base, i, j), test_centre(test_seed(base, i, j)))
+    plans = [TrackingTestPlan(i, j, test_seed(base, i, j), test_centre(test_seed(base, i, j)))
              for i in range(len(rows)) for j in range(tests)]
     work = opts.out / "policy_tracking"
     bag = opts.out / "bags" / "policy_tracking"
@@ -581,7 +581,7 @@ def run(opts: Any) -> dict:
         finally:
             client.close()
         codes = graph.stop()
-    results = analyse(bag, rows, plans, steps)
+    results = tracking_rows_from_bag(bag, rows, plans, steps)
     return {
         "experiment": NAME,
         "tables": ["I", "II"],
@@ -634,5 +634,5 @@ def _fmt(x: Any, digits: int = 4) -> str:
     return f"{x:.{digits}f}"
 
 
-__all__ = ["NAME", "Conductor", "TestPlan", "analyse", "extract_tests", "graph_specs", "run",
+__all__ = ["NAME", "Conductor", "TrackingTestPlan", "extract_tests", "tracking_rows_from_bag", "graph_specs", "run",
            "table_lines", "test_centre", "test_seed"]

@@ -145,11 +145,11 @@ def run_from_bags(opts: Any) -> dict:
     The same replay as :func:`run_over_graph` (:mod:`bihap_eval.experiments.game.from_bags`); who played is
     what the bags' metadata says.
     """
-    from bihap_eval.experiments.game.from_bags import analyse, operators_label  # noqa: PLC0415
+    from bihap_eval.experiments.game.from_bags import analyse_recorded_trials, operators_label  # noqa: PLC0415
 
     root = Path(opts.from_bags)
     t0 = time.monotonic()
-    a = analyse(root)
+    a = analyse_recorded_trials(root)
     rows = a["rows"]
     if not rows:
         raise RuntimeError(f"no scored game trial in {root} ({a['bags']} bag(s); skipped: "
@@ -187,7 +187,7 @@ def run_over_graph(opts: Any) -> dict:
     plans = eg.make_plans(SUBJECTS, SCENES, trials, seed)
     t0 = time.monotonic()
     info = eg.run_graph(opts, plans, duration, warmup, progress_label=NAME)
-    rows = eg.analyse_bag(Path(info["bag"]), plans, duration, warmup)
+    rows = eg.trials_from_bag(Path(info["bag"]), plans, duration, warmup)
     model = mixed_model(rows)
     g = GameConfig(scene="discrete", **({} if duration is None else {"trial_duration": duration}),
                    **({} if warmup is None else {"warmup": warmup}))

@@ -87,7 +87,7 @@ def trials_in_bag(bag: Path) -> tuple[list[BagTrial], str | None]:
     return [], "no game metadata (bihap.station.trial or bihap.game.plans)"
 
 
-def analyse(root: Path) -> dict:
+def analyse_recorded_trials(root: Path) -> dict:
     """Rows (one per scored trial), skipped trials and bags, and who the operators were."""
     from bihap_eval.experiments.game.over_graph import read_game_topics, replay_trial  # noqa: PLC0415
 
@@ -128,4 +128,4 @@ def operators_label(kinds: list[str]) -> str:
     return " and ".join(kinds)
 
 
-__all__ = ["BagTrial", "analyse", "find_bags", "operators_label", "trials_in_bag"]
+__all__ = ["BagTrial", "analyse_recorded_trials", "find_bags", "operators_label", "trials_in_bag"]

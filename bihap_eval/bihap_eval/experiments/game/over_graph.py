@@ -529,7 +529,7 @@ def replay_trial(topics: GameTopics, index: int, cfg: Any, seed: int) -> dict:
     }
 
 
-def analyse_bag(bag: Path, plans: list[TrialPlan], duration: float | None, warmup: float | None) -> list[dict]:
+def trials_from_bag(bag: Path, plans: list[TrialPlan], duration: float | None, warmup: float | None) -> list[dict]:
     """Per trial: the fit count replayed from the bag's poses, and the cross-checks."""
     topics = read_game_topics(bag)
     rows = []
@@ -556,5 +556,5 @@ def make_plans(subjects: str, scenes: tuple[str, ...], trials: int, seed: int) -
     return plans
 
 
-__all__ = ["EF_PER_STEP", "GameConductor", "GameTopics", "RECORDED", "TrialPlan", "analyse_bag", "bag_metadata",
+__all__ = ["EF_PER_STEP", "GameConductor", "GameTopics", "RECORDED", "TrialPlan", "trials_from_bag", "bag_metadata",
            "graph_specs", "make_plans", "read_game_topics", "replay_trial", "run_graph"]
