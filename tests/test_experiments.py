@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_runner import run_json
 
 ROOT = Path(__file__).resolve().parents[1]
 DEV_CKPT = ROOT / "bihap_policy" / "runs" / "ddpg_her_s1" / "best.pt"
@@ -37,19 +38,8 @@ def checkpoint(tmp_path_factory) -> Path:
 
 
 def _experiment(args: list[str], timeout: float) -> dict:
-    """Run ``./bihap experiment ARGS --json`` in its own process group; on a hang, kill the group
-    (the experiment's node processes included: none may outlive the test)."""
-    proc = subprocess.Popen([sys.executable, str(ROOT / "tools" / "commands.py"), "experiment", *args, "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
-                            start_new_session=True)
-    try:
-        out, err = proc.communicate(timeout=timeout)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.communicate()
-    assert proc.returncode == 0, err[-4000:]
-    return json.loads(out.strip().splitlines()[-1])
+    """``./bihap experiment ARGS --json`` in its own process group (:func:`cli_runner.run_json`)."""
+    return run_json(["experiment", *args, "--json"], timeout)
 
 
 def test_policy_tracking_quick_prints_tables_from_the_bag(tmp_path: Path, checkpoint: Path):
