@@ -176,12 +176,10 @@ def test_firmware_torque_estimate_tracks_the_sensor_in_steady_acceleration():
     assert emu.firmware.torque_estimate == pytest.approx(0.008, rel=0.3)
 
 
-def test_emulator_runs_faster_than_real_time_and_rejects_bad_rates():
-    import time
+def test_emulator_advances_in_1ms_ticks_and_rejects_bad_rates():
+    # its speed versus real time is a benchmark (bihap_device/scripts/bench_protocol.py), not a test
     emu = DeviceEmulator(seed=0)
-    t0 = time.perf_counter()
     emu.advance_to(2.0)
-    assert time.perf_counter() - t0 < 2.0
     assert emu.stats.ticks == 2000
     with pytest.raises(ValueError):
         DeviceEmulator(EmulatorOptions(motor_state_rate=300.0))
