@@ -11,8 +11,7 @@ import signal
 from collections.abc import Iterator
 
 import pytest
-
-from harness import CLEAN_EXIT_CODES, DomainLease, GraphProbe, NodeLauncher
+from harness import CLEAN_EXIT_CODES, ROS_ENV_REMOVED, DomainLease, GraphProbe, NodeLauncher, domain_environment
 
 _PROCS_KEY = pytest.StashKey[NodeLauncher]()
 
@@ -28,10 +27,10 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 def ros_domain(monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
     """A ROS_DOMAIN_ID held by this test alone (machine-wide), localhost discovery."""
     lease = DomainLease()
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(lease.domain_id))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monkeypatch.delenv("ROS_STATIC_PEERS", raising=False)
-    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    for key, value in domain_environment(lease.domain_id).items():
+        monkeypatch.setenv(key, value)
+    for key in ROS_ENV_REMOVED:
+        monkeypatch.delenv(key, raising=False)
     try:
         yield lease.domain_id
     finally:
@@ -49,14 +48,8 @@ def launch_node(request: pytest.FixtureRequest, tmp_path, ros_domain: int) -> It
     launcher = NodeLauncher(tmp_path, env=dict(os.environ))
     request.node.stash[_PROCS_KEY] = launcher
     yield launcher
-    unclean = []
-    for node in reversed(launcher.processes):
-        if node.stopped:
-            continue
-        rc = node.stop()
-        if rc not in node.expected_exit:
-            unclean.append(f"{node.label} exited with {rc} after SIGINT "
-                           f"(expected {sorted(node.expected_exit)})")
+    unclean = [f"{problem} after SIGINT" for node, rc in launcher.stop_all()
+               if (problem := node.exit_problem(rc)) is not None]
     if unclean:
         pytest.fail("unclean node exit: " + "; ".join(unclean) + " (logs below)", pytrace=False)
 
