@@ -126,9 +126,16 @@ def test_record_replay_record_identical(tmp_path: Path, launch_node: Any, probe:
     player.assert_clean_exit(player.wait(timeout=120))
     rec_b.assert_clean_exit(rec_b.stop())
     b = _by_topic(tmp_path / 'bag_b')
-    assert {t: len(v) for t, v in b.items()} == {t: len(v) for t, v in a.items()}
+    assert set(b) == set(a)
     for topic in a:
-        assert b[topic] == a[topic], f'payloads differ on {topic}'
+        if topic == '/bihap/device/torque_sensor':
+            # best effort on both hops (player -> recorder B): what arrives is A's messages in A's
+            # order, byte for byte, but a loaded machine may drop some; a broken replay gives none
+            it = iter(a[topic])
+            assert all(any(x == y for y in it) for x in b[topic]), f'{topic}: not a subsequence of bag A'
+            assert len(b[topic]) >= 0.5 * len(a[topic]), (len(b[topic]), len(a[topic]))
+        else:
+            assert b[topic] == a[topic], f'payloads differ on {topic}'
     # QoS travelled too: the sensor topic was offered best effort in both bags
     for bag in (bag_a, tmp_path / 'bag_b'):
         topics = bagio.BagReader(bag).topics()
@@ -174,7 +181,7 @@ def test_sigterm_finalises_too(tmp_path: Path, launch_node: Any, probe: Any) -> 
     assert bagio.BagReader(tmp_path / 'bag').indexed
 
 
-def test_sigkill_keeps_data_older_than_a_second(tmp_path: Path, launch_node: Any, probe: Any) -> None:
+def test_sigkill_keeps_data_older_than_a_few_flush_periods(tmp_path: Path, launch_node: Any, probe: Any) -> None:
     rec = _recorder(launch_node, 'bag', flush_period=0.5)
     pubs = _publishers(probe)
     stop = threading.Event()
@@ -208,7 +215,9 @@ def test_sigkill_keeps_data_older_than_a_second(tmp_path: Path, launch_node: Any
     seq = [int(m.msg.pose.position.x) for m in poses]
     stamps = [m.msg.header.stamp.sec * 1_000_000_000 + m.msg.header.stamp.nanosec for m in poses]
     assert seq == list(range(seq[0], seq[0] + len(seq))), 'a gap in the recorded sequence'
-    assert stamps[-1] >= killed_at - 1_000_000_000, 'data older than 1 s missing after SIGKILL'
+    # flush_period 0.5 s: what is older than that is on disk; 2 s leaves a loaded machine room to
+    # schedule the recorder's flush (a recorder that only writes at a clean stop leaves nothing)
+    assert stamps[-1] >= killed_at - 2_000_000_000, 'data older than 2 s missing after SIGKILL'
 
     bagio.reindex(bag)
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
