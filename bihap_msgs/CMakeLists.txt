@@ -23,7 +23,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
 
 ament_export_dependencies(rosidl_default_runtime)
 
-# bihap_common: the helpers every node uses (parameter table, main, diagnostics, angles).
+# bihap_common: the helpers every node uses (parameter table, run-time parameter changes, main,
+# diagnostics, angles). A new module here needs a rebuild: this comment names them all.
 ament_python_install_package(bihap_common)
 
 if(BUILD_TESTING)

@@ -43,10 +43,10 @@ def _fake_package(tmp_path: Path, yaml_body: str, inline: str = "") -> Path:
     pkg = tmp_path / "bihap_eval"
     (pkg / "launch").mkdir(parents=True)
     (pkg / "config").mkdir()
-    (pkg / "bihap_eval").mkdir()
+    (pkg / "bihap_eval" / "reference").mkdir(parents=True)
     shutil.copy(ROOT / "bihap_eval" / "setup.py", pkg / "setup.py")
-    os.symlink(ROOT / "bihap_eval" / "bihap_eval" / "reference_generator_node.py",
-               pkg / "bihap_eval" / "reference_generator_node.py")
+    os.symlink(ROOT / "bihap_eval" / "bihap_eval" / "reference" / "reference_generator.py",
+               pkg / "bihap_eval" / "reference" / "reference_generator.py")
     (pkg / "config" / "reference_generator.yaml").write_text(yaml_body)
     src = (ROOT / "bihap_eval" / "launch" / "reference_generator.launch.py").read_text()
     if inline:
@@ -85,7 +85,7 @@ def test_checker_accepts_the_real_reference_generator_files():
 
 
 def test_declared_parameters_of_the_reference_generator():
-    mod = ROOT / "bihap_eval" / "bihap_eval" / "reference_generator_node.py"
+    mod = ROOT / "bihap_eval" / "bihap_eval" / "reference" / "reference_generator.py"
     declared = declared_parameters("bihap_eval.reference.reference_generator", mod)
     assert not declared.unresolved
     assert declared.params["rate"] == 25.0 and declared.params["waveform"] == "sine"

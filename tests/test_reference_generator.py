@@ -10,7 +10,8 @@ import pytest
 
 from harness import GraphProbe, NodeLauncher, stamp_to_seconds
 
-from bihap_eval.reference.waveforms import ReferenceConfig, quaternion_to_yaw, reference_yaw
+from bihap_common.angles import yaw_from_quaternion
+from bihap_eval.reference.waveforms import ReferenceConfig, reference_yaw
 
 TOPIC = "/bihap/end_effect_target"
 ROOT = Path(__file__).resolve().parent.parent
@@ -18,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def yaw_of(msg) -> float:
     q = msg.pose.orientation
-    return quaternion_to_yaw(q.x, q.y, q.z, q.w)
+    return yaw_from_quaternion(q.x, q.y, q.z, q.w)
 
 
 def assert_matches_formula(msgs, config: ReferenceConfig, origin_s: float, tol: float = 1e-6):

@@ -172,9 +172,6 @@ def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_yaw_helpers() -> None:
-    yaw = np.array([0.0, 1.0, -2.0, 3.1])
-    q = np.stack([np.zeros(4), np.zeros(4), np.sin(yaw / 2), np.cos(yaw / 2)])
-    np.testing.assert_allclose(signals.yaw_from_quaternion(*q), yaw, atol=1e-12)
     assert signals.wrap_angle(math.pi) == pytest.approx(-math.pi)
     np.testing.assert_array_equal(
         signals.zoh_resample(np.array([1.0, 2.0]), np.array([10.0, 20.0]), np.array([0.5, 1.0, 1.5, 2.5])),

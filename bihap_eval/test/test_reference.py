@@ -8,9 +8,15 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from bihap_eval.reference.waveforms import (CONTROL_PERIOD, PAPER_POLICY_SINE, PAPER_POLICY_SQUARE,
-                                  ReferenceConfig, ReferenceError, quaternion_to_yaw,
-                                  reference_yaw, unwrap_to, yaw_to_quaternion)
+from bihap_common.angles import yaw_from_quaternion, yaw_to_quaternion
+from bihap_eval.reference.waveforms import (
+    CONTROL_PERIOD,
+    PAPER_POLICY_SINE,
+    PAPER_POLICY_SQUARE,
+    ReferenceConfig,
+    ReferenceConfigError,
+    reference_yaw,
+)
 
 finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
 times = st.floats(0.0, 1e4, allow_nan=False, allow_infinity=False)
@@ -76,14 +82,14 @@ def test_array_in_array_out_scalar_in_float_out():
     {"phase": "x"},
 ])
 def test_invalid_configs_are_rejected(bad):
-    with pytest.raises(ReferenceError):
+    with pytest.raises(ReferenceConfigError):
         ReferenceConfig(**bad)
 
 
 def test_from_mapping_ignores_unknown_keys_and_validates():
     cfg = ReferenceConfig.from_mapping({"waveform": "square", "amplitude": 0.5, "rate": 25.0})
     assert cfg.waveform == "square" and cfg.amplitude == 0.5
-    with pytest.raises(ReferenceError):
+    with pytest.raises(ReferenceConfigError):
         ReferenceConfig.from_mapping({"waveform": "saw"})
 
 
@@ -97,16 +103,15 @@ def test_paper_test_sets():
     assert PAPER_POLICY_SQUARE == ((0.25, 0.1), (0.5, 0.1))
 
 
-@given(yaw=st.floats(-math.pi + 1e-9, math.pi, allow_nan=False))
-def test_quaternion_round_trip(yaw):
+def test_reference_config_error_does_not_shadow_the_builtin():
+    assert issubclass(ReferenceConfigError, ValueError) and ReferenceConfigError is not ReferenceError
+
+
+@given(t=times)
+def test_published_quaternion_round_trips_the_reference_yaw(t):
+    """What the node publishes (bihap_common.angles) reads back as the formula's yaw."""
+    cfg = ReferenceConfig(waveform="sine", amplitude=0.5, omega=0.1)
+    yaw = reference_yaw(t, cfg)
     q = yaw_to_quaternion(yaw)
     assert math.isclose(sum(c * c for c in q), 1.0, rel_tol=1e-12)
-    assert quaternion_to_yaw(*q) == pytest.approx(yaw, abs=1e-9)
-
-
-@given(angle=finite, ref=finite)
-def test_unwrap_to_stays_within_pi_and_is_equivalent(angle, ref):
-    u = unwrap_to(angle, ref)
-    assert abs(u - ref) <= math.pi + 1e-9
-    assert math.isclose(math.sin(u), math.sin(angle), abs_tol=1e-6)
-    assert math.isclose(math.cos(u), math.cos(angle), abs_tol=1e-6)
+    assert yaw_from_quaternion(*q) == pytest.approx(yaw, abs=1e-9)

@@ -10,7 +10,9 @@ Modules:
 - :mod:`bihap_common.diagnostics`: :class:`~bihap_common.diagnostics.DiagnosticsPublisher`
   for ``/diagnostics``.
 - :mod:`bihap_common.angles`: yaw <-> quaternion and angle wrapping (pure Python).
+- :mod:`bihap_common.param_change`: run-time parameter changes checked against a node's pure
+  configuration function (rclpy-free).
 
-Only :mod:`bihap_common.angles` and the rclpy-free half of :mod:`bihap_common.params` can be
-imported without ROS; rclpy is imported where it is needed.
+Only :mod:`bihap_common.angles`, :mod:`bihap_common.param_change` and the rclpy-free half of
+:mod:`bihap_common.params` can be imported without ROS; rclpy is imported where it is needed.
 """

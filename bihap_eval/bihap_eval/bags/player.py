@@ -19,6 +19,11 @@ Parameters:
 
 The node exits with code 0 when playback ends (unless ``loop``) after waiting
 for reliable subscribers to acknowledge, or on SIGINT.
+
+The table is :data:`bihap_eval.bags.params.PLAYER_PARAMETERS`, validated by the pure
+:func:`bihap_eval.bags.params.player_config`. ``main`` is
+:func:`bihap_eval.bags.ros_io.run_bag_node`: 1 when the bag cannot be read, 2 for bad
+parameters (one line on stderr).
 """
 
 from __future__ import annotations
@@ -29,23 +34,20 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
+from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
+from bihap_common.params import declare_parameters
+from bihap_eval.bags.params import CLOCK_MODES, PLAYER_PARAMETERS, player_config
 from bihap_eval.bags.playback import Playback, PlaybackOptions
-from bihap_eval.bags.ros_io import StopSignals, compile_patterns, get_message, publisher_qos, spin_until_signal
-from bihap_eval.bags.storage import BagError, BagMessage, BagReader
-from bihap_eval.param_error import exit_bad_parameters
+from bihap_eval.bags.ros_io import compile_patterns, get_message, publisher_qos, run_bag_node
+from bihap_eval.bags.storage import BagMessage, BagReader
 
-CLOCK_MODES = ('none', 'bag', 'playback')
+__all__ = ['PlayerNode', 'CLOCK_MODES', 'main']
 
 
 class PlayerNode(Node):
@@ -58,47 +60,15 @@ class PlayerNode(Node):
 
     def __init__(self, *, parameter_overrides: list[Parameter] | None = None, **kwargs: Any) -> None:
         super().__init__('player', parameter_overrides=parameter_overrides or [], **kwargs)
-        ro = {'read_only': True}
-        self.declare_parameter('bag', '', ParameterDescriptor(description='bag directory to play', **ro))
-        self.declare_parameter('rate', 1.0, ParameterDescriptor(
-            description='playback speed factor', floating_point_range=[FloatingPointRange(from_value=0.01, to_value=100.0)], **ro))  # fmt: skip
-        self.declare_parameter('start_offset', 0.0, ParameterDescriptor(
-            description='skip this much of the bag start (s)', floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e6)], **ro))  # fmt: skip
-        self.declare_parameter('loop', False, ParameterDescriptor(description='restart at the end', **ro))
-        self.declare_parameter('topics', ['**'], ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING_ARRAY, description='topic patterns to play', **ro))  # fmt: skip
-        self.declare_parameter('clock', 'none', ParameterDescriptor(
-            description="'none': recorded /clock not replayed; 'bag': replay it; 'playback': publish /clock from the playback position", **ro))  # fmt: skip
-        self.declare_parameter('clock_rate', 100.0, ParameterDescriptor(
-            description="/clock rate in 'playback' mode (Hz)", floating_point_range=[FloatingPointRange(from_value=1.0, to_value=1000.0)], **ro))  # fmt: skip
-        self.declare_parameter('wait_for_subscribers', 0, ParameterDescriptor(
-            description='start when every publisher has this many subscriptions (or after wait_timeout)',
-            integer_range=[IntegerRange(from_value=0, to_value=1000, step=1)], **ro))  # fmt: skip
-        self.declare_parameter('wait_timeout', 10.0, ParameterDescriptor(
-            description='longest wait for subscribers (s)', floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)], **ro))  # fmt: skip
-        self.declare_parameter('qos_depth', 1000, ParameterDescriptor(
-            description='keep-last depth of the publishers', integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)], **ro))  # fmt: skip
-
-        p = {n: self.get_parameter(n).value for n in (
-            'bag', 'rate', 'start_offset', 'loop', 'topics', 'clock', 'clock_rate',
-            'wait_for_subscribers', 'wait_timeout', 'qos_depth')}  # fmt: skip
-        if not p['bag']:
-            raise ValueError("parameter 'bag' (the bag directory to play) is required")
-        if p['clock'] not in CLOCK_MODES:
-            raise ValueError(f"clock must be one of {CLOCK_MODES}, got {p['clock']!r}")
-        for name, lo, hi in (('rate', 0.01, 100.0), ('clock_rate', 1.0, 1000.0), ('wait_timeout', 0.0, 3600.0)):
-            if not lo <= float(p[name]) <= hi:
-                raise ValueError(f'{name} must be in [{lo}, {hi}], got {p[name]}')
-        if not 1 <= int(p['qos_depth']) <= 100000 or not 0 <= int(p['wait_for_subscribers']) <= 1000:
-            raise ValueError('qos_depth must be in [1, 100000] and wait_for_subscribers in [0, 1000]')
-        regex = compile_patterns(p['topics'])
-        summaries = BagReader(p['bag']).topics()
+        cfg = player_config(declare_parameters(self, PLAYER_PARAMETERS))  # ValueError -> exit 2
+        regex = compile_patterns(cfg.topics)
+        summaries = BagReader(cfg.bag).topics()
         self._pubs: dict[str, Any] = {}
         self._skipped: dict[str, str] = {}
         for topic, s in sorted(summaries.items()):
             if not regex.match(topic) or s.count == 0:
                 continue
-            if topic == '/clock' and p['clock'] != 'bag':
+            if topic == '/clock' and cfg.clock != 'bag':
                 continue
             try:
                 cls = get_message(s.msgtype)
@@ -106,28 +76,29 @@ class PlayerNode(Node):
                 self._skipped[topic] = str(err)
                 self.get_logger().warning(f'not playing {topic}: {err}')
                 continue
-            self._pubs[topic] = self.create_publisher(cls, topic, publisher_qos(s.qos, int(p['qos_depth'])))
+            self._pubs[topic] = self.create_publisher(cls, topic, publisher_qos(s.qos, cfg.qos_depth))
         if not self._pubs:
-            self.get_logger().warning(f"nothing to play in {p['bag']} for topics {p['topics']}")
+            self.get_logger().warning(f"nothing to play in {cfg.bag} for topics {list(cfg.topics)}")
         self.playback = Playback(
-            p['bag'],
+            cfg.bag,
             PlaybackOptions(
-                rate=float(p['rate']),
-                start_offset=float(p['start_offset']),
-                loop=bool(p['loop']),
+                rate=cfg.rate,
+                start_offset=cfg.start_offset,
+                loop=cfg.loop,
                 topics=frozenset(self._pubs),
             ),
         )
-        self._wait_n = int(p['wait_for_subscribers'])
-        self._wait_timeout = float(p['wait_timeout'])
+        self._wait_n = cfg.wait_for_subscribers
+        self._wait_timeout = cfg.wait_timeout
         self._clock_pub = None
-        if p['clock'] == 'playback':
+        if cfg.clock == 'playback':
             self._clock_pub = self.create_publisher(Clock, '/clock', 10)
-            self.create_timer(1.0 / float(p['clock_rate']), self._publish_clock)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+            self.create_timer(1.0 / cfg.clock_rate, self._publish_clock)
+        self.executor_kind = 'single'
+        self.diagnostics = DiagnosticsPublisher(self, cfg.bag)
         self.create_timer(1.0, self._publish_diagnostics)
         self.finished = threading.Event()
-        self.bag = str(p['bag'])
+        self.bag = cfg.bag
         self._thread = threading.Thread(target=self._run, name='playback', daemon=True)
 
     def start(self) -> None:
@@ -175,18 +146,11 @@ class PlayerNode(Node):
         self._clock_pub.publish(msg)
 
     def _publish_diagnostics(self) -> None:
-        st = DiagnosticStatus()
-        st.name = 'bihap player'
-        st.hardware_id = self.bag
-        st.level = DiagnosticStatus.WARN if self._skipped else DiagnosticStatus.OK
-        st.message = f'playing {len(self._pubs)} topics' + (f', {len(self._skipped)} skipped' if self._skipped else '')
+        level = WARN if self._skipped else OK
+        message = f'playing {len(self._pubs)} topics' + (f', {len(self._skipped)} skipped' if self._skipped else '')
         values = {'bag': self.bag, 'published': str(self.playback.published), 'passes': str(self.playback.passes)}
         values.update({f'skipped {t}': r for t, r in self._skipped.items()})
-        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [st]
-        self._diag_pub.publish(arr)
+        self.diagnostics.publish_status('bihap player', level, message, values)
 
     def stop(self) -> None:
         """Stop playback and wait for the thread."""
@@ -194,31 +158,21 @@ class PlayerNode(Node):
         if self._thread.is_alive():
             self._thread.join(timeout=10.0)
 
+    # ---------------------------------------------------------------- run_bag_node
+    def done(self) -> bool:
+        """Playback has ended (not with ``loop``) and reliable subscribers acknowledged it."""
+        return self.finished.is_set()
+
+    def close(self) -> str:
+        """Stop playback; the summary line."""
+        self.stop()
+        return f'published {self.playback.published} messages from {self.bag}'
+
 
 def main(args: Sequence[str] | None = None, *, parameter_overrides: list[Parameter] | None = None) -> int:
     """Play the bag; 0 when it finished or was interrupted, 1 when it cannot start (the bag), 2 for bad
     parameters (one line on stderr)."""
-    stop = StopSignals().install()
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node: PlayerNode | None = None
-    try:
-        try:
-            node = PlayerNode(parameter_overrides=parameter_overrides)
-        except BagError as err:
-            print(f'player: {err}', file=sys.stderr)
-            return 1
-        except (ValueError, ParameterException) as err:
-            return exit_bad_parameters('player', err)
-        node.start()
-        spin_until_signal(node, stop, until=node.finished.is_set)
-        return 0
-    finally:
-        if node is not None:
-            node.stop()
-            print(f'player: published {node.playback.published} messages from {node.bag}', file=sys.stderr)
-            node.destroy_node()
-        rclpy.try_shutdown()
-        stop.restore()
+    return run_bag_node(lambda: PlayerNode(parameter_overrides=parameter_overrides), 'player', args)
 
 
 if __name__ == '__main__':

@@ -21,43 +21,33 @@ across), ``poll_period`` (s), ``flush_period`` (s), ``fsync``, ``qos_depth``,
 ``executor`` (``single`` or ``events``), ``metadata`` (a JSON object of extra
 ``metadata.yaml`` ``custom_data`` entries, e.g. who the operators were).
 Publishes ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` at 1 Hz.
+
+The table is :data:`bihap_eval.bags.params.RECORDER_PARAMETERS`, validated by the pure
+:func:`bihap_eval.bags.params.recorder_config`. ``main`` is
+:func:`bihap_eval.bags.ros_io.run_bag_node`: exit 0 after SIGINT/SIGTERM (bag finalised), 1
+when the output cannot be created, 2 for bad parameters (one line on stderr).
 """
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from collections.abc import Sequence
 from typing import Any
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
-from rclpy.exceptions import ParameterException
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 
-from bihap_eval.bags.ros_io import (
-    StopSignals,
-    compile_patterns,
-    get_message,
-    qos_from_endpoint,
-    spin_until_signal,
-    subscription_qos,
-)
+from bihap_common.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
+from bihap_common.param_change import change_error, merged
+from bihap_common.params import declare_parameters
 from bihap_eval.bags.message_types import MessageDefinitionError, MessageTypes
-from bihap_eval.bags.storage import BagError, BagExistsError, BagWriter
-from bihap_eval.param_error import exit_bad_parameters
+from bihap_eval.bags.params import DEFAULT_TOPICS, RECORDER_PARAMETERS, recorder_config
+from bihap_eval.bags.ros_io import compile_patterns, get_message, qos_from_endpoint, run_bag_node, subscription_qos
+from bihap_eval.bags.storage import BagError, BagWriter
 
-DEFAULT_TOPICS = ['/bihap/**', '/diagnostics', '/clock']
+__all__ = ['RecorderNode', 'DEFAULT_TOPICS', 'default_output', 'main']
 
 
 def default_output() -> str:
@@ -75,49 +65,21 @@ class RecorderNode(Node):
 
     def __init__(self, *, parameter_overrides: list[Parameter] | None = None, **kwargs: Any) -> None:
         super().__init__('recorder', parameter_overrides=parameter_overrides or [], **kwargs)
-        self.declare_parameter('output', '', ParameterDescriptor(
-            description='bag directory to create (must not exist); empty: bihap_<date>-<time> in the working dir',
-            read_only=True))  # fmt: skip
-        self.declare_parameter('topics', DEFAULT_TOPICS, ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
-            description="topic patterns to record ('*' within a segment, '**' across segments)"))  # fmt: skip
-        self.declare_parameter('poll_period', 0.5, ParameterDescriptor(
-            description='graph poll period for topics that appear later (s)',
-            floating_point_range=[FloatingPointRange(from_value=0.05, to_value=10.0)]))  # fmt: skip
-        self.declare_parameter('flush_period', 0.5, ParameterDescriptor(
-            description='max age of data not yet in the file (s); bounds the loss on a crash',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=5.0)]))  # fmt: skip
-        self.declare_parameter('fsync', False, ParameterDescriptor(
-            description='fsync at every flush (survive power loss, not just a process crash)', read_only=True))
-        self.declare_parameter('executor', 'events', ParameterDescriptor(
-            description="'single' (SingleThreadedExecutor) or 'events' (rclpy.experimental.EventsExecutor)",
-            read_only=True))  # fmt: skip
-        self.declare_parameter('metadata', '', ParameterDescriptor(
-            description="JSON object of extra metadata.yaml custom_data entries ('' = none), e.g. "
-                        '{"bihap.operators": "simulated operators"}', read_only=True))  # fmt: skip
-        self.declare_parameter('qos_depth', 1000, ParameterDescriptor(
-            description='keep-last depth of the subscriptions (messages)', read_only=True,
-            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)]))  # fmt: skip
-
-        output = str(self.get_parameter('output').value) or default_output()
-        patterns = list(self.get_parameter('topics').value)
+        self._values = declare_parameters(self, RECORDER_PARAMETERS)
+        cfg = recorder_config(self._values)  # ValueError -> run_bag_node: one line, exit 2
+        output = cfg.output or default_output()
+        patterns = list(cfg.topics)
         self._regex = compile_patterns(patterns)
         self._patterns = patterns
-        for name in ('poll_period', 'flush_period'):
-            self._check_range(name, float(self.get_parameter(name).value))
-        self.executor_kind = str(self.get_parameter('executor').value)
-        if self.executor_kind not in ('single', 'events'):
-            raise ValueError(f"executor must be 'single' or 'events', got {self.executor_kind!r}")
-        self._depth = int(self.get_parameter('qos_depth').value)
-        if not 1 <= self._depth <= 100000:
-            raise ValueError(f'qos_depth must be in [1, 100000], got {self._depth}')
+        self.executor_kind = cfg.executor
+        self._depth = cfg.qos_depth
 
         self.writer = BagWriter(
             output,
             types=MessageTypes(),
-            flush_period=float(self.get_parameter('flush_period').value),
-            fsync=bool(self.get_parameter('fsync').value),
-            custom_data={'bihap.recorder.topics': ' '.join(patterns), **self._metadata()},
+            flush_period=cfg.flush_period,
+            fsync=cfg.fsync,
+            custom_data={'bihap.recorder.topics': ' '.join(patterns), **cfg.metadata},
         )
         self.output = output
         self._subs: dict[str, Any] = {}
@@ -125,41 +87,21 @@ class RecorderNode(Node):
         self._write_errors = 0
         self._started = time.monotonic()
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._poll_timer = self.create_timer(float(self.get_parameter('poll_period').value), self.poll_graph)
-        period = max(0.02, float(self.get_parameter('flush_period').value) / 2.0)
+        self.diagnostics = DiagnosticsPublisher(self, output)
+        self._poll_timer = self.create_timer(cfg.poll_period, self.poll_graph)
+        period = max(0.02, cfg.flush_period / 2.0)
         self._flush_timer = self.create_timer(period, self._flush_due)
         self._diag_timer = self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(f'recording {patterns} to {output}')
         self.poll_graph()
 
     # ---------------------------------------------------------------- parameters
-    def _metadata(self) -> dict[str, str]:
-        """The ``metadata`` parameter as custom_data entries (ValueError unless a JSON object)."""
-        text = str(self.get_parameter('metadata').value).strip()
-        if not text:
-            return {}
-        try:
-            data = json.loads(text)
-        except ValueError as err:
-            raise ValueError(f'metadata must be a JSON object: {err}') from None
-        if not isinstance(data, dict):
-            raise ValueError('metadata must be a JSON object')
-        return {str(k): v if isinstance(v, str) else json.dumps(v) for k, v in data.items()}
-
-    @staticmethod
-    def _check_range(name: str, value: float) -> None:
-        lo, hi = {'poll_period': (0.05, 10.0), 'flush_period': (0.0, 5.0)}[name]
-        if not lo <= value <= hi:
-            raise ValueError(f'{name} must be in [{lo}, {hi}] s, got {value}')
-
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        for p in params:
-            if p.name in ('poll_period', 'flush_period'):
-                try:
-                    self._check_range(p.name, float(p.value))
-                except (TypeError, ValueError) as err:
-                    return SetParametersResult(successful=False, reason=str(err))
+        """Run-time changes (``poll_period``, ``flush_period``; the others are read-only)."""
+        reason = change_error(self._values, params, recorder_config)
+        if reason is not None:
+            return SetParametersResult(successful=False, reason=reason)
+        self._values = merged(self._values, params)
         for p in params:
             if p.name == 'poll_period':
                 self._poll_timer.timer_period_ns = int(float(p.value) * 1e9)
@@ -191,9 +133,9 @@ class RecorderNode(Node):
             write = self.writer.write
             clock = self.get_clock()
 
-            def on_message(data: bytes, _topic: str = topic) -> None:
+            def on_message(data: bytes, _topic: str = topic, _write: Any = write, _clock: Any = clock) -> None:
                 try:
-                    write(_topic, clock.now().nanoseconds, data)
+                    _write(_topic, _clock.now().nanoseconds, data)
                 except BagError:
                     self._write_errors += 1
 
@@ -211,18 +153,12 @@ class RecorderNode(Node):
 
     # ---------------------------------------------------------------- diagnostics
     def _publish_diagnostics(self) -> None:
-        st = DiagnosticStatus()
-        st.name = 'bihap recorder'
-        st.hardware_id = self.output
         if self._write_errors:
-            st.level = DiagnosticStatus.ERROR
-            st.message = f'{self._write_errors} write errors'
+            level, message = ERROR, f'{self._write_errors} write errors'
         elif self._skipped:
-            st.level = DiagnosticStatus.WARN
-            st.message = f'recording {len(self._subs)} topics, {len(self._skipped)} skipped'
+            level, message = WARN, f'recording {len(self._subs)} topics, {len(self._skipped)} skipped'
         else:
-            st.level = DiagnosticStatus.OK
-            st.message = f'recording {len(self._subs)} topics'
+            level, message = OK, f'recording {len(self._subs)} topics'
         values = {
             'bag': self.output,
             'topics': str(len(self._subs)),
@@ -232,41 +168,30 @@ class RecorderNode(Node):
             'elapsed_s': f'{time.monotonic() - self._started:.1f}',
         }
         values.update({f'skipped {t}': r for t, r in self._skipped.items()})
-        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [st]
-        self._diag_pub.publish(arr)
+        self.diagnostics.publish_status('bihap recorder', level, message, values)
 
     def close_bag(self) -> None:
         """Finalise the bag (idempotent)."""
         self.writer.close()
 
+    # ---------------------------------------------------------------- run_bag_node
+    def start(self) -> None:
+        """Nothing to start: the subscriptions record as soon as the node spins."""
+
+    def done(self) -> bool:
+        """A recorder records until it is stopped."""
+        return False
+
+    def close(self) -> str:
+        """Finalise the bag; the summary line."""
+        self.close_bag()
+        return f'wrote {self.writer.message_count} messages to {self.output}'
+
 
 def main(args: Sequence[str] | None = None, *, parameter_overrides: list[Parameter] | None = None) -> int:
     """Run the recorder until SIGINT/SIGTERM; 0 on a clean finish, 1 when it cannot start (the bag),
     2 for bad parameters (one line on stderr)."""
-    stop = StopSignals().install()
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node: RecorderNode | None = None
-    try:
-        try:
-            node = RecorderNode(parameter_overrides=parameter_overrides)
-        except (BagExistsError, BagError) as err:
-            print(f'recorder: {err}', file=sys.stderr)
-            return 1
-        except (ValueError, ParameterException) as err:
-            return exit_bad_parameters('recorder', err)
-        spin_until_signal(node, stop, executor_kind=node.executor_kind)
-        return 0
-    finally:
-        if node is not None:
-            node.close_bag()
-            n = node.writer.message_count
-            print(f'recorder: wrote {n} messages to {node.output}', file=sys.stderr)
-            node.destroy_node()
-        rclpy.try_shutdown()
-        stop.restore()
+    return run_bag_node(lambda: RecorderNode(parameter_overrides=parameter_overrides), 'recorder', args)
 
 
 if __name__ == '__main__':

@@ -6,6 +6,9 @@
 - QoS conversion between rclpy endpoint info and the bag's ``offered_qos_profiles``.
 - :class:`StopSignals` / :func:`spin_until_signal`: SIGINT/SIGTERM handled on the
   main thread between executor iterations.
+- :func:`run_bag_node`: the ``main`` of the two nodes, :func:`bihap_common.node_main.run_node`'s
+  contract (exit 0 / 1 / 2, bad parameters as one stderr line) with the signals as a flag
+  (a Ctrl-C never interrupts a write in the middle) and the recorder's executor choice.
 - :func:`compile_patterns`: topic selection by patterns (``*`` within one name
   segment, ``**`` across segments, ``?`` one character).
 """
@@ -15,16 +18,21 @@ from __future__ import annotations
 import importlib
 import re
 import signal
-from collections.abc import Iterable, Sequence
-from typing import Any
+import sys
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any, Protocol
 
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import Qos, QosDurability, QosReliability
 
-from bihap_eval.bags.storage import INFINITE_NS, make_qos
+from bihap_common.node_main import EXIT_CRASH, EXIT_OK
+from bihap_common.params import exit_bad_parameters
+from bihap_eval.bags.storage import INFINITE_NS, BagError, make_qos
 
 __all__ = [
     'StopSignals',
@@ -32,6 +40,7 @@ __all__ = [
     'get_message',
     'publisher_qos',
     'qos_from_endpoint',
+    'run_bag_node',
     'spin_until_signal',
     'subscription_qos',
 ]
@@ -212,3 +221,54 @@ def spin_until_signal(node: Node, stop: StopSignals, *, until: Any = None, execu
     finally:
         executor.remove_node(node)
         executor.shutdown(timeout_sec=1.0)
+
+
+class BagNode(Protocol):
+    """What :func:`run_bag_node` needs of a node (besides ``rclpy.node.Node``)."""
+
+    executor_kind: str  #: 'single' or 'events'
+
+    def start(self) -> None:
+        """Called once before spinning."""
+
+    def done(self) -> bool:
+        """True once the node has finished its work (the process then exits 0)."""
+
+    def close(self) -> str:
+        """Finish (bag finalised, playback stopped) before the node is destroyed; a summary line."""
+
+
+def run_bag_node(make_node: Callable[[], BagNode], name: str, args: Sequence[str] | None = None) -> int:
+    """Run a bag node until SIGINT/SIGTERM or ``node.done()``; the process exit code.
+
+    :func:`bihap_common.node_main.run_node`'s contract, with the differences a bag needs:
+    SIGINT/SIGTERM only set a flag (:class:`StopSignals`), so the node closes its bag on the
+    main thread after the current ``spin_once`` instead of being interrupted in the middle of a
+    write, and the executor is ``node.executor_kind``.
+
+    Exit codes: 0 after a clean stop (signal, ``done()``, external shutdown), 1 when the bag
+    cannot be opened (``BagError``: one line ``<name>: <why>``) or for a crash (traceback), 2 for
+    bad parameters (``ValueError`` / ``ParameterException`` at construction: one line
+    ``<name>: invalid parameters: ...``). ``node.close()``'s summary goes to stderr as
+    ``<name>: <summary>``.
+    """
+    stop = StopSignals().install()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node: Any = None
+    try:
+        try:
+            node = make_node()
+        except BagError as err:
+            print(f'{name}: {err}', file=sys.stderr, flush=True)
+            return EXIT_CRASH
+        except (ValueError, ParameterException) as err:
+            return exit_bad_parameters(name, err)
+        node.start()
+        spin_until_signal(node, stop, until=node.done, executor_kind=node.executor_kind)
+        return EXIT_OK
+    finally:
+        if node is not None:
+            print(f'{name}: {node.close()}', file=sys.stderr, flush=True)
+            node.destroy_node()
+        rclpy.try_shutdown()
+        stop.restore()

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from bihap_common.angles import yaw_from_quaternion
 from bihap_eval.bags.storage import BagMessage, BagReader
 
 __all__ = [
@@ -40,7 +41,6 @@ __all__ = [
     'TORQUE_SENSOR_TOPIC',
     'extract_signals',
     'tracking_pairs',
-    'yaw_from_quaternion',
     'wrap_angle',
     'zoh_resample',
 ]
@@ -63,12 +63,6 @@ _D = struct.Struct('<d').unpack_from
 def wrap_angle(a: NDArray[np.float64] | float) -> NDArray[np.float64] | float:
     """Wrap angles (rad) to [-pi, pi)."""
     return (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def yaw_from_quaternion(x: NDArray[np.float64], y: NDArray[np.float64], z: NDArray[np.float64],
-                        w: NDArray[np.float64]) -> NDArray[np.float64]:  # fmt: skip
-    """Yaw about z (rad, in (-pi, pi]) of quaternions in ROS order (x, y, z, w)."""
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 @dataclass
@@ -134,8 +128,7 @@ def _header(data: bytes) -> tuple[float, int]:
 
 def _pose_yaw(data: bytes) -> tuple[float, float]:
     stamp, off = _header(data)
-    x, y, z, w = _QUAT(data, off + 24)
-    return stamp, math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return stamp, yaw_from_quaternion(*_QUAT(data, off + 24))  # NaN (dropped) for a bad quaternion
 
 
 def _wrench_torque_z(data: bytes) -> tuple[float, float]:
@@ -171,7 +164,7 @@ def _slow(msgtype: str) -> Callable[[bytes], tuple[float, float]]:
         m = deser(data, msgtype)
         if msgtype == _POSE:
             q = m.pose.orientation
-            return stamp_of(m), math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y**2 + q.z**2))
+            return stamp_of(m), yaw_from_quaternion(q.x, q.y, q.z, q.w)
         if msgtype == _WRENCH:
             return stamp_of(m), float(m.wrench.torque.z)
         return stamp_of(m), float(m.torque)

@@ -158,7 +158,7 @@ class Conductor:
 
     def publish_target(self, stamp_ns: int, yaw: float) -> None:
         """Publish one EF_t (pure yaw) stamped ``stamp_ns``."""
-        from bihap_eval.reference.waveforms import yaw_to_quaternion  # noqa: PLC0415
+        from bihap_common.angles import yaw_to_quaternion  # noqa: PLC0415
 
         msg = self._PoseStamped()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)

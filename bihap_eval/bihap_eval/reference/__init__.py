@@ -1,2 +1,3 @@
-"""Reference goal trajectories for EF_t: :mod:`.waveforms` (rclpy-free core) and the
+"""Reference goal trajectories for EF_t: :mod:`.waveforms` (rclpy-free core), :mod:`.params`
+(the node's parameter table and pure config function, rclpy-free) and the
 ``reference_generator`` node (:mod:`.reference_generator`)."""

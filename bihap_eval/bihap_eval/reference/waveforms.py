@@ -20,6 +20,7 @@ t = kΔt it equals the step index k exactly.
 
 Angles are in rad (REP-103: yaw counter-clockwise positive seen from above), times
 in s. ``sgn(0) = 0`` as in the formula (the square wave is 0 exactly at its edges).
+Quaternions of these yaws (and back) are :mod:`bihap_common.angles`'.
 """
 from __future__ import annotations
 
@@ -46,18 +47,18 @@ PAPER_POLICY_SINE = paper.POLICY_SINE
 PAPER_POLICY_SQUARE = paper.POLICY_SQUARE
 
 
-class ReferenceError(ValueError):
+class ReferenceConfigError(ValueError):
     """An invalid reference configuration (the message names the field)."""
 
 
 def _finite(name: str, value: Any) -> float:
-    """``value`` as a finite float, else ReferenceError."""
+    """``value`` as a finite float, else ReferenceConfigError."""
     try:
         number = float(value)
     except (TypeError, ValueError):
-        raise ReferenceError(f"{name} must be a number, got {value!r}") from None
+        raise ReferenceConfigError(f"{name} must be a number, got {value!r}") from None
     if not math.isfinite(number):
-        raise ReferenceError(f"{name} must be finite, got {value!r}")
+        raise ReferenceConfigError(f"{name} must be finite, got {value!r}")
     return number
 
 
@@ -76,13 +77,13 @@ class ReferenceConfig:
 
     def __post_init__(self) -> None:
         if self.waveform not in WAVEFORMS:
-            raise ReferenceError(f"waveform must be one of {WAVEFORMS}, got {self.waveform!r}")
+            raise ReferenceConfigError(f"waveform must be one of {WAVEFORMS}, got {self.waveform!r}")
         if self.time_base not in TIME_BASES:
-            raise ReferenceError(f"time_base must be one of {TIME_BASES}, got {self.time_base!r}")
+            raise ReferenceConfigError(f"time_base must be one of {TIME_BASES}, got {self.time_base!r}")
         for name in ("amplitude", "omega", "phase", "offset", "step_time", "control_period"):
             object.__setattr__(self, name, _finite(name, getattr(self, name)))
         if self.control_period <= 0.0:
-            raise ReferenceError(f"control_period must be > 0 s, got {self.control_period!r}")
+            raise ReferenceConfigError(f"control_period must be > 0 s, got {self.control_period!r}")
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> "ReferenceConfig":
@@ -147,19 +148,3 @@ def reference_yaw(t: ArrayLike, config: ReferenceConfig) -> NDArray[np.float64] 
     y = y + config.offset
     y = np.where(np.isfinite(t_arr), y, np.nan)
     return float(y) if y.ndim == 0 else y
-
-
-def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:
-    """Rotation by ``yaw`` rad about z as a quaternion in ROS order (x, y, z, w)."""
-    half = 0.5 * float(yaw)
-    return (0.0, 0.0, math.sin(half), math.cos(half))
-
-
-def quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
-    """Yaw about z (rad, in (-π, π]) of a quaternion in ROS order (x, y, z, w)."""
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def unwrap_to(angle: float, reference: float) -> float:
-    """``angle`` shifted by a multiple of 2π to lie within π of ``reference`` (rad)."""
-    return reference + math.remainder(angle - reference, 2.0 * math.pi)

@@ -27,11 +27,13 @@ timer at ``rate`` Hz and publishes each time; ``lockstep`` does so once per
 for the same inputs. With ``feedback_enabled:=false`` the operator feels neither
 torque nor vibration (the paper's device without feedback).
 
-Parameters: ``subject`` (A-E), ``seed``, ``feedback_enabled``, ``clock``, ``rate``,
-``torque_source``, ``initial_yaw``, and one double per numeric field of
-:class:`bihap_eval.simulated_operator.model.SubjectParams` (NaN = the subject's value) to override it.
-A run-time change is validated and restarts the model at the present hand yaw.
-Invalid parameters at start-up: exit code 2 with the reason.
+Parameters: :data:`bihap_eval.simulated_operator.params.PARAMETERS`: ``subject`` (A-E), ``seed``,
+``feedback_enabled``, ``clock``, ``rate``, ``torque_source``, ``initial_yaw``, and one double per
+numeric field of :class:`bihap_eval.simulated_operator.model.SubjectParams` (NaN = the subject's
+value) to override it. A run-time change is validated
+(:func:`bihap_eval.simulated_operator.params.operator_node_config`) and restarts the model at the
+present hand yaw. Bad parameters at start-up: one line on stderr, exit 2; SIGINT/SIGTERM: exit 0
+(bihap_common.node_main.run_node).
 """
 from __future__ import annotations
 
@@ -39,14 +41,9 @@ import math
 import sys
 from typing import Any
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, WrenchStamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -54,18 +51,21 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
+from bihap_common.angles import yaw_from_quaternion
+from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
+from bihap_common.node_main import run_node
+from bihap_common.param_change import change_error, merged
+from bihap_common.params import declare_parameters
+from bihap_eval.simulated_operator.model import SimulatedOperator
+from bihap_eval.simulated_operator.params import CLOCK_MODES, PARAMETERS, TORQUE_SOURCES, operator_node_config
 from bihap_msgs.msg import FeedbackCommand
-from bihap_eval.param_change import change_error, merged
-from bihap_eval.param_error import exit_bad_parameters
-from bihap_eval.simulated_operator.model import (SUBJECTS, OperatorError, SimulatedOperator, SubjectParams,
-                                 params_from_mapping, subject)
+
+__all__ = ["OperatorNode", "PARAMETERS", "CLOCK_MODES", "TORQUE_SOURCES", "main"]
 
 NODE_NAME = "simulated_operator"
 HAND_TOPIC = "/bihap/operator/hand_yaw"
 #: std_srvs/Trigger: the model back to rest at ``initial_yaw`` now (noise restarts from the seed)
 RESET_SERVICE = "/bihap/operator/reset"
-CLOCK_MODES = ("realtime", "lockstep")
-TORQUE_SOURCES = ("sensor", "command")
 
 _RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
@@ -73,82 +73,10 @@ _SENSOR = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
                      durability=DurabilityPolicy.VOLATILE, history=HistoryPolicy.KEEP_LAST)
 
 
-class ConfigError(ValueError):
-    """Invalid node parameters (the message says which and why)."""
-
-
-def _double(desc: str, low: float | None = None, high: float | None = None) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=desc, type=ParameterType.PARAMETER_DOUBLE)
-    if low is not None and high is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-    return d
-
-
-def _string(desc: str, choices: tuple[str, ...], read_only: bool = False) -> ParameterDescriptor:
-    return ParameterDescriptor(description=desc, type=ParameterType.PARAMETER_STRING, read_only=read_only,
-                               additional_constraints="one of: " + ", ".join(choices))
-
-
-_FIELD_DOCS = {
-    "visual_delay": "visual reaction delay (s)", "visual_noise": "visual error noise (rad rms)",
-    "visual_noise_time": "visual noise correlation time (s)", "visual_deadband": "seen 'on target' dead zone (rad)",
-    "visual_timeout": "no frame this long: no visual drive (s)", "gain": "visual-servo gain K (1/s)",
-    "lead": "lead time constant T_L (s)", "pursuit_gain": "target-speed feed-forward (1)",
-    "rate_filter_time": "low-pass of seen rates (s)", "jump_threshold": "goal change per frame seen as a jump (rad)",
-    "max_speed": "largest intended hand speed (rad/s)", "motor_noise": "constant motor noise (rad/s rms)",
-    "motor_noise_time": "motor noise correlation time (s)", "speed_noise": "signal-dependent speed error (1 rms)",
-    "speed_noise_time": "speed error correlation time (s)", "hand_range": "intent limit (rad)",
-    "hand_inertia": "hand + device inertia (kg m^2)", "hand_damping": "hand damping (N m s/rad)",
-    "hand_stiffness": "hand stiffness (N m/rad)", "haptic_delay": "haptic cue delay (s)",
-    "haptic_gain": "active following of the felt torque (rad/s per N m)",
-    "haptic_threshold": "torque detection threshold (N m)", "haptic_filter_time": "low-pass of the felt torque (s)",
-    "vibration_threshold": "vibration amplitude that alerts (1)",
-    "vibration_slowdown": "intent-speed reduction while alerted (1)", "alert_hold": "alert outlasts vibration (s)",
-    "integration_step": "model integration step (s, <= 0.002)",
-}
-
-#: Overrides of the subject's parameters: name -> (default NaN, descriptor).
-OVERRIDES: dict[str, tuple[float, ParameterDescriptor]] = {
-    name: (math.nan, _double(f"override of the subject's {_FIELD_DOCS.get(name, name)}; NaN = subject value"))
-    for name in SubjectParams.numeric_fields()
-}
-#: name -> (default, descriptor) of the node's own parameters.
-PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
-    "subject": ("A", _string("simulated subject (see bihap_eval.simulated_operator.model.SUBJECTS)", tuple(sorted(SUBJECTS)))),
-    "seed": (0, ParameterDescriptor(description="seed of the operator's noise", type=ParameterType.PARAMETER_INTEGER,
-                                    integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)])),
-    "feedback_enabled": (True, ParameterDescriptor(
-        description="false: the device without feedback (the operator feels no torque, no vibration)",
-        type=ParameterType.PARAMETER_BOOL)),
-    "clock": ("realtime", _string("realtime: timer at 'rate' on the node clock; lockstep: one step per /clock",
-                                  CLOCK_MODES, read_only=True)),
-    "rate": (100.0, _double("clock=realtime: integrate and publish at this rate (Hz, node clock)", 1.0, 1000.0)),
-    "torque_source": ("sensor", _string("torque on the hand: device torque sensor, or the feedback command",
-                                        TORQUE_SOURCES)),
-    "initial_yaw": (0.0, _double("hand yaw at start (rad)", -math.pi, math.pi)),
-}
-#: Parameters this node declares (tests/launch_check.py reads this).
-DECLARED_PARAMETERS: tuple[str, ...] = tuple(PARAMETERS) + tuple(OVERRIDES)
-
-
-def params_from(values: dict[str, Any]) -> SubjectParams:
-    """Validate the node's parameter values; the subject with its overrides."""
-    if values["clock"] not in CLOCK_MODES:
-        raise ConfigError(f"clock must be one of {CLOCK_MODES}, got {values['clock']!r}")
-    if values["torque_source"] not in TORQUE_SOURCES:
-        raise ConfigError(f"torque_source must be one of {TORQUE_SOURCES}, got {values['torque_source']!r}")
-    try:
-        return params_from_mapping(subject(values["subject"]), values)
-    except OperatorError as exc:
-        raise ConfigError(str(exc)) from None
-
-
-def yaw_of(q: Any) -> float:
-    """Yaw (rad) of a geometry_msgs/Quaternion; NaN when not finite or of zero norm."""
-    x, y, z, w = q.x, q.y, q.z, q.w
-    if not all(math.isfinite(v) for v in (x, y, z, w)) or x * x + y * y + z * z + w * w < 1e-12:
-        return math.nan
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+def _yaw(msg: PoseStamped) -> float:
+    """Yaw (rad) of a pose's orientation; NaN when not finite or of zero norm."""
+    q = msg.pose.orientation
+    return yaw_from_quaternion(q.x, q.y, q.z, q.w)
 
 
 class OperatorNode(Node):
@@ -156,10 +84,8 @@ class OperatorNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        for name, (default, descriptor) in {**PARAMETERS, **OVERRIDES}.items():
-            self.declare_parameter(name, default, descriptor)
-        self._values = {name: self.get_parameter(name).value for name in DECLARED_PARAMETERS}
-        self._params = params_from(self._values)       # ConfigError -> main exits 2
+        self._values = declare_parameters(self, PARAMETERS)
+        self._params = operator_node_config(self._values).subject   # ValueError -> run_node: exit 2
         self._op: SimulatedOperator | None = None       # built at the first time step
         self._goal: float | None = None
         self._clock_time: float | None = None           # latest /clock (lockstep)
@@ -167,7 +93,7 @@ class OperatorNode(Node):
                          "restarts": 0, "time_jumps": 0}
         self._steps_at_diag = 0
         self._pub = self.create_publisher(Float64, HAND_TOPIC, 10)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diagnostics = DiagnosticsPublisher(self, "bihap_eval")
         self.create_subscription(PoseStamped, "/bihap/task/goal", self._on_goal, _RELIABLE)
         self.create_subscription(PoseStamped, "/bihap/object/pose", self._on_pose, _RELIABLE)
         self.create_subscription(WrenchStamped, "/bihap/device/torque_sensor", self._on_torque, _SENSOR)
@@ -200,13 +126,13 @@ class OperatorNode(Node):
                 f"haptic delay {p.haptic_delay:g} s")
 
     def _validate(self, params: list[Parameter]) -> SetParametersResult:
-        reason = change_error(self._values, params, params_from)
+        reason = change_error(self._values, params, operator_node_config)
         return SetParametersResult(successful=reason is None, reason=reason or "")
 
     def _apply(self, params: list[Parameter]) -> None:
         names = {p.name for p in params}
         self._values = merged(self._values, params)
-        self._params = params_from(self._values)
+        self._params = operator_node_config(self._values).subject
         if "rate" in names and self._timer is not None:
             self.destroy_timer(self._timer)
             self._timer = self.create_timer(1.0 / self._values["rate"], self._on_timer)
@@ -266,14 +192,14 @@ class OperatorNode(Node):
         self.counters["rejected"] += 1
 
     def _on_goal(self, msg: PoseStamped) -> None:
-        yaw = yaw_of(msg.pose.orientation)
+        yaw = _yaw(msg)
         if math.isnan(yaw):
             self._reject()
             return
         self._goal = yaw
 
     def _on_pose(self, msg: PoseStamped) -> None:
-        yaw = yaw_of(msg.pose.orientation)
+        yaw = _yaw(msg)
         if math.isnan(yaw):
             self._reject()
             return
@@ -309,56 +235,32 @@ class OperatorNode(Node):
     # ------------------------------------------------------------ diagnostics
     def _diagnostics(self) -> None:
         c = dict(self.counters)
-        st = DiagnosticStatus(name=f"{self.get_name()}: simulated operator", hardware_id="bihap_eval")
         new_steps = c["steps"] - self._steps_at_diag
         self._steps_at_diag = c["steps"]
         state = self._op.state() if self._op is not None else None
         if new_steps == 0:
-            st.level = DiagnosticStatus.WARN
-            st.message = "waiting for /clock" if self._values["clock"] == "lockstep" else "not stepping"
+            level = WARN
+            message = "waiting for /clock" if self._values["clock"] == "lockstep" else "not stepping"
         elif state is None or not state.vision:
-            st.level = DiagnosticStatus.WARN
-            st.message = "no screen frames (needs /bihap/task/goal and /bihap/object/pose): holding still"
+            level = WARN
+            message = "no screen frames (needs /bihap/task/goal and /bihap/object/pose): holding still"
         elif c["rejected"]:
-            st.level = DiagnosticStatus.WARN
-            st.message = f"{c['rejected']} non-finite inputs dropped"
+            level, message = WARN, f"{c['rejected']} non-finite inputs dropped"
         else:
-            st.level = DiagnosticStatus.OK
-            st.message = f"simulated operator {self._params.name} playing"
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in c.items()]
-        st.values += [KeyValue(key="subject", value=self._params.name),
-                      KeyValue(key="feedback_enabled", value=str(bool(self._values["feedback_enabled"]))),
-                      KeyValue(key="model", value="simulated operator (bihap_eval.simulated_operator.model)")]
+            level, message = OK, f"simulated operator {self._params.name} playing"
+        values: dict[str, object] = dict(c)
+        values.update({"subject": self._params.name, "feedback_enabled": bool(self._values["feedback_enabled"]),
+                       "model": "simulated operator (bihap_eval.simulated_operator.model)"})
         if state is not None:
-            st.values += [KeyValue(key="hand_yaw", value=f"{state.hand_yaw:.4f}"),
-                          KeyValue(key="seen_error", value=f"{state.seen_error:.4f}"),
-                          KeyValue(key="felt_torque", value=f"{state.felt_torque:.5f}"),
-                          KeyValue(key="alerted", value=str(state.alerted))]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self._send(self._diag_pub, arr)
+            values.update({"hand_yaw": f"{state.hand_yaw:.4f}", "seen_error": f"{state.seen_error:.4f}",
+                           "felt_torque": f"{state.felt_torque:.5f}", "alerted": state.alerted})
+        self.diagnostics.publish_status(f"{self.get_name()}: simulated operator", level, message, values)
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run until SIGINT / shutdown (exit 0); exit 2 on invalid parameters at start-up."""
-    rclpy.init(args=args)
-    node: OperatorNode | None = None
-    try:
-        try:
-            node = OperatorNode()
-        except (ConfigError, ParameterException) as exc:
-            return exit_bad_parameters(NODE_NAME, exc)
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:  # noqa: BLE001 - rclpy may raise from a spin interrupted by SIGINT (shutdown race)
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Executable entry point (``ros2 run bihap_eval simulated_operator``): exit 0 after SIGINT/SIGTERM,
+    2 for bad parameters, 1 for a crash."""
+    return run_node(OperatorNode, NODE_NAME, args)
 
 
 if __name__ == "__main__":

@@ -4,6 +4,8 @@
   JSON, rate limiting, controller arbitration, the study's trial sequence);
 - :mod:`bihap_eval.station.server`: the aiohttp HTTP + WebSocket server, in its own
   thread and asyncio event loop (rclpy-free);
+- :mod:`bihap_eval.station.params`: the node's parameter table and its pure config function
+  (rclpy-free);
 - :mod:`bihap_eval.station.operator_station`: the ROS 2 node ``operator_station`` (executable of
   ``bihap_eval``) that ties both to the game's topics;
 - :mod:`bihap_eval.station.client`: a WebSocket client of the station (tests, benchmark,

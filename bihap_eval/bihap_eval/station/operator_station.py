@@ -39,14 +39,17 @@ to 1e-9 N*m (it must be > 0) and the feedback node's vibration amplitudes to 0 f
 trial (restored for on; the feedback node still computes, and the bag records, what it
 would render); without a device it hides the page's feedback cues (gauges, gamepad rumble).
 
-Bad page messages are dropped and counted (``/diagnostics`` and the page). Exit code
-2 for invalid parameters, 1 when the address cannot be bound, 0 on SIGINT.
+Bad page messages are dropped and counted (``/diagnostics`` and the page).
+
+Parameters: :data:`bihap_eval.station.params.PARAMETERS` (all read-only), validated by the pure
+:func:`bihap_eval.station.params.station_config`. ``main`` is
+:func:`bihap_common.node_main.run_node`: bad parameters one line on stderr, exit 2; exit 1 when
+the address cannot be bound; SIGINT/SIGTERM: exit 0 (a trial still being recorded is closed,
+marked interrupted, in ``destroy_node``).
 """
 from __future__ import annotations
 
-import ipaddress
 import json
-import math
 import queue
 import sys
 import threading
@@ -54,31 +57,27 @@ import time
 from pathlib import Path
 from typing import Any
 
-import rclpy
-from bihap_msgs.msg import DeviceState, FeedbackCommand, FeedbackState, GameScore
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
-from bihap_eval.game.rules import SCENES, GameConfig, GameError
+from bihap_common.angles import yaw_from_quaternion, yaw_to_quaternion
+from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
+from bihap_common.node_main import run_node
+from bihap_common.params import declare_parameters
+from bihap_eval.game.rules import GameConfig
 from bihap_eval.station import core
-from bihap_eval.station.core import (CONDITIONS, FINISHING, OPERATORS, Action, ControlArbiter, Limits, LiveState, Rejected,
-                                     Study, StudySettings, TokenBucket)
+from bihap_eval.station.core import FINISHING, Action, ControlArbiter, LiveState, Rejected, Study, TokenBucket
+from bihap_eval.station.params import DEFAULT_RECORD, PARAMETERS, is_loopback, station_config
+from bihap_msgs.msg import DeviceState, FeedbackCommand, FeedbackState, GameScore
+
+__all__ = ["OperatorStation", "PARAMETERS", "DEFAULT_RECORD", "main"]
 
 NODE_NAME = "operator_station"
-#: topics each trial records (the game's, the operator's and the feedback loop's)
-DEFAULT_RECORD = [core.POSE_TOPIC, core.GOAL_TOPIC, core.SCORE_TOPIC, core.TARGET_TOPIC,
-                  core.FEEDBACK_COMMAND_TOPIC, core.FEEDBACK_STATE_TOPIC, core.DEVICE_STATE_TOPIC,
-                  "/bihap/device/torque_sensor", core.HAND_YAW_TOPIC, "/diagnostics"]
 #: the bridge's torque_limit for feedback off (N*m; it must be > 0): nothing a device can render
 OFF_TORQUE_LIMIT = 1e-9
 #: custom_data keys of a station trial's bag
@@ -91,104 +90,13 @@ _STREAM = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, durabil
                      history=HistoryPolicy.KEEP_LAST)
 
 
-class ConfigError(ValueError):
-    """Invalid node parameters (the message says which and why)."""
-
-
-def _d(desc: str, lo: float, hi: float) -> ParameterDescriptor:
-    return ParameterDescriptor(description=desc, type=ParameterType.PARAMETER_DOUBLE, read_only=True,
-                               floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)])
-
-
-def _i(desc: str, lo: int, hi: int) -> ParameterDescriptor:
-    return ParameterDescriptor(description=desc, type=ParameterType.PARAMETER_INTEGER, read_only=True,
-                               integer_range=[IntegerRange(from_value=lo, to_value=hi, step=1)])
-
-
-def _s(desc: str, choices: tuple[str, ...] | None = None) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=desc, type=ParameterType.PARAMETER_STRING, read_only=True)
-    if choices:
-        d.additional_constraints = "one of: " + ", ".join(choices)
-    return d
-
-
-def _b(desc: str) -> ParameterDescriptor:
-    return ParameterDescriptor(description=desc, type=ParameterType.PARAMETER_BOOL, read_only=True)
-
-
-_G = GameConfig()
-#: name -> (default, descriptor); all read-only (the page changes the session, not these).
-PARAMETERS: dict[str, tuple[Any, ParameterDescriptor]] = {
-    "host": ("127.0.0.1", _s("address to bind; a non-loopback one needs allow_remote")),
-    "port": (8765, _i("TCP port (0: any free port; the log line says which)", 0, 65535)),
-    "allow_remote": (False, _b("allow binding a non-loopback host (anyone on the network can play)")),
-    "display_rate": (30.0, _d("state pushes to each page per second (Hz)", 1.0, 120.0)),
-    "target_rate": (50.0, _d("re-send the page's EF_t this often while the page is the source (Hz); "
-                             "0 = only on input", 0.0, 500.0)),
-    "input_rate_limit": (100.0, _d("page inputs accepted per second, on average (Hz)", 1.0, 1000.0)),
-    "input_burst": (20, _i("page inputs accepted in a burst", 1, 1000)),
-    "max_message_bytes": (1024, _i("larger page messages are dropped (bytes)", 64, 65536)),
-    "max_clients": (8, _i("open pages at most", 1, 64)),
-    "yaw_limit": (math.pi / 2, _d("|EF_t yaw| a page may ask for (rad)", 0.01, math.pi)),
-    "initial_yaw": (0.0, _d("EF_t before any input (rad)", -math.pi / 2, math.pi / 2)),
-    "device_present": (False, _b("a device is the EF_t source even if no bridge is seen (display only)")),
-    "hand_topic": ("", _s("with a device: publish the page's yaw here (std_msgs/Float64; the emulated "
-                          "device's /bihap/operator/hand_yaw); '' = display only")),
-    "frame_id": ("bihap_device_origin", _s("header.frame_id of EF_t (the bridge's target frame)")),
-    "static_dir": ("", _s("folder with index.html, station.js, station.css; '' = share/bihap_eval/station")),
-    "subject": ("S01", _s("study: subject id (1-32 of A-Z a-z 0-9 _ -)")),
-    "condition": ("on", _s("study: feedback on or off", CONDITIONS)),
-    "scene": ("discrete", _s("study: game scene", SCENES)),
-    "trials": (5, _i("study: trials per session", 1, 100)),
-    "trial_duration": (_G.trial_duration, _d("study: scored length of a trial (s; the page can change it)",
-                                             0.04, 3600.0)),
-    "warmup": (_G.warmup, _d("study: unscored lead-in of a trial (s)", 0.0, 600.0)),
-    "countdown": (3.0, _d("study: countdown before a trial (s)", 0.0, 60.0)),
-    "seed": (0, _i("study: trial k of a session has game seed seed + k - 1", 0, 2**31 - 1000)),
-    "study_dir": ("out/station", _s("study: folder of the trial bags")),
-    "operators": ("people", _s("study: who plays, recorded in each trial's metadata ('simulated operators' "
-                               "when a script drives the page)", OPERATORS)),
-    "record_topics": (DEFAULT_RECORD, ParameterDescriptor(
-        description="study: topic patterns each trial records", type=ParameterType.PARAMETER_STRING_ARRAY,
-        read_only=True)),
-    "game_node": ("game", _s("name of the game node (its parameters start a trial)")),
-    "feedback_node": ("feedback_node", _s("name of the feedback node (vibration off for feedback off)")),
-    "bridge_node": ("device_bridge", _s("name of the device bridge (torque_limit 0 for feedback off)")),
-    "torque_range": (0.03, _d("torque gauge full scale (N*m)", 1e-4, 1.0)),
-}
-DECLARED_PARAMETERS: tuple[str, ...] = tuple(PARAMETERS)
-
-
-def is_loopback(host: str) -> bool:
-    """``host`` is a loopback name or address."""
-    if host.lower() in ("localhost", "ip6-localhost"):
-        return True
-    try:
-        return ipaddress.ip_address(host.strip("[]")).is_loopback
-    except ValueError:
-        return False
-
-
-def check_values(v: dict[str, Any]) -> None:
-    """ConfigError for values the descriptors cannot express."""
-    if not v["host"]:
-        raise ConfigError("host must not be empty")
-    if not is_loopback(v["host"]) and not v["allow_remote"]:
-        raise ConfigError(f"host {v['host']!r} is not a loopback address: anyone who can reach it could "
-                          "drive the robot; set allow_remote:=true to allow it")
-    try:
-        StudySettings(v["subject"], v["condition"], v["scene"], int(v["trials"]), float(v["trial_duration"])).validate()
-        GameConfig(scene=v["scene"], trial_duration=v["trial_duration"], warmup=v["warmup"])
-    except (ValueError, GameError) as exc:
-        raise ConfigError(str(exc)) from None
-    if not v["study_dir"]:
-        raise ConfigError("study_dir must not be empty")
-    if v["operators"] not in OPERATORS:
-        raise ConfigError(f"operators must be one of {OPERATORS}, got {v['operators']!r}")
+class CannotServe(Exception):
+    """The station's address cannot be bound (``main`` exits 1)."""
 
 
 def static_files(folder: str) -> dict[str, tuple[bytes, str]]:
-    """The page's files from ``folder`` ('' = the installed share/bihap_eval/station)."""
+    """The page's files from ``folder`` ('' = the installed share/bihap_eval/station); ValueError
+    naming a missing one (a bad ``static_dir``: exit 2)."""
     if not folder:
         from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415
 
@@ -201,15 +109,14 @@ def static_files(folder: str) -> dict[str, tuple[bytes, str]]:
         try:
             out[route] = ((base / name).read_bytes(), ctype)
         except OSError as exc:
-            raise ConfigError(f"the page's {name} is missing in {base}: {exc}") from None
+            raise ValueError(f"the page's {name} is missing in {base}: {exc}") from None
     return out
 
 
-def _yaw(q: Any) -> float:
-    x, y, z, w = q.x, q.y, q.z, q.w
-    if not all(math.isfinite(c) for c in (x, y, z, w)) or x * x + y * y + z * z + w * w < 1e-12:
-        return math.nan
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+def _yaw(msg: PoseStamped) -> float:
+    """Yaw (rad) of a pose's orientation; NaN when not finite or of zero norm."""
+    q = msg.pose.orientation
+    return yaw_from_quaternion(q.x, q.y, q.z, q.w)
 
 
 class OperatorStation(Node):
@@ -217,12 +124,10 @@ class OperatorStation(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        for name, (default, descriptor) in PARAMETERS.items():
-            self.declare_parameter(name, default, descriptor)
-        v = {name: self.get_parameter(name).value for name in PARAMETERS}
-        check_values(v)
+        v = declare_parameters(self, PARAMETERS)
+        cfg = station_config(v)   # ValueError -> run_node: one line, exit 2
         self.values = v
-        self.limits = Limits(max_message_bytes=int(v["max_message_bytes"]), yaw_limit=float(v["yaw_limit"]))
+        self.limits = cfg.limits
         self.files = static_files(v["static_dir"])
         self._lock = threading.RLock()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -234,11 +139,9 @@ class OperatorStation(Node):
         self.stats = {"inputs": 0, "targets_published": 0, "hand_published": 0, "connections": 0,
                       "bad_host": 0, "bad_origin": 0, "too_many_clients": 0, "oversized_frames": 0,
                       "socket_errors": 0, "display_errors": 0, "handler_errors": 0}
-        self.game_config = GameConfig(scene=v["scene"], trial_duration=v["trial_duration"], warmup=v["warmup"])
+        self.game_config = cfg.game
         self._game_params_known = False
-        self.study = Study(StudySettings(v["subject"], v["condition"], v["scene"], int(v["trials"]),
-                                         float(v["trial_duration"])),
-                           self.game_config, countdown=float(v["countdown"]), seed_base=int(v["seed"]),
+        self.study = Study(cfg.study, self.game_config, countdown=float(v["countdown"]), seed_base=int(v["seed"]),
                            limits=self.limits, operators=v["operators"])
         self.study_dir = Path(v["study_dir"]).expanduser().resolve()
         self._device_seen = False
@@ -253,7 +156,7 @@ class OperatorStation(Node):
 
         self._target_pub = self.create_publisher(PoseStamped, core.TARGET_TOPIC, _RELIABLE)
         self._hand_pub = self.create_publisher(Float64, v["hand_topic"], 10) if v["hand_topic"] else None
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diagnostics = DiagnosticsPublisher(self, "bihap_eval")
         self.create_subscription(PoseStamped, core.POSE_TOPIC, self._on_pose, _STREAM)
         self.create_subscription(PoseStamped, core.GOAL_TOPIC, self._on_goal, _RELIABLE)
         self.create_subscription(PoseStamped, core.TARGET_TOPIC, self._on_target, _STREAM)
@@ -293,8 +196,13 @@ class OperatorStation(Node):
         self.get_logger().info(f"operator station: serving {url} ({self.source}: {core.SOURCE_TEXT[self.source]})")
         return url
 
+    def destroy_node(self) -> None:
+        """Stop the server and close a trial still being recorded (:meth:`close`), then destroy."""
+        self.close()
+        super().destroy_node()
+
     def close(self) -> None:
-        """Stop the server; close a trial still being recorded (marked interrupted)."""
+        """Stop the server; close a trial still being recorded (marked interrupted). Idempotent."""
         if self.server is not None:
             self.server.stop()
         with self._lock:
@@ -407,8 +315,8 @@ class OperatorStation(Node):
             msg = PoseStamped()
             msg.header.stamp = self.get_clock().now().to_msg()
             msg.header.frame_id = self.values["frame_id"]
-            msg.pose.orientation.z = math.sin(yaw / 2.0)
-            msg.pose.orientation.w = math.cos(yaw / 2.0)
+            o = msg.pose.orientation
+            o.x, o.y, o.z, o.w = yaw_to_quaternion(yaw)
             self._send(self._target_pub, msg)
             self.stats["targets_published"] += 1
         elif source == core.SOURCE_EMULATED_HAND and self._hand_pub is not None:
@@ -443,19 +351,19 @@ class OperatorStation(Node):
 
     # ------------------------------------------------------------------ subscriptions
     def _on_pose(self, msg: PoseStamped) -> None:
-        y = _yaw(msg.pose.orientation)
+        y = _yaw(msg)
         with self._lock:
             self.live.object_yaw = y
             self.live.pose_count += 1
             self.live.t_pose = time.monotonic()
 
     def _on_goal(self, msg: PoseStamped) -> None:
-        y = _yaw(msg.pose.orientation)
+        y = _yaw(msg)
         with self._lock:
             self.live.goal_yaw = y
 
     def _on_target(self, msg: PoseStamped) -> None:
-        y = _yaw(msg.pose.orientation)
+        y = _yaw(msg)
         with self._lock:
             self.live.target_yaw = y
 
@@ -634,7 +542,8 @@ class OperatorStation(Node):
     def _apply_condition(self, condition: str) -> None:
         """Feedback off with a device: torque limit and vibration 0; on: the saved values back."""
         if self.source == core.SOURCE_PAGE:
-            self.feedback_rendering = f"page only (no device): feedback cues {'shown' if condition == 'on' else 'hidden'}"
+            cues = "shown" if condition == "on" else "hidden"
+            self.feedback_rendering = f"page only (no device): feedback cues {cues}"
             return
         targets = {self.values["bridge_node"]: ("torque_limit",),
                    self.values["feedback_node"]: ("failure_vibration_amplitude", "overshoot_vibration_amplitude")}
@@ -645,7 +554,8 @@ class OperatorStation(Node):
             saved = self._saved_feedback.get(node_name)
             if condition == "off":
                 if saved is None:
-                    self._get_remote(node_name, names, lambda vals, n=node_name, ns=names: self._save_then_zero(n, ns, vals))
+                    self._get_remote(node_name, names,
+                                     lambda vals, n=node_name, ns=names: self._save_then_zero(n, ns, vals))
                 else:
                     self._set_remote(node_name, {k: off[k] for k in names}, self._rendering_done(node_name, "off"))
             elif saved is not None:
@@ -714,52 +624,37 @@ class OperatorStation(Node):
     def _diagnostics(self) -> None:
         with self._lock:
             rejected = sum(self.counters.values())
-            st = DiagnosticStatus(name=f"{self.get_name()}: operator station", hardware_id="bihap_eval")
-            st.level = DiagnosticStatus.WARN if rejected or self.stats["handler_errors"] else DiagnosticStatus.OK
-            st.message = (f"{len(self.pages)} page(s), source {self.source}, study {self.study.phase}"
-                          + (f", {rejected} page messages rejected" if rejected else ""))
+            level = WARN if rejected or self.stats["handler_errors"] else OK
+            message = (f"{len(self.pages)} page(s), source {self.source}, study {self.study.phase}"
+                       + (f", {rejected} page messages rejected" if rejected else ""))
             vals = {"pages": len(self.pages), "controller": self.arbiter.controller or "", "source": self.source,
                     "rejected_total": rejected, **{f"rejected_{k}": n for k, n in self.counters.items()},
                     **self.stats, "study_phase": self.study.phase, "bag": self.study.current.bag
                     if self.study.current else "", "feedback_rendering": self.feedback_rendering,
                     "display_ticks": self.server.ticks if self.server else 0,
                     "display_sent": self.server.sent if self.server else 0}
-        st.values = [KeyValue(key=k, value=str(x)) for k, x in vals.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self._send(self._diag_pub, arr)
+        self.diagnostics.publish_status(f"{self.get_name()}: operator station", level, message, vals)
+
+
+def _serving_station() -> OperatorStation:
+    """The node, serving (:class:`CannotServe` when the address cannot be bound)."""
+    node = OperatorStation()
+    try:
+        node.start_server()
+    except OSError as exc:
+        node.get_logger().error(f"cannot serve on {node.values['host']}:{node.values['port']}: {exc}")
+        node.destroy_node()
+        raise CannotServe(str(exc)) from None
+    return node
 
 
 def main(args: list[str] | None = None) -> int:
-    """Serve until SIGINT (exit 0); exit 2 on invalid parameters, 1 when the address cannot be bound."""
-    rclpy.init(args=args)
-    node: OperatorStation | None = None
-    executor = SingleThreadedExecutor()
+    """Executable entry point (``ros2 run bihap_eval operator_station``): serve until SIGINT/SIGTERM
+    (exit 0); exit 2 for bad parameters, 1 when the address cannot be bound or for a crash."""
     try:
-        try:
-            node = OperatorStation()
-        except (ConfigError, ParameterException) as exc:
-            get_logger(NODE_NAME).error(f"invalid parameters: {exc}")
-            return 2
-        executor.add_node(node)
-        try:
-            node.start_server()
-        except OSError as exc:
-            node.get_logger().error(f"cannot serve on {node.values['host']}:{node.values['port']}: {exc}")
-            return 1
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:  # noqa: BLE001 - a spin interrupted by SIGINT may raise (shutdown race)
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        executor.shutdown(timeout_sec=1.0)
-        rclpy.try_shutdown()
-    return 0
+        return run_node(_serving_station, NODE_NAME, args)
+    except CannotServe:
+        return 1
 
 
 if __name__ == "__main__":

@@ -250,7 +250,7 @@ class GameConductor:
         self.step_wall.append(time.monotonic())
 
     def _publish(self, stamp_ns: int, yaw: float) -> None:
-        from bihap_eval.reference.waveforms import yaw_to_quaternion  # noqa: PLC0415
+        from bihap_common.angles import yaw_to_quaternion  # noqa: PLC0415
 
         msg = self._PoseStamped()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)

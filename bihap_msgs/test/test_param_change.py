@@ -1,7 +1,7 @@
 """Run-time parameter changes are merged and checked against the configuration builder."""
 from types import SimpleNamespace as P
 
-from bihap_eval.param_change import change_error, merged
+from bihap_common.param_change import change_error, merged
 
 
 def _build(values: dict) -> dict:
@@ -12,6 +12,12 @@ def _build(values: dict) -> dict:
 
 def test_merged_takes_known_names_only() -> None:
     assert merged({"rate": 1.0}, [P(name="rate", value=2.0), P(name="other", value=3)]) == {"rate": 2.0}
+
+
+def test_merged_leaves_the_input_alone() -> None:
+    values = {"rate": 1.0}
+    merged(values, [P(name="rate", value=2.0)])
+    assert values == {"rate": 1.0}
 
 
 def test_change_error_reports_the_builder_reason() -> None:
