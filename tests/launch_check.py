@@ -1,4 +1,4 @@
-"""Static checks of ``<pkg>/launch/*.launch.py`` files (``launch`` is not installable here).
+r"""Static checks of ``<pkg>/launch/*.launch.py`` files (``launch`` is not installable here).
 
 For every ``Node(package=..., executable=..., name=..., parameters=[...])`` in a
 launch file, :func:`check_launch_file` verifies, without running launch:

@@ -13,7 +13,6 @@ import subprocess
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
-
 from harness import resolve_executable
 
 #: (package, executable, {kind: (parameter, value as given on the command line, value as printed)})

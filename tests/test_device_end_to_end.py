@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from harness import HarnessError, stamp_to_seconds
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bihap_device"))
@@ -42,10 +41,11 @@ def _command_publisher(probe, torque: float, period: float = 0.02):
 
 def test_bridge_publishes_imu_at_200hz_and_the_commanded_torque_reaches_the_sensor(
         launch_node, probe, tmp_path):
-    from bihap_msgs.msg import DeviceState
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped, WrenchStamped
     from sensor_msgs.msg import Imu
+
+    from bihap_msgs.msg import DeviceState
 
     link = tmp_path / "bihap_device"
     _start_emulator(launch_node, link)
@@ -144,8 +144,9 @@ def test_killing_the_bridge_zeroes_the_device_torque_within_200ms(launch_node, p
 
 
 def test_restarted_emulator_is_reconnected_within_2s(launch_node, probe, tmp_path):
-    from bihap_msgs.msg import DeviceState
     from diagnostic_msgs.msg import DiagnosticArray
+
+    from bihap_msgs.msg import DeviceState
 
     link = tmp_path / "bihap_device"
     first = _start_emulator(launch_node, link)
@@ -215,12 +216,6 @@ def test_lockstep_emulator_advances_only_with_clock(launch_node, probe, tmp_path
     pub = probe.publisher("/clock", Clock, wait_for_subscribers=1, timeout=20.0)
     sim = {"t": 100.0}
 
-    def tick():
-        sim["t"] += 0.01
-        msg = Clock()
-        msg.clock.sec = int(sim["t"])
-        msg.clock.nanosec = int((sim["t"] % 1.0) * 1e9)
-        pub.publish(msg)
     def quiet() -> int:
         """The sample count once it stopped changing for 0.5 s (/clock is stopped: everything the
         device produced has drained through the bridge, and it produces nothing more)."""

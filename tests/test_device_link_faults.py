@@ -26,7 +26,6 @@ import signal
 import time
 
 import pytest
-
 from harness import stamp_to_seconds
 
 LINK_TIMEOUT = 0.5
@@ -55,8 +54,9 @@ class Record:
     """DeviceState and link diagnostics with the bridge's stamps (wall clock, like time.time())."""
 
     def __init__(self, probe):
-        from bihap_msgs.msg import DeviceState
         from diagnostic_msgs.msg import DiagnosticArray
+
+        from bihap_msgs.msg import DeviceState
 
         self.states = probe.subscribe("/bihap/device/state", DeviceState, qos=2000)
         self.diags = probe.subscribe("/diagnostics", DiagnosticArray, qos=200)

@@ -9,9 +9,7 @@ simulated operators; its in-process version (--in-process) is labelled over_ros_
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -61,9 +59,9 @@ def test_policy_tracking_quick_prints_tables_from_the_bag(tmp_path: Path, checkp
 
 
 def test_policy_tracking_over_the_graph_equals_the_in_process_test(tmp_path: Path, checkpoint: Path):
-    from bihap_policy.policy import Policy
     from bihap_eval.experiments.policy_tracking import run_tracking_test
     from bihap_eval.paper import POLICY_TRACKING_ROWS as PAPER_ROWS
+    from bihap_policy.policy import Policy
     from bihap_sim.hand_sim import HandSim
 
     steps = 40

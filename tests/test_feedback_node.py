@@ -13,7 +13,6 @@ import time
 from typing import Any
 
 import pytest
-
 from harness import stamp_to_seconds
 
 TORQUE_LIMIT = 0.03
@@ -36,9 +35,10 @@ BASE_PARAMS = {
 
 
 def _msgs():
-    from bihap_msgs.msg import DeviceState, FeedbackCommand, FeedbackState, HandObservation
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
+
+    from bihap_msgs.msg import DeviceState, FeedbackCommand, FeedbackState, HandObservation
 
     return DeviceState, FeedbackCommand, FeedbackState, HandObservation, DiagnosticArray, PoseStamped
 
@@ -282,8 +282,8 @@ def test_parameter_changes_are_validated(launch_node, probe):
 
 
 def test_runs_on_sim_time(launch_node, probe):
-    from rosgraph_msgs.msg import Clock
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
 
     node, cmds, states, diags, stim = _start(launch_node, probe, {"use_sim_time": True})
     clock_pub = probe.publisher("/clock", Clock, QoSProfile(depth=1,

@@ -11,7 +11,6 @@ import math
 from typing import Any
 
 import pytest
-
 from harness import stamp_to_seconds
 
 DT = 0.04
@@ -60,11 +59,11 @@ def _script(step_index: int, goal: float) -> tuple[float, bool]:
 
 
 def test_scripted_poses_give_the_expected_scores_goals_and_a_clean_exit(launch_node, probe):
-    from bihap_msgs.msg import GameScore
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
 
     from bihap_eval.game.rules import Game, GameConfig
+    from bihap_msgs.msg import GameScore
 
     node = launch_node("bihap_eval", "game", params=PARAMS)
     scores = probe.subscribe("/bihap/game/score", GameScore, _qos())
@@ -119,12 +118,12 @@ def test_scripted_poses_give_the_expected_scores_goals_and_a_clean_exit(launch_n
 
 
 def test_continuous_scene_on_a_timer_of_sim_time(launch_node, probe):
-    from bihap_msgs.msg import GameScore
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
 
     from bihap_eval.game.rules import ContinuousTarget, GameConfig
+    from bihap_msgs.msg import GameScore
 
     params = {"scene": "continuous", "seed": 2, "trigger": "timer", "rate": 25.0, "warmup": 0.0,
               "trial_duration": 100.0, "use_sim_time": True, "input_timeout": 1.0}

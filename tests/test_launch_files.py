@@ -10,7 +10,6 @@ import shutil
 from pathlib import Path
 
 import pytest
-
 from launch_check import check_launch_file, declared_parameters, parse_launch_file
 
 ROOT = Path(__file__).resolve().parent.parent

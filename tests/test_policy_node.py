@@ -34,8 +34,9 @@ def _expected(m, goal_yaw: float) -> np.ndarray:
 
 
 def test_commands_match_in_process_policy_and_bad_input_is_rejected(launch_node, probe) -> None:
-    from bihap_msgs.msg import HandCommand, HandObservation
     from diagnostic_msgs.msg import DiagnosticArray
+
+    from bihap_msgs.msg import HandCommand, HandObservation
 
     cmds = probe.subscribe("/bihap/hand/command", HandCommand)
     diags = probe.subscribe("/diagnostics", DiagnosticArray)
@@ -68,8 +69,9 @@ def test_commands_match_in_process_policy_and_bad_input_is_rejected(launch_node,
 
 
 def test_fresh_target_is_used_as_goal(launch_node, probe) -> None:
-    from bihap_msgs.msg import HandCommand, HandObservation
     from geometry_msgs.msg import PoseStamped
+
+    from bihap_msgs.msg import HandCommand, HandObservation
 
     cmds = probe.subscribe("/bihap/hand/command", HandCommand)
     launch_node("bihap_policy", "policy_node")

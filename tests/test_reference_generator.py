@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from harness import GraphProbe, NodeLauncher, stamp_to_seconds
 
 from bihap_common.angles import yaw_from_quaternion

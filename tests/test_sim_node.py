@@ -6,7 +6,6 @@ import threading
 
 import numpy as np
 import pytest
-
 from harness import MessageLog
 
 N_STEPS = 25
@@ -132,8 +131,9 @@ def test_lockstep_answers_step_by_step_and_matches_core_bit_for_bit(launch_node,
 
 
 def test_malformed_commands_are_rejected_never_applied(launch_node, probe) -> None:
-    from bihap_msgs.msg import HandObservation
     from diagnostic_msgs.msg import DiagnosticArray
+
+    from bihap_msgs.msg import HandObservation
 
     actions = _actions(1)
     commander = Commander(probe, actions, answer=False)

@@ -33,6 +33,7 @@ import contextlib
 import fcntl
 import glob
 import hashlib
+import importlib.util
 import json
 import os
 import shlex
@@ -404,8 +405,6 @@ def exec_in_env(argv: Sequence[str | os.PathLike]) -> None:
 
 def print_help() -> int:
     """Print ./bihap's help without needing the environment (the CLI is plain Python)."""
-    import importlib.util  # noqa: PLC0415
-
     spec = importlib.util.spec_from_file_location(
         "_bihap_commands", ROOT / "tools" / "commands.py")
     assert spec is not None and spec.loader is not None

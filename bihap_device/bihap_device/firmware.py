@@ -52,7 +52,6 @@ from . import protocol as p
 from .physics import MotorParams
 from .simplefoc import LowPassFilter, PIDController, constrain
 
-
 DEFAULT_GAINS: dict[int, tuple[float, float, float]] = {
     p.MODE_VELOCITY_PID: (0.2, 20.0, 0.0),  # the paper (SimpleFOC velocity example)
     p.MODE_FEEDFORWARD: (0.2, 2.0, 0.0),  # correction loop only: I/P = 10 rad/s, well damped

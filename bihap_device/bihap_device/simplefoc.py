@@ -30,7 +30,7 @@ class PIDController:
     """
 
     P: float
-    I: float
+    I: float  # noqa: E741 - SimpleFOC names the gains P, I, D
     D: float
     output_ramp: float
     limit: float

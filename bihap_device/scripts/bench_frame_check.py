@@ -26,6 +26,8 @@ import sys
 import time
 import timeit
 
+from cobs import cobs
+
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from bihap_device import protocol as p  # noqa: E402
@@ -62,7 +64,6 @@ def _v1_body(msg: p.Message) -> bytes:
 
 
 def _v2_body(msg: p.Message, mac_key: bytes | None = None, counter: int = 0) -> bytes:
-    from cobs import cobs
     return cobs.decode(p.encode(msg, mac_key=mac_key, counter=counter)[:-1])
 
 

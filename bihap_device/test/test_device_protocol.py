@@ -42,7 +42,7 @@ def _strategy(code):
 
 
 @st.composite
-def messages(draw, classes=tuple(p.MESSAGE_TYPES.values())):
+def messages(draw, classes=tuple(p.MESSAGE_TYPES.values())):  # noqa: B008 - evaluated once, on purpose
     cls = draw(st.sampled_from(classes))
     values = {name: draw(_strategy(code)) for name, code in zip(cls.FIELDS, _codes(cls))}
     return cls(seq=draw(st.integers(0, 65535)), stamp_us=draw(U64), **values)

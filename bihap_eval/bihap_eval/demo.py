@@ -30,7 +30,6 @@ import argparse
 import importlib.util
 import json
 import math
-import os
 import shutil
 import sys
 import threading
@@ -39,6 +38,20 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from bihap_eval import metrics
+from bihap_eval.bags.signals import extract_signals, tracking_pairs
+from bihap_eval.bags.storage import BagReader, read_bag_decoded
+from bihap_eval.experiments.cli import default_checkpoint
+from bihap_eval.graph.runner import (
+    Graph,
+    GraphClient,
+    GraphError,
+    NodeSpec,
+    Progress,
+    git_revision,
+    sigterm_as_interrupt,
+)
 
 SCORE_TOPIC = "/bihap/game/score"
 
@@ -65,7 +78,6 @@ def full_loop_available() -> bool:
 
 def graph_specs(args: argparse.Namespace, out: Path, checkpoint: str, full: bool) -> list:
     """The demo's nodes (recorder first: it stops last)."""
-    from bihap_eval.graph.runner import NodeSpec  # noqa: PLC0415
 
     link = out / "device.pty"
     specs = [
@@ -97,8 +109,9 @@ class _Watch:
     """The demo's own subscriptions: the game score and the feedback torque."""
 
     def __init__(self, client: Any) -> None:
-        from bihap_msgs.msg import DeviceState, FeedbackCommand, GameScore, HandCommand  # noqa: PLC0415
-        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
+        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - lazy: rclpy-free at import time
+
+        from bihap_msgs.msg import DeviceState, FeedbackCommand, GameScore, HandCommand  # noqa: PLC0415 - lazy: rclpy-free at import time
 
         self.lock = threading.Lock()
         self.score: Any = None
@@ -133,8 +146,6 @@ class _Watch:
 
 def run_demo(args: argparse.Namespace) -> dict:
     """Start the graph, run one game trial, stop everything; what happened (for the report)."""
-    from bihap_eval.experiments.cli import default_checkpoint  # noqa: PLC0415
-    from bihap_eval.graph.runner import Graph, GraphClient, Progress  # noqa: PLC0415
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -204,9 +215,6 @@ def run_demo(args: argparse.Namespace) -> dict:
 # ------------------------------------------------------------------ report (from the bag)
 def demo_bag_metrics(bag: Path) -> dict:
     """Numbers of the run, computed from the bag."""
-    from bihap_eval import metrics  # noqa: PLC0415
-    from bihap_eval.bags.storage import BagReader, read_bag_decoded  # noqa: PLC0415
-    from bihap_eval.bags.signals import extract_signals, tracking_pairs  # noqa: PLC0415
 
     res: dict[str, Any] = {}
     reader = BagReader(bag)
@@ -243,10 +251,10 @@ def demo_bag_metrics(bag: Path) -> dict:
 
 def write_plot(res: dict, path: Path) -> str:
     """demo.png: goal / EF_t / cube yaw, and torque command vs measured."""
-    import matplotlib  # noqa: PLC0415
+    import matplotlib  # noqa: PLC0415 - lazy: matplotlib is slow to import
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - lazy: matplotlib is slow to import
 
     fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), dpi=100, sharex=True)
     t_ref = None
@@ -279,7 +287,6 @@ def write_plot(res: dict, path: Path) -> str:
 
 def write_report(info: dict, out: Path) -> Path:
     """report.md (and demo.json) from the run info and the bag."""
-    from bihap_eval.graph.runner import git_revision  # noqa: PLC0415
 
     bag = Path(info["bag"])
     lines = ["# Bi-Hap demo report", "",
@@ -349,7 +356,6 @@ def main(argv: list[str] | None = None) -> int:
     if not (args.duration > 0 and math.isfinite(args.duration)):
         print("bihap demo: --duration must be a positive number of seconds", file=sys.stderr)
         return 2
-    from bihap_eval.graph.runner import GraphError, sigterm_as_interrupt  # noqa: PLC0415
 
     undo = sigterm_as_interrupt()
     try:

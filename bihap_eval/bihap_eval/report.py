@@ -22,16 +22,20 @@ import time
 from pathlib import Path
 from typing import Any
 
+from bihap_eval.experiments import device_torque, policy_tracking
+from bihap_eval.experiments.game import experiment as game_experiment
+from bihap_eval.graph.runner import git_revision
+
 DEFAULT_DIR = Path("out/experiments")
 FILES = {"policy-tracking": "policy_tracking.json", "device-torque": "device_torque.json",
          "game": "game.json"}
 
 
 def _plt() -> Any:
-    import matplotlib  # noqa: PLC0415
+    import matplotlib  # noqa: PLC0415 - lazy: matplotlib is slow to import
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - lazy: matplotlib is slow to import
 
     return plt
 
@@ -105,7 +109,7 @@ def render_hand(out: Path) -> str:
     """hand.png via HandSim(render_mode='rgb_array'); a one-line reason when it fails."""
     os.environ.setdefault("MUJOCO_GL", "osmesa")
     try:
-        from bihap_sim.hand_sim import HandSim  # noqa: PLC0415
+        from bihap_sim.hand_sim import HandSim  # noqa: PLC0415 - lazy: MuJoCo loads a native library
 
         sim = HandSim(render_mode="rgb_array")
         try:
@@ -138,7 +142,6 @@ def provenance_lines(result: dict) -> list[str]:
 
 def build_report(d: Path) -> Path:
     """Write ``d/report.md``; returns its path."""
-    from bihap_eval.graph.runner import git_revision  # noqa: PLC0415
 
     results = {}
     for name, fname in FILES.items():
@@ -152,34 +155,28 @@ def build_report(d: Path) -> Path:
         lines.append(f"No experiment results in {d} (run `./bihap experiment NAME --out {d}`).")
     lines += ["## The simulated hand", "", render_hand(d), ""]
     if "policy-tracking" in results:
-        from bihap_eval.experiments.policy_tracking import table_lines  # noqa: PLC0415
-
         r = results["policy-tracking"]
         lines += ["## Policy tracking (Tables I and II)", "",
                   f"Time base: {r.get('time_base')}. {r.get('tests_per_row')} tests per row, "
                   f"{r.get('steps_per_test')} steps each; lockstep ROS graph "
                   f"({r.get('steps_per_s')} steps/s).", ""]
-        lines += table_lines(r)
+        lines += policy_tracking.table_lines(r)
         for name in plot_tracking(r, d):
             lines += [f"![{name}]({name})", ""]
         lines += provenance_lines(r) + [""]
     if "device-torque" in results:
-        from bihap_eval.experiments.device_torque import table_lines  # noqa: PLC0415
-
         r = results["device-torque"]
         lines += ["## Device torque (Tables IV and V)", ""]
-        lines += table_lines(r)
+        lines += device_torque.table_lines(r)
         name = plot_torque(r, d)
         if name:
             lines += [f"![torque]({name})", ""]
         lines += provenance_lines(r) + [""]
     if "game" in results:
-        from bihap_eval.experiments.game.experiment import table_lines  # noqa: PLC0415
-
         r = results["game"]
         lines += ["## Telemanipulation game (Table III)", "",
                   f"**These numbers come from simulated operators ({r.get('source')}), not from people.**", ""]
-        lines += table_lines(r)
+        lines += game_experiment.table_lines(r)
         name = plot_game(r, d)
         if name:
             lines += [f"![game]({name})", ""]

@@ -32,6 +32,14 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
+
+from bihap_eval.bags import metrics_cli
+from bihap_eval.bags import storage as bagio
+from bihap_eval.bags.message_types import MessageTypes
+from bihap_eval.bags.signals import extract_signals
+from bihap_eval.bags.storage import read_bag
+
 _PUBLISHER = textwrap.dedent(
     """
     import sys, time
@@ -86,7 +94,6 @@ def _env() -> dict[str, str]:
 
 def bench_recorder(rate: float, seconds: float, size: int, executor: str, reliable: bool, tmp: Path) -> dict:
     """One recorder run: offered rate/size -> recorded fraction."""
-    from bihap_eval.bags import storage as bagio
 
     env = _env()
     bag = tmp / f'rec_{executor}_{int(rate)}_{size}_{int(reliable)}'
@@ -124,10 +131,7 @@ def bench_recorder(rate: float, seconds: float, size: int, executor: str, reliab
 
 def make_big_bag(path: Path, messages: int) -> float:
     """A torque test bag: sensor 500 Hz, command 100 Hz, object/goal poses 25 Hz. Returns write msg/s."""
-    import numpy as np
 
-    from bihap_eval.bags import storage as bagio
-    from bihap_eval.bags.message_types import MessageTypes
 
     types = MessageTypes()
     ts = types.typestore
@@ -205,10 +209,6 @@ def main() -> int:
                         print(f"{executor:>8} {size:>7} {r['offered_msg_s']:>14.0f} {r['offered_MB_s']:>13.2f} "
                               f"{r['recorded']:>10} {r['fraction']:>9.4f}")  # fmt: skip
         if not args.skip_offline:
-            from bihap_eval.bags import metrics_cli as metrics_cli
-            from bihap_eval.bags.storage import read_bag
-            from bihap_eval.bags.signals import extract_signals
-
             bag = tmp / 'big'
             wrate = make_big_bag(bag, args.messages)
             size = sum(f.stat().st_size for f in bag.iterdir())

@@ -31,6 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+from bihap_eval.graph.runner import Graph, GraphClient, NodeSpec
+from bihap_eval.station.client import StationClient
+
 
 def cpu_seconds(pid: int) -> float:
     """user + system CPU time of a process (s)."""
@@ -46,12 +49,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cpu-window", type=float, default=10.0)
     args = ap.parse_args(argv)
 
-    from bihap_msgs.msg import FeedbackCommand, FeedbackState, GameScore
-    from geometry_msgs.msg import PoseStamped
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from geometry_msgs.msg import PoseStamped  # noqa: PLC0415 - lazy: rclpy-free at import time
+    from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - lazy: rclpy-free at import time
 
-    from bihap_eval.graph.runner import Graph, GraphClient, NodeSpec
-    from bihap_eval.station.client import StationClient
+    from bihap_msgs.msg import FeedbackCommand, FeedbackState, GameScore  # noqa: PLC0415 - lazy: rclpy-free at import time
+
 
     work = Path(tempfile.mkdtemp(prefix="bench_station_"))
     with Graph(work, verbose=False) as graph:

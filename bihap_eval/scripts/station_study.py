@@ -20,6 +20,12 @@ import shutil
 import sys
 from pathlib import Path
 
+from bihap_eval.experiments.cli import default_checkpoint
+from bihap_eval.experiments.cli import main as experiment
+from bihap_eval.graph.runner import Graph
+from bihap_eval.station import cli as station_cli
+from bihap_eval.station.client import OperatorStyle, StationClient, run_session
+
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -29,11 +35,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scene", choices=("discrete", "continuous"), default="discrete")
     args = ap.parse_args(argv)
 
-    from bihap_eval.experiments.cli import main as experiment
-    from bihap_eval.experiments.cli import default_checkpoint
-    from bihap_eval.graph.runner import Graph
-    from bihap_eval.station import cli as station_cli
-    from bihap_eval.station.client import OperatorStyle, StationClient, run_session
 
     out = args.out.resolve()
     if out.exists():

@@ -10,11 +10,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from bihap_eval.bags import storage as bagio
-
 from bihap_eval.bags import metrics_cli as metrics_cli
-
 from bihap_eval.bags import signals as signals
+from bihap_eval.bags import storage as bagio
 from bihap_eval.bags.message_types import MessageTypes
 
 DELAY = 0.12  # s, object yaw behind the goal

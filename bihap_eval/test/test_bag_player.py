@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 
 from bihap_eval.bags import storage as bagio
-from bihap_eval.bags.playback import Playback, PlaybackOptions, bag_time_range
 from bihap_eval.bags.message_types import MessageTypes
+from bihap_eval.bags.playback import Playback, PlaybackOptions, bag_time_range
 
 T0 = 5_000_000_000
 

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from bihap_eval import metrics as m
 from bihap_device import protocol as p
+from bihap_eval import metrics as m
 from bihap_eval.experiments import device_torque as te
 
 

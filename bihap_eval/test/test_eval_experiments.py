@@ -9,12 +9,9 @@ import numpy as np
 import pytest
 
 from bihap_eval import report
-
-from bihap_eval.experiments.game import experiment as exp_game
-
-from bihap_eval.experiments import policy_tracking as exp_policy_tracking
-
 from bihap_eval.experiments import cli as experiments
+from bihap_eval.experiments import policy_tracking as exp_policy_tracking
+from bihap_eval.experiments.game import experiment as exp_game
 from bihap_eval.graph.runner import Progress, write_params_file
 
 

@@ -9,8 +9,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bihap_eval import metrics
-from bihap_eval.game.rules import (FIT_TOLERANCE_RAD, ContinuousTarget, Game, GameConfig, GameError, Region,
-                             discrete_targets, play, region_of, wrap_angle)
+from bihap_eval.game.rules import (
+    FIT_TOLERANCE_RAD,
+    ContinuousTarget,
+    Game,
+    GameConfig,
+    GameError,
+    Region,
+    discrete_targets,
+    play,
+    region_of,
+    wrap_angle,
+)
 
 DT = 0.04
 

@@ -10,8 +10,14 @@ from typing import Callable
 import numpy as np
 import pytest
 
-from bihap_eval.simulated_operator.model import (SUBJECTS, OperatorError, SimulatedOperator, SubjectParams,
-                                 params_from_mapping, subject)
+from bihap_eval.simulated_operator.model import (
+    SUBJECTS,
+    OperatorError,
+    SimulatedOperator,
+    SubjectParams,
+    params_from_mapping,
+    subject,
+)
 
 DT = 0.04       # screen frame / control step (s)
 MS = 0.001      # device tick (s)

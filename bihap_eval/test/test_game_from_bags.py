@@ -14,11 +14,9 @@ from types import SimpleNamespace
 import pytest
 
 from bihap_eval.bags import storage as bagio
-
-from bihap_eval.experiments.game import experiment as exp_game
-
-from bihap_eval.experiments.game import from_bags as exp_game_bags
 from bihap_eval.bags.message_types import MessageTypes
+from bihap_eval.experiments.game import experiment as exp_game
+from bihap_eval.experiments.game import from_bags as exp_game_bags
 from bihap_eval.game.rules import Game, GameConfig
 
 T0 = 1_797_316_126.0

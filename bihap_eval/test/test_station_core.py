@@ -13,7 +13,7 @@ from bihap_eval.station import core
 from bihap_eval.station.core import Limits, Rejected, Study, StudySettings, parse_message
 
 
-def reason(raw, limits=Limits()):
+def reason(raw, limits=Limits()):  # noqa: B008 - the default limits, once
     with pytest.raises(Rejected) as exc:
         parse_message(raw, limits)
     return exc.value.reason

@@ -43,8 +43,6 @@ import math
 import sys
 from typing import Any
 
-from bihap_msgs.msg import DeviceState, FeedbackCommand, FeedbackState, HandObservation
-from bihap_msgs.msg import TaskState as TaskStateMsg
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -56,6 +54,8 @@ from rclpy.time import Time
 from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import run_node
 from bihap_common.params import declare_parameters
+from bihap_msgs.msg import DeviceState, FeedbackCommand, FeedbackState, HandObservation
+from bihap_msgs.msg import TaskState as TaskStateMsg
 
 from .inputs import FeedbackInputs, InputSlot, keepalive_due, pose_yaw
 from .params import NODE_PARAMETERS, PARAMETERS, check_parameter_changes, feedback_node_config, param_specs

@@ -108,8 +108,14 @@ def test_readme_table_is_in_sync():
 def test_node_parameter_table_and_pure_config() -> None:
     import pytest
 
-    from bihap_feedback.params import (NODE_PARAMETERS, PARAMETERS, FeedbackParams, check_parameter_changes,
-                                       feedback_node_config, param_specs)
+    from bihap_feedback.params import (
+        NODE_PARAMETERS,
+        PARAMETERS,
+        FeedbackParams,
+        check_parameter_changes,
+        feedback_node_config,
+        param_specs,
+    )
 
     names = [p.name for p in PARAMETERS]
     assert names[:5] == ["rate_hz", "event_driven", "input_timeout", "task_goal_timeout", "goal_fallback_to_target"]

@@ -56,8 +56,8 @@ EXIT_CRASH = 1
 def ros_context(args: list[str] | None = None) -> Iterator[object]:
     """``with ros_context(args) as context:``: ``rclpy.init`` (no rclpy signal handlers) on the
     default context, ``rclpy.try_shutdown()`` on leaving. Yields the default context."""
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
+    import rclpy  # noqa: PLC0415 - lazy: rclpy-free at import time
+    from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415 - lazy: rclpy-free at import time
 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
@@ -97,8 +97,8 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
     Returns:
         0 after a clean stop, 1 after a crash (traceback printed), 2 for bad parameters.
     """
-    from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.exceptions import ParameterException  # noqa: PLC0415 - lazy: rclpy-free at import time
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: PLC0415 - lazy: rclpy-free at import time
 
     stop = _Stop()
     previous = {sig: signal.signal(sig, stop.handler) for sig in (signal.SIGINT, signal.SIGTERM)}

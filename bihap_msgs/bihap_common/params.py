@@ -79,7 +79,7 @@ class Param:
 
     def descriptor(self) -> ParameterDescriptor:
         """The ``rcl_interfaces/ParameterDescriptor`` (description, read_only, range)."""
-        from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+        from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor  # noqa: PLC0415 - lazy: rclpy-free at import time
 
         d = ParameterDescriptor(description=self.description, read_only=self.read_only)
         if self.has_range and isinstance(self.default, float):

@@ -1,11 +1,13 @@
 """Checkpoints: full training state (resume) and the small inference file (shipping)."""
 from __future__ import annotations
 
+import hashlib
 import json
-
 import os
 import platform
 import random
+import subprocess
+import time
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
@@ -72,8 +74,6 @@ whether its tree was dirty (with a hash of the diff), and the time (written by `
 
 def code_revision(cwd: Path | None = None) -> dict[str, Any]:
     """The git revision of the code that runs, whether the tree is dirty, and the diff's sha256."""
-    import hashlib
-    import subprocess
 
     where = cwd or Path(__file__).resolve().parent
 
@@ -91,7 +91,6 @@ def code_revision(cwd: Path | None = None) -> dict[str, Any]:
 
 def log_session(run_dir: Path, env_steps: int) -> None:
     """Append this training start to ``run_dir/sessions.log`` (see :data:`SESSIONS_FILE`)."""
-    import time
 
     line = {"env_steps": int(env_steps), **code_revision(),
             "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}

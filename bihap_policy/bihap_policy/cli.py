@@ -20,12 +20,13 @@ import sys
 import time
 from pathlib import Path
 
-from bihap_policy.seeds import REPORT_BASE, SELECTION_BASE
+from bihap_policy.evaluation import evaluate_standard_task
+from bihap_policy.policy import Policy, PolicyLoadError
+from bihap_policy.seeds import REPORT_BASE, SELECTION_BASE, block_of
+from bihap_policy.ship import select
 
 
 def _load(path: str | None):
-    from bihap_policy.policy import Policy, PolicyLoadError
-
     try:
         return Policy.load(Path(path) if path else None)
     except PolicyLoadError as exc:
@@ -34,11 +35,9 @@ def _load(path: str | None):
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    import torch
+    import torch  # noqa: PLC0415 - lazy: torch is slow to import
 
     torch.set_num_threads(1)
-    from bihap_policy.evaluation import evaluate_standard_task
-    from bihap_policy.seeds import block_of
 
     policy = _load(args.checkpoint)
     t0 = time.time()
@@ -54,14 +53,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def cmd_select(args: argparse.Namespace) -> int:
-    import torch
+    import torch  # noqa: PLC0415 - lazy: torch is slow to import
 
     torch.set_num_threads(1)
-    from bihap_policy.ship import select
 
     result = select([Path(c) for c in args.candidates], episodes=args.episodes, seed=args.seed)
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps(result["winner"]) if args.json else f"chosen: {result['winner']['checkpoint']} ({result['reason']}); "
+    print(json.dumps(result["winner"]) if args.json
+          else f"chosen: {result['winner']['checkpoint']} ({result['reason']}); "
           f"written to {args.out}")
     return 0
 

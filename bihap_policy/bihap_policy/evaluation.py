@@ -26,6 +26,7 @@ import numpy as np
 
 from bihap_policy.config import TrainConfig
 from bihap_policy.rollout import DROP_HEIGHT, UPSTREAM_ENV_ID, evaluate_policy, make_env
+from bihap_sim.reward import goal_distance
 
 #: rad: a hold episode starts once the cube is this close to the goal.
 HOLD_ENTRY = 0.05
@@ -41,7 +42,7 @@ ENVS: dict[str, TrainConfig] = {
 
 def rate_interval(successes: int, n: int) -> list[float]:
     """95 % Wilson score interval of a rate ``successes / n``."""
-    from statsmodels.stats.proportion import proportion_confint  # heavy import: only when evaluating
+    from statsmodels.stats.proportion import proportion_confint  # heavy import: only when evaluating  # noqa: PLC0415 - lazy: statsmodels is slow to import
 
     lo, hi = proportion_confint(successes, n, alpha=0.05, method="wilson")
     return [float(lo), float(hi)]
@@ -52,7 +53,7 @@ def mean_interval(values: Sequence[float], seed: int = 0) -> list[float]:
     x = np.asarray(values, dtype=np.float64)
     if x.size < 2 or np.all(x == x[0]):
         return [float(x.mean()), float(x.mean())] if x.size else [float("nan"), float("nan")]
-    from scipy.stats import bootstrap  # heavy import: only when evaluating
+    from scipy.stats import bootstrap  # heavy import: only when evaluating  # noqa: PLC0415 - lazy: scipy is slow to import
 
     res = bootstrap((x,), np.mean, n_resamples=2000, confidence_level=0.95, method="percentile",
                     random_state=np.random.default_rng(seed))
@@ -90,7 +91,6 @@ def summarize(final: np.ndarray, dropped: np.ndarray, holds: list[float | None])
 def evaluate_standard_task(policy_fn: Callable[[np.ndarray, np.ndarray], np.ndarray], env: str,
                            episodes: int, seed: int, n_envs: int = 4) -> dict[str, Any]:
     """Evaluate ``policy_fn`` on ``episodes`` standard-task episodes with seeds ``seed, seed+1, ...``."""
-    from bihap_sim.reward import goal_distance
 
     if env not in ENVS:
         raise ValueError(f"env must be one of {sorted(ENVS)}, got {env!r}")

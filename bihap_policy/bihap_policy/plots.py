@@ -30,10 +30,10 @@ def plot_learning_curve(csv_path: Path, png_path: Path, title: str | None = None
     trailing mean over ``window`` evaluations; dotted horizontals are the shipping bar; grey
     verticals mark resume-time config changes from ``overrides.log``.
     """
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 - lazy: matplotlib is slow to import
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - lazy: matplotlib is slow to import
 
     rows = list(csv.DictReader(Path(csv_path).open()))
     if not rows:
@@ -70,10 +70,10 @@ def plot_learning_curve(csv_path: Path, png_path: Path, title: str | None = None
 
 def plot_runs(run_dirs: list[Path], png_path: Path, window: int = 5) -> None:
     """Several runs' learning curves on one figure (trailing means; 0.1 rad solid, 0.05 dashed)."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 - lazy: matplotlib is slow to import
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - lazy: matplotlib is slow to import
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
     for i, run in enumerate(run_dirs):

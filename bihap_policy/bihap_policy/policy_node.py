@@ -58,7 +58,7 @@ class PolicyNode(Node):
     def __init__(self) -> None:
         super().__init__("policy_node")
         self.config = policy_node_config(declare_parameters(self, PARAMETERS))
-        import torch
+        import torch  # noqa: PLC0415 - lazy: torch is slow to import
 
         torch.set_num_threads(self.config.torch_threads)
         path = self.config.checkpoint

@@ -14,9 +14,9 @@ import numpy as np
 
 from bihap_policy.config import TrainConfig
 from bihap_policy.her import Episode
-
 from bihap_policy.seeds import PERIODIC_EVAL_BASE as EVAL_SEED_BASE
 from bihap_sim.hand_sim import DROP_HEIGHT  # the sim's own drop test (m); no MuJoCo import at module load
+from bihap_sim.reward import goal_distance
 
 #: Gymnasium-Robotics' own id of the standard task.
 UPSTREAM_ENV_ID = "HandManipulateBlockRotateZ-v1"
@@ -29,14 +29,14 @@ def make_env(cfg: TrainConfig, goal_mode: str | None = None):
     Gymnasium-Robotics ids (``HandManipulate...``) are made as registered upstream (their own
     goals, reward and success test), only the episode length from ``cfg``.
     """
-    import gymnasium as gym
+    import gymnasium as gym  # noqa: PLC0415 - lazy: gymnasium registers every environment
 
     if cfg.env_id.startswith("HandManipulate"):
-        import gymnasium_robotics
+        import gymnasium_robotics  # noqa: PLC0415 - lazy: gymnasium-robotics loads MuJoCo models
 
         gym.register_envs(gymnasium_robotics)
         return gym.make(cfg.env_id, max_episode_steps=cfg.episode_steps)
-    import bihap_sim  # noqa: F401  (registers BiHap/RotateZ-v0)
+    import bihap_sim  # noqa: F401, PLC0415 - registers BiHap/RotateZ-v0; lazy: imports gymnasium and MuJoCo
 
     return gym.make(cfg.env_id, goal_mode=goal_mode or cfg.goal_mode, reward_type=cfg.reward_type,
                     success_threshold=cfg.success_threshold, distance=cfg.goal_distance,
@@ -83,7 +83,6 @@ def evaluate_policy(envs: list, policy_fn, n_episodes: int, T: int, seed_base: i
     the standard task's sign-sensitive test). Also the fraction of episodes that ended with the
     cube dropped (centre below 0.04 m). ``episodes_out``, if given, receives the episodes.
     """
-    from bihap_sim.reward import goal_distance
 
     dists: list[float] = []
     drops: list[bool] = []
@@ -106,10 +105,10 @@ def evaluate_policy(envs: list, policy_fn, n_episodes: int, T: int, seed_base: i
 def worker_main(worker_id: int, cfg_dict: dict, seed: int, weights_q, out_q, stop_event) -> None:
     """Process entry point (see module docstring)."""
     try:
-        import torch
+        import torch  # noqa: PLC0415 - lazy: torch is slow to import; the worker process imports it itself
 
         torch.set_num_threads(1)
-        from bihap_policy.policy import Policy
+        from bihap_policy.policy import Policy  # noqa: PLC0415 - lazy: imports torch
 
         cfg = TrainConfig.from_dict(cfg_dict)
         rng = np.random.default_rng(seed)
@@ -125,7 +124,8 @@ def worker_main(worker_id: int, cfg_dict: dict, seed: int, weights_q, out_q, sto
             # take the newest weights; block when too far ahead of the learner
             while True:
                 try:
-                    msg = weights_q.get(timeout=0.5) if (policy is None or allowed_steps <= 0) else weights_q.get_nowait()
+                    idle = policy is None or allowed_steps <= 0
+                    msg = weights_q.get(timeout=0.5) if idle else weights_q.get_nowait()
                 except queue.Empty:
                     if stop_event.is_set():
                         return

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from bihap_policy.checkpoint import package_versions, read_config_changes, read_sessions, save_policy_file
+from bihap_policy.evaluation import evaluate_standard_task
 from bihap_policy.policy import SHIPPED_POLICY, Policy
 from bihap_policy.seeds import PERIODIC_EVAL_BASE, REPORT_BASE, SELECTION_BASE, TRAIN_MAX, block_of
 
@@ -52,8 +53,7 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE,
     ``tracking_command``; None records no tracking. The tracking tables are measured after the
     choice and never take part in it.
     """
-    import bihap_sim
-    from bihap_policy.evaluation import evaluate_standard_task
+    import bihap_sim  # noqa: PLC0415 - lazy: bihap_sim imports gymnasium (and MuJoCo)
 
     d = torch.load(checkpoint, map_location="cpu", weights_only=False)
     if "agent" not in d:
@@ -102,7 +102,6 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE,
 
 def select(candidates: list[Path], *, episodes: int = 200, seed: int = SELECTION_BASE) -> dict:
     """Evaluate each candidate on the selection block and choose one (see :data:`SELECTION_RULE`)."""
-    from bihap_policy.evaluation import evaluate_standard_task
 
     if block_of(seed) != "selection":
         raise ValueError(f"seed {seed} is not in the selection block ({SELECTION_BASE}...)")

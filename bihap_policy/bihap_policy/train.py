@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import multiprocessing as mp
 import queue
@@ -24,10 +25,18 @@ import numpy as np
 import torch
 
 from bihap_policy.agent import DDPGAgent
-from bihap_policy.checkpoint import (CONFIG_CHANGES_FILE, atomic_save, log_session, package_versions,
-                                     restore_rng_states, rng_states)
+from bihap_policy.checkpoint import (
+    CONFIG_CHANGES_FILE,
+    atomic_save,
+    log_session,
+    package_versions,
+    restore_rng_states,
+    rng_states,
+)
 from bihap_policy.config import TrainConfig
 from bihap_policy.her import HerReplayBuffer
+from bihap_policy.rollout import worker_main
+from bihap_sim.reward import RewardSpec, compute_reward
 
 CSV_FIELDS = ["env_steps", "episodes", "updates", "wall_time_s", "success_rate_0.1", "success_rate_0.05",
               "final_distance_mean", "train_success", "critic_loss", "actor_loss", "q_mean", "steps_per_s",
@@ -38,8 +47,6 @@ class Trainer:
     """Owns the learner state and the worker processes of one run directory."""
 
     def __init__(self, run_dir: Path, cfg: TrainConfig, *, quiet: bool = False) -> None:
-        from bihap_sim.reward import RewardSpec, compute_reward
-
         self.run_dir = run_dir
         run_dir.mkdir(parents=True, exist_ok=True)
         self.cfg = cfg
@@ -240,7 +247,7 @@ class Trainer:
         if not self.evals:
             return
         try:
-            from bihap_policy.plots import plot_learning_curve
+            from bihap_policy.plots import plot_learning_curve  # noqa: PLC0415 - lazy: matplotlib; a missing plot backend must not stop training
 
             plot_learning_curve(self.run_dir / "metrics.csv", self.run_dir / "progress.png")
         except Exception as exc:  # noqa: BLE001 - a plot must never stop training
@@ -249,7 +256,6 @@ class Trainer:
 
 def describe_init_source(path: Path) -> dict:
     """Provenance of a warm-start checkpoint: path, sha256, env steps and its config's recipe."""
-    import hashlib
 
     if not path.is_file():
         raise SystemExit(f"bihap train: init_from={path} does not exist")
@@ -264,15 +270,13 @@ def describe_init_source(path: Path) -> dict:
 
 
 def _worker_entry(*args) -> None:
-    from bihap_policy.rollout import worker_main
-
     worker_main(*args)
 
 
 def _progress(total: int, initial: int, quiet: bool):
     if quiet:
         return None
-    from tqdm import tqdm
+    from tqdm import tqdm  # noqa: PLC0415 - lazy: only progress bars need tqdm
 
     return tqdm(total=total, initial=initial, unit="step", unit_scale=True, dynamic_ncols=True, desc="train")
 

@@ -13,6 +13,9 @@ import time
 
 import numpy as np
 
+from bihap_policy.obs_builder import build_goal, build_observation
+from bihap_policy.policy import Policy
+
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
@@ -20,11 +23,9 @@ def main() -> None:
     p.add_argument("--n", type=int, default=5000)
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args()
-    import torch
+    import torch  # noqa: PLC0415 - lazy: torch is slow to import
 
     torch.set_num_threads(args.threads)
-    from bihap_policy.obs_builder import build_goal, build_observation
-    from bihap_policy.policy import Policy
 
     pol = Policy.load(args.checkpoint)
     rng = np.random.default_rng(0)

@@ -20,23 +20,25 @@ from pathlib import Path
 
 import numpy as np
 
+from bihap_policy.config import TrainConfig
+from bihap_policy.policy import Policy
+from bihap_policy.rollout import evaluate_policy, make_env
+from bihap_policy.train import Trainer
+
 
 def _eval_fn(policy_act, episodes: int, seed: int) -> dict:
-    from bihap_policy.config import TrainConfig
-    from bihap_policy.rollout import evaluate_policy, make_env
-
     envs = [make_env(TrainConfig(), goal_mode="uniform") for _ in range(2)]
     return evaluate_policy(envs, policy_act, episodes, 100, seed)
 
 
 def run_sb3(algo: str, steps: int, eval_every: int, episodes: int, seed: int, goal_mode: str) -> list[dict]:
-    import gymnasium as gym
-    import torch
-    from stable_baselines3 import DDPG, TD3, HerReplayBuffer
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.noise import NormalActionNoise
+    import gymnasium as gym  # noqa: PLC0415 - lazy: gymnasium registers every environment
+    import torch  # noqa: PLC0415 - lazy: torch is slow to import
+    from stable_baselines3 import DDPG, TD3, HerReplayBuffer  # noqa: PLC0415 - lazy: imports torch
+    from stable_baselines3.common.callbacks import BaseCallback  # noqa: PLC0415 - lazy: imports torch
+    from stable_baselines3.common.noise import NormalActionNoise  # noqa: PLC0415 - lazy: imports torch
 
-    import bihap_sim  # noqa: F401
+    import bihap_sim  # noqa: F401, PLC0415 - registers BiHap/RotateZ-v0; lazy: imports gymnasium and MuJoCo
 
     torch.set_num_threads(1)
     env = gym.make("BiHap/RotateZ-v0", goal_mode=goal_mode, max_episode_steps=100)
@@ -69,10 +71,6 @@ def run_sb3(algo: str, steps: int, eval_every: int, episodes: int, seed: int, go
 
 
 def run_ours(steps: int, eval_every: int, episodes: int, seed: int, goal_mode: str, out: Path) -> list[dict]:
-    from bihap_policy.config import TrainConfig
-    from bihap_policy.policy import Policy
-    from bihap_policy.train import Trainer
-
     run_dir = out / "ours_run"
     cfg = TrainConfig(seed=seed, goal_mode=goal_mode, eval_every_episodes=max(1, eval_every // 200),
                       eval_episodes=episodes)
@@ -93,10 +91,10 @@ def run_ours(steps: int, eval_every: int, episodes: int, seed: int, goal_mode: s
 
 
 def plot(rows: list[dict], path: Path) -> None:
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 - lazy: matplotlib is slow to import
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - lazy: matplotlib is slow to import
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
     for name in sorted({r["trainer"] for r in rows}):

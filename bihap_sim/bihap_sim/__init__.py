@@ -10,7 +10,7 @@ ENV_VERSION = 0
 
 def register_envs() -> None:
     """Register ``BiHap/RotateZ-v0`` with Gymnasium (idempotent)."""
-    import gymnasium
+    import gymnasium  # noqa: PLC0415 - lazy: gymnasium registers every environment
 
     if ENV_ID not in gymnasium.registry:
         gymnasium.register(

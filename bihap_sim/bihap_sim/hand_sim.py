@@ -74,7 +74,7 @@ def _make_block_env(render_mode: str | None, width: int, height: int):
     if render_mode is not None and "MUJOCO_GL" not in os.environ:
         os.environ["MUJOCO_GL"] = "osmesa"
         os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
-    from gymnasium_robotics.envs.shadow_dexterous_hand.manipulate_block import MujocoHandBlockEnv
+    from gymnasium_robotics.envs.shadow_dexterous_hand.manipulate_block import MujocoHandBlockEnv  # noqa: PLC0415 - lazy: gymnasium-robotics loads MuJoCo models
 
     return MujocoHandBlockEnv(
         target_position="ignore",
@@ -179,7 +179,7 @@ class HandSim:
         self._mj.mj_forward(m, d)
         pos = d.qpos[self._obj_qpos:self._obj_qpos + 3].copy()
         quat = d.qpos[self._obj_qpos + 3:self._obj_qpos + 7].copy()
-        from gymnasium_robotics.utils import rotations
+        from gymnasium_robotics.utils import rotations  # noqa: PLC0415 - lazy: gymnasium-robotics loads MuJoCo models
 
         quat = rotations.quat_mul(quat, upstream_z_quat(yaw))
         pos = pos + self._rng.normal(size=3, scale=0.005)

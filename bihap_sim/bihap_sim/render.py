@@ -20,7 +20,7 @@ def render_frame(seed: int = 0, yaw: float | None = 0.0, goal_yaw: float | None 
     os.environ.setdefault("MUJOCO_GL", "osmesa")
     os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
     try:
-        from bihap_sim.hand_sim import HandSim
+        from bihap_sim.hand_sim import HandSim  # noqa: PLC0415 - lazy: MUJOCO_GL must be set before MuJoCo loads
 
         sim = HandSim(render_mode="rgb_array", width=width, height=height)
         sim.reset(seed=seed, initial_yaw=yaw, goal_yaw=goal_yaw)
@@ -33,10 +33,10 @@ def render_frame(seed: int = 0, yaw: float | None = 0.0, goal_yaw: float | None 
 
 def render_png(path: str | Path, **kwargs) -> Path:
     """Render one frame (see :func:`render_frame`) to a PNG file."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 - lazy: matplotlib is slow to import
 
     matplotlib.use("Agg")
-    import matplotlib.image as mpimg
+    import matplotlib.image as mpimg  # noqa: PLC0415 - lazy: matplotlib is slow to import
 
     frame = render_frame(**kwargs)
     path = Path(path)

@@ -16,10 +16,10 @@ import time
 
 import numpy as np
 
+from bihap_sim.hand_sim import HandSim
+
 
 def core_rate(steps: int) -> float:
-    from bihap_sim.hand_sim import HandSim
-
     sim = HandSim()
     sim.reset(seed=0)
     a = np.zeros(20)
@@ -30,12 +30,12 @@ def core_rate(steps: int) -> float:
 
 
 def topic_rate(steps: int) -> dict:
-    import rclpy
-    import rclpy.executors
-    from ament_index_python.packages import get_package_prefix
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    import rclpy  # noqa: PLC0415 - lazy: rclpy-free at import time
+    import rclpy.executors  # noqa: PLC0415 - lazy: rclpy-free at import time
+    from ament_index_python.packages import get_package_prefix  # noqa: PLC0415 - lazy: rclpy-free at import time
+    from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - lazy: rclpy-free at import time
 
-    from bihap_msgs.msg import HandCommand, HandObservation
+    from bihap_msgs.msg import HandCommand, HandObservation  # noqa: PLC0415 - lazy: rclpy-free at import time
 
     os.environ.setdefault("ROS_DOMAIN_ID", str(50 + os.getpid() % 40))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 
 from bihap_eval import metrics as mt
-from bihap_eval.bags.storage import BagError, BagReader
 from bihap_eval.bags.signals import TrackingPair, extract_signals, tracking_pairs
+from bihap_eval.bags.storage import BagError, BagReader
 
 __all__ = ['bag_metrics', 'analyse_pair', 'main']
 
@@ -166,7 +166,9 @@ def _print_human(res: dict[str, Any], file: Any) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``./bihap metrics``."""
-    ap = argparse.ArgumentParser(prog='bihap metrics', description="the paper's metrics (RMSE, latency, overshoot, rise time, fit count), offline from a recorded bag")
+    ap = argparse.ArgumentParser(
+        prog='bihap metrics',
+        description="the paper's metrics (RMSE, latency, overshoot, rise time, fit count), offline from a recorded bag")
     ap.add_argument('bag', type=Path, help='bag directory (or .mcap file); crash-truncated bags work too')
     ap.add_argument('--json', action='store_true', help='print JSON instead of a table')
     ap.add_argument('--time-base', choices=('header', 'receive'), default='header',

@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from bihap_eval.bags import player as player_node
+
 __all__ = ['main']
 
 
@@ -23,7 +25,8 @@ def main(argv: list[str] | None = None) -> int:
     if '--ros-args' in argv:
         i = argv.index('--ros-args')
         argv, ros_args = argv[:i], argv[i:]
-    ap = argparse.ArgumentParser(prog='bihap play', description='replay a bag with its original timing, as the recorded bytes')
+    ap = argparse.ArgumentParser(prog='bihap play',
+                                 description='replay a bag with its original timing, as the recorded bytes')
     ap.add_argument('bag', help='bag directory (complete or crash-truncated)')
     ap.add_argument('--rate', type=float, default=1.0, help='speed factor (default 1)')
     ap.add_argument('--start', type=float, default=0.0, help='skip this much of the bag start, s')
@@ -40,9 +43,8 @@ def main(argv: list[str] | None = None) -> int:
     if not 0.0 <= args.start:
         ap.error('--start must be >= 0')
 
-    from rclpy.parameter import Parameter  # noqa: PLC0415
+    from rclpy.parameter import Parameter  # noqa: PLC0415 - lazy: rclpy-free at import time
 
-    from bihap_eval.bags import player as player_node  # noqa: PLC0415
 
     overrides = [
         Parameter('bag', Parameter.Type.STRING, args.bag),

@@ -49,7 +49,7 @@ def bag_time_range(path: Path | str) -> tuple[int, int] | None:
     """(first, last) message timestamp of a bag (ns); None for a bag without messages."""
     reader = BagReader(path)
     if reader.indexed:
-        from rosbags.rosbag2 import Reader  # noqa: PLC0415
+        from rosbags.rosbag2 import Reader  # noqa: PLC0415 - lazy: rosbags is slow to import
 
         with Reader(reader.mcap.parent) as r:
             if r.message_count == 0:
@@ -117,7 +117,8 @@ class Playback:
             if self._sleep(dt) or self._stop.is_set():
                 return False
 
-    def run(self, publish: Callable[[BagMessage], None], messages: Callable[[int], Iterable[BagMessage]] | None = None) -> int:
+    def run(self, publish: Callable[[BagMessage], None],
+            messages: Callable[[int], Iterable[BagMessage]] | None = None) -> int:
         """Publish the bag with its timing until it ends (or forever with ``loop``) or :meth:`stop`.
 
         Args:

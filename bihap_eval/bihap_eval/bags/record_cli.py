@@ -14,6 +14,9 @@ import argparse
 import math
 import sys
 
+from bihap_eval.bags import recorder as recorder_node
+from bihap_eval.bags.storage import BagError, reindex
+
 __all__ = ['main']
 
 
@@ -24,7 +27,9 @@ def main(argv: list[str] | None = None) -> int:
     if '--ros-args' in argv:
         i = argv.index('--ros-args')
         argv, ros_args = argv[:i], argv[i:]
-    ap = argparse.ArgumentParser(prog='bihap record', description='record topics to an MCAP rosbag2 (metadata v9), crash-tolerant; Ctrl-C finalises')
+    ap = argparse.ArgumentParser(
+        prog='bihap record',
+        description='record topics to an MCAP rosbag2 (metadata v9), crash-tolerant; Ctrl-C finalises')
     ap.add_argument('topics', nargs='*', metavar='PATTERN',
                     help='topic patterns (default: /bihap/** /diagnostics /clock)')  # fmt: skip
     ap.add_argument('-o', '--output', default='', help='bag directory to create (default bihap_<date>-<time>)')
@@ -36,8 +41,6 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     if args.reindex:
-        from bihap_eval.bags.storage import BagError, reindex  # noqa: PLC0415
-
         try:
             path = reindex(args.reindex)
         except BagError as err:
@@ -50,9 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     if not (math.isfinite(args.poll_period) and 0.05 <= args.poll_period <= 10.0):
         ap.error('--poll-period must be in [0.05, 10] s')
 
-    from rclpy.parameter import Parameter  # noqa: PLC0415
+    from rclpy.parameter import Parameter  # noqa: PLC0415 - lazy: rclpy-free at import time
 
-    from bihap_eval.bags import recorder as recorder_node  # noqa: PLC0415
 
     overrides = [
         Parameter('flush_period', Parameter.Type.DOUBLE, float(args.flush_period)),

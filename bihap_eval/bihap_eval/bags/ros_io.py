@@ -25,8 +25,9 @@ from typing import Any, Protocol
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rosbags.interfaces import Qos, QosDurability, QosReliability
 
@@ -117,7 +118,6 @@ def _enum_name(value: Any, enum_type: Any) -> str:
 
 def qos_from_endpoint(profile: QoSProfile) -> Qos:
     """A publisher's QoS (from ``get_publishers_info_by_topic``) as the bag records it."""
-    from rclpy.qos import LivelinessPolicy  # noqa: PLC0415
 
     return make_qos(
         history=_enum_name(profile.history, HistoryPolicy),
@@ -207,8 +207,6 @@ def spin_until_signal(node: Node, stop: StopSignals, *, until: Any = None, execu
     hangs in the rclpy 7.1.6 wheels, so both are driven by ``spin_once``).
     """
     if executor_kind == 'events':
-        from rclpy.experimental import EventsExecutor  # noqa: PLC0415
-
         executor: Any = EventsExecutor(context=node.context)
     else:
         executor = SingleThreadedExecutor(context=node.context)

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bihap_common.angles import yaw_from_quaternion
+from bihap_eval.bags.message_types import MessageTypes
 from bihap_eval.bags.storage import BagMessage, BagReader
 
 __all__ = [
@@ -150,7 +151,6 @@ _FAST: dict[str, Callable[[bytes], tuple[float, float]]] = {
 
 def _slow(msgtype: str) -> Callable[[bytes], tuple[float, float]]:
     """Decoder through rosbags for data the fast path does not take (big-endian CDR)."""
-    from bihap_eval.bags.message_types import MessageTypes  # noqa: PLC0415
 
     types = MessageTypes()
     types.info(msgtype)  # registers bihap types from the interface files

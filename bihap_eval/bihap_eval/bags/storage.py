@@ -36,7 +36,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import lz4.frame
 import yaml
+import zstandard
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer, WriterError
 from rosbags.rosbag2.metadata import parse_qos
@@ -398,7 +400,6 @@ def find_mcap(path: Path | str) -> Path:
 
 def read_custom_data(path: Path | str) -> dict[str, str]:
     """The ``custom_data`` of a bag's ``metadata.yaml`` (empty without one or without entries)."""
-    import yaml  # noqa: PLC0415
 
     p = Path(path)
     meta = (p if p.is_dir() else p.parent) / 'metadata.yaml'
@@ -458,12 +459,8 @@ def _decompress(data: bytes, compression: str, size: int) -> bytes:
     if compression == '':
         return data
     if compression == 'zstd':
-        import zstandard  # noqa: PLC0415
-
         return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
     if compression == 'lz4':
-        import lz4.frame  # noqa: PLC0415
-
         return lz4.frame.decompress(data)
     raise BagError(f'unsupported MCAP chunk compression {compression!r}')
 
@@ -627,7 +624,8 @@ class BagReader:
                 for conn in reader.connections:
                     s = out.setdefault(
                         conn.topic,
-                        TopicSummary(conn.topic, conn.msgtype, 0, list(conn.ext.offered_qos_profiles), conn.msgdef.data),
+                        TopicSummary(conn.topic, conn.msgtype, 0, list(conn.ext.offered_qos_profiles),
+                                     conn.msgdef.data),
                     )
                     s.count += conn.msgcount
             return out

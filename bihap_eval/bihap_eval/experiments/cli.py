@@ -26,6 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from bihap_eval.graph.runner import GraphError, git_revision, sigterm_as_interrupt
+
 #: experiment name -> module
 EXPERIMENTS: dict[str, str] = {
     "policy-tracking": "bihap_eval.experiments.policy_tracking",
@@ -57,7 +59,7 @@ class Options:
 
 def default_checkpoint() -> str:
     """The shipped policy's path ('' when it is missing)."""
-    from bihap_policy.policy import SHIPPED_POLICY  # noqa: PLC0415 - lazy: the module imports torch
+    from bihap_policy.policy import SHIPPED_POLICY  # noqa: PLC0415 - lazy: bihap_policy imports torch
 
     return str(Path(SHIPPED_POLICY).resolve()) if Path(SHIPPED_POLICY).is_file() else ""
 
@@ -103,7 +105,6 @@ def jsonable(x: Any) -> Any:
 
 def provenance(opts: Options) -> dict:
     """How the numbers were produced."""
-    from bihap_eval.graph.runner import git_revision  # noqa: PLC0415
 
     return {"command": "./bihap experiment " + " ".join(opts.argv), "git_revision": git_revision(),
             "date": time.strftime("%Y-%m-%d %H:%M:%S"), "checkpoint": opts.checkpoint,
@@ -135,7 +136,6 @@ def main(argv: list[str] | None = None) -> int:
                    args.from_bags.resolve() if args.from_bags is not None else None)
     opts.out.mkdir(parents=True, exist_ok=True)
     module = importlib.import_module(EXPERIMENTS[args.name])
-    from bihap_eval.graph.runner import GraphError, sigterm_as_interrupt  # noqa: PLC0415
 
     undo = sigterm_as_interrupt()
     t0 = time.monotonic()

@@ -49,9 +49,9 @@ import os
 import shutil
 import threading
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
@@ -60,6 +60,9 @@ from bihap_device import protocol as p
 from bihap_device.emulator import DeviceEmulator, EmulatorOptions
 from bihap_device.firmware import FirmwareConfig
 from bihap_eval import metrics, paper
+from bihap_eval import metrics as m
+from bihap_eval.bags.signals import extract_signals, tracking_pairs, zoh_resample
+from bihap_eval.graph.runner import Graph, GraphClient, NodeSpec, Progress
 from bihap_sim.goals import waveform
 
 NAME = "device-torque"
@@ -129,7 +132,6 @@ def paper_of(signal: str, amplitude: float, omega: float) -> dict:
 # ------------------------------------------------------------------ graph
 def graph_specs(bag: Path, pty_link: Path, mode_id: int, seed: int) -> list:
     """recorder (first, so it stops last), device_emulator, device_bridge."""
-    from bihap_eval.graph.runner import NodeSpec  # noqa: PLC0415
 
     return [
         NodeSpec("bihap_eval", "recorder", params={
@@ -171,7 +173,7 @@ class ReferencePublisher:
     """Publishes FeedbackCommand on /bihap/feedback/command from the experiment process."""
 
     def __init__(self, client: Any, watch: _DeviceWatch) -> None:
-        from bihap_msgs.msg import DeviceState, FeedbackCommand  # noqa: PLC0415
+        from bihap_msgs.msg import DeviceState, FeedbackCommand  # noqa: PLC0415 - lazy: rclpy-free at import time
 
         self.client = client
         self.watch = watch
@@ -238,7 +240,6 @@ def run_mode(mode: str, plans: list[TorqueTestPlan], work: Path, bag: Path, seed
              prog: Any, done0: int) -> dict:
     """One graph for one rendering mode; fills the plans' t0_ns; returns run facts."""
 
-    from bihap_eval.graph.runner import Graph, GraphClient  # noqa: PLC0415
 
     mode_id = {v: k for k, v in MODE_NAMES.items()}[mode]
     if bag.exists():
@@ -286,8 +287,6 @@ def run_mode(mode: str, plans: list[TorqueTestPlan], work: Path, bag: Path, seed
 # ------------------------------------------------------------------ analysis (bag only)
 def torque_rows_from_bag(bag: Path, plans: list[TorqueTestPlan]) -> list[dict]:
     """Per-test metrics from the bag's commanded vs measured torque (header stamps)."""
-    from bihap_eval import metrics as m  # noqa: PLC0415
-    from bihap_eval.bags.signals import extract_signals, tracking_pairs, zoh_resample  # noqa: PLC0415
 
     sig = extract_signals(bag, names=["torque_command", "torque_measured"])
     pair = tracking_pairs(sig, time_base="header").get("torque")
@@ -354,7 +353,6 @@ def summarize(per_test: list[dict]) -> list[dict]:
 
 def run_graph(opts: Any) -> dict:
     """The ROS-graph experiment (see the module docstring)."""
-    from bihap_eval.graph.runner import Progress  # noqa: PLC0415
 
     size = dict(QUICK if opts.quick else FULL)
     tests = int(opts.tests or size["tests"])
@@ -402,7 +400,6 @@ def run_graph(opts: Any) -> dict:
 
 def _plot(bag: Path, row: dict) -> dict:
     """Desired/measured trace of one test (the paper's Fig. 8), from the bag."""
-    from bihap_eval.bags.signals import extract_signals, tracking_pairs  # noqa: PLC0415
 
     pair = tracking_pairs(extract_signals(bag, names=["torque_command", "torque_measured"]))["torque"]
     lo, hi = row["window_s"]
@@ -529,7 +526,7 @@ def trial_metrics(kind: str, amplitude: float, trial: TrialResult) -> dict[str, 
 
 def _zero_phase_lowpass(t: np.ndarray, x: np.ndarray, cutoff_hz: float = 50.0) -> np.ndarray:
     """4th-order Butterworth low-pass applied forward and backward (no delay)."""
-    from scipy.signal import butter, sosfiltfilt  # noqa: PLC0415 - lazy: scipy.signal is slow to import
+    from scipy.signal import butter, sosfiltfilt  # noqa: PLC0415 - lazy: scipy is slow to import
 
     fs = 1.0 / float(np.mean(np.diff(t)))
     sos = butter(4, cutoff_hz, fs=fs, output="sos")
@@ -585,7 +582,6 @@ def run_device_torque(modes: Iterable[int] = (p.MODE_VELOCITY_PID, p.MODE_FEEDFO
 # ------------------------------------------------------------------ in-process experiment
 def run_in_process(opts: Any) -> dict:
     """Tables IV/V with the in-process emulator (no ROS, no bag)."""
-    from bihap_eval.graph.runner import Progress  # noqa: PLC0415
 
     tests = int(opts.tests or (QUICK if opts.quick else FULL)["tests"])
     seed = 0 if opts.seed is None else int(opts.seed)
@@ -650,6 +646,7 @@ def _fmt(x: Any, digits: int = 4) -> str:
 
 
 __all__ = ["MODE_NAMES", "NAME", "PAPER_TABLE_IV", "PAPER_TABLE_V", "SINE_CONDITIONS", "SQUARE_CONDITIONS",
-           "ReferencePublisher", "TorqueTestPlan", "TrialResult", "torque_rows_from_bag", "analysis_window", "conditions",
+           "ReferencePublisher", "TorqueTestPlan", "TrialResult", "torque_rows_from_bag", "analysis_window",
+           "conditions",
            "graph_specs", "reference", "run", "run_device_torque", "run_graph", "run_in_process", "run_trial",
            "summarize", "table_lines", "trial_metrics"]

@@ -33,17 +33,24 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shutil
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-from collections.abc import Callable
 
 import numpy as np
 
+from bihap_common.angles import yaw_to_quaternion
 from bihap_eval import metrics, paper
+from bihap_eval.bags.signals import extract_signals
+from bihap_eval.bags.storage import read_bag_decoded
+from bihap_eval.graph.runner import Graph, GraphClient, GraphError, NodeSpec, Progress
+from bihap_eval.reference.waveforms import ReferenceConfig, reference_yaw
+from bihap_policy.seeds import REPORT_BASE
 from bihap_sim.goals import GoalSchedule
 from bihap_sim.hand_sim import CONTROL_DT
 
@@ -94,9 +101,10 @@ class Conductor:
     """Relays EF_t inside the current test window; resets and re-configures between tests."""
 
     def __init__(self, client: Any) -> None:
-        from bihap_msgs.msg import HandObservation  # noqa: PLC0415
-        from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
-        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
+        from geometry_msgs.msg import PoseStamped  # noqa: PLC0415 - lazy: rclpy-free at import time
+        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - lazy: rclpy-free at import time
+
+        from bihap_msgs.msg import HandObservation  # noqa: PLC0415 - lazy: rclpy-free at import time
 
         self.client = client
         node = client.node
@@ -135,7 +143,6 @@ class Conductor:
     def wait_obs(self, pred: Any, timeout: float, what: str, graph: Any = None,
                  tick: Any = None) -> _ObsState:
         """Wait for an observation state satisfying ``pred`` (nodes watched, ``tick()`` every 0.5 s)."""
-        from bihap_eval.graph.runner import GraphError  # noqa: PLC0415
 
         deadline = time.monotonic() + timeout
         with self._cond:
@@ -158,7 +165,6 @@ class Conductor:
 
     def publish_target(self, stamp_ns: int, yaw: float) -> None:
         """Publish one EF_t (pure yaw) stamped ``stamp_ns``."""
-        from bihap_common.angles import yaw_to_quaternion  # noqa: PLC0415
 
         msg = self._PoseStamped()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
@@ -175,7 +181,6 @@ class Conductor:
         so the lockstep loop advances; it stops once two generator messages with
         non-zero stamps have arrived (its sim-time timer runs). Returns the steps taken.
         """
-        from bihap_eval.graph.runner import GraphError  # noqa: PLC0415
 
         deadline = time.monotonic() + timeout
         # sim, policy and recorder must have matched the EF_t publisher (else targets are lost)
@@ -203,9 +208,8 @@ class Conductor:
     def run_test(self, plan: TrackingTestPlan, row: dict, steps: int, graph: Any, timeout: float,
                  on_step: Any = None) -> None:
         """Reset, configure, release one test of ``steps`` steps; fills plan.episode/t0_ns."""
-        from bihap_msgs.srv import ResetSim  # noqa: PLC0415
+        from bihap_msgs.srv import ResetSim  # noqa: PLC0415 - lazy: rclpy-free at import time
 
-        from bihap_eval.reference.waveforms import ReferenceConfig, reference_yaw  # noqa: PLC0415
 
         with self._cond:
             self.window = None
@@ -323,7 +327,7 @@ def run_paper_tracking(act: ActFn, *, tests: int = 20, steps: int = 250, seed: i
 
     Test ``j`` of row ``i`` uses seed ``seed + 1000 i + j`` (:func:`test_seed`), as over the graph.
     """
-    from bihap_sim.hand_sim import HandSim  # noqa: PLC0415 - lazy: MuJoCo loads the model
+    from bihap_sim.hand_sim import HandSim  # noqa: PLC0415 - lazy: bihap_sim imports gymnasium (and MuJoCo)
 
     sim = HandSim()
     results = []
@@ -346,9 +350,9 @@ def run_paper_tracking(act: ActFn, *, tests: int = 20, steps: int = 250, seed: i
 
 def _load_policy(checkpoint: str | None) -> Any:
     """The policy of ``checkpoint`` (default: the shipped one), one torch thread."""
-    import torch  # noqa: PLC0415 - lazy: heavy
+    import torch  # noqa: PLC0415 - lazy: torch is slow to import
 
-    from bihap_policy.policy import Policy, PolicyLoadError  # noqa: PLC0415 - lazy: imports torch
+    from bihap_policy.policy import Policy, PolicyLoadError  # noqa: PLC0415 - lazy: bihap_policy imports torch
 
     torch.set_num_threads(1)
     try:
@@ -403,8 +407,7 @@ def track_main(argv: list[str] | None = None) -> int:
 
 def ship_main(argv: list[str] | None = None) -> int:
     """``./bihap policy ship``: :func:`bihap_policy.ship.ship` with the Table I/II tracking measured here."""
-    from bihap_policy.seeds import REPORT_BASE  # noqa: PLC0415 - lazy: bihap_policy imports torch
-    from bihap_policy.ship import ship  # noqa: PLC0415
+    from bihap_policy.ship import ship  # noqa: PLC0415 - lazy: bihap_policy imports torch
 
     ap = argparse.ArgumentParser(prog="bihap policy ship", description=ship_main.__doc__)
     ap.add_argument("--checkpoint", required=True)
@@ -431,8 +434,6 @@ def ship_main(argv: list[str] | None = None) -> int:
 # ------------------------------------------------------------------ analysis (bag only)
 def extract_tests(bag: Path, plans: list[TrackingTestPlan], steps: int) -> list[dict]:
     """Per test: t (s), goal and object yaw (rad), dropped flag, missing goals; from the bag."""
-    from bihap_eval.bags.storage import read_bag_decoded  # noqa: PLC0415
-    from bihap_eval.bags.signals import extract_signals  # noqa: PLC0415
 
     sig = extract_signals(bag, names=["target_yaw"])
     tgt = sig.series.get("target_yaw")
@@ -511,7 +512,6 @@ def tracking_rows_from_bag(bag: Path, rows: list[dict], plans: list[TrackingTest
 # ------------------------------------------------------------------ run
 def graph_specs(bag: Path, checkpoint: str, seed: int) -> list:
     """The experiment graph's nodes (recorder first, so it stops last)."""
-    from bihap_eval.graph.runner import NodeSpec  # noqa: PLC0415
 
     return [
         NodeSpec("bihap_eval", "recorder", params={"output": str(bag), "poll_period": 0.1}),
@@ -534,7 +534,6 @@ def run(opts: Any) -> dict:
     """
     if getattr(opts, "in_process", False):
         return run_in_process(opts)
-    from bihap_eval.graph.runner import Graph, GraphClient, Progress  # noqa: PLC0415
 
     size = dict(QUICK if opts.quick else FULL)
     if opts.tests:
@@ -549,8 +548,6 @@ def run(opts: Any) -> dict:
     work = opts.out / "policy_tracking"
     bag = opts.out / "bags" / "policy_tracking"
     if bag.exists():
-        import shutil  # noqa: PLC0415
-
         shutil.rmtree(bag)
     bag.parent.mkdir(parents=True, exist_ok=True)
     t_start = time.monotonic()
@@ -571,7 +568,7 @@ def run(opts: Any) -> dict:
             for n, plan in enumerate(plans):
                 row = rows[plan.row]
 
-                def on_step(k: int, n: int = n, row: dict = row) -> None:
+                def on_step(k: int, n: int = n, row: dict = row, plan: TrackingTestPlan = plan) -> None:
                     prog.update(n * steps + k, f"{row['waveform']} A={row['amplitude']} "
                                 f"ω={row['omega']} test {plan.index + 1}/{tests}")
 

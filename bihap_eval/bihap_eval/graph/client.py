@@ -99,9 +99,9 @@ class GraphClient:
     log_type: ClassVar[type[MessageLog]] = MessageLog
 
     def __init__(self, name: str = "bihap_runner", domain_id: int | None = None) -> None:
-        import rclpy  # noqa: PLC0415
-        from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
-        from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415
+        import rclpy  # noqa: PLC0415 - lazy: rclpy-free at import time
+        from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415 - lazy: rclpy-free at import time
+        from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415 - lazy: rclpy-free at import time
 
         self._rclpy = rclpy
         self.context = rclpy.Context()
@@ -115,7 +115,7 @@ class GraphClient:
         self._thread.start()
 
     def _spin(self) -> None:
-        from rclpy.executors import ExternalShutdownException  # noqa: PLC0415
+        from rclpy.executors import ExternalShutdownException  # noqa: PLC0415 - lazy: rclpy-free at import time
 
         try:
             self.executor.spin()
@@ -215,8 +215,8 @@ class GraphClient:
     def set_parameters_results(self, node_name: str, values: Mapping[str, Any],
                                timeout: float = WAIT_TIMEOUT) -> list[Any]:
         """Set parameters of a remote node; its SetParametersResult list (refusals included)."""
-        from rcl_interfaces.srv import SetParameters  # noqa: PLC0415
-        from rclpy.parameter import Parameter  # noqa: PLC0415
+        from rcl_interfaces.srv import SetParameters  # noqa: PLC0415 - lazy: rclpy-free at import time
+        from rclpy.parameter import Parameter  # noqa: PLC0415 - lazy: rclpy-free at import time
 
         req = SetParameters.Request()
         req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
@@ -234,8 +234,8 @@ class GraphClient:
     def get_parameters(self, node_name: str, names: Sequence[str],
                        timeout: float = WAIT_TIMEOUT) -> dict[str, Any]:
         """Values of remote parameters (Python values)."""
-        from rcl_interfaces.srv import GetParameters  # noqa: PLC0415
-        from rclpy.parameter import parameter_value_to_python  # noqa: PLC0415
+        from rcl_interfaces.srv import GetParameters  # noqa: PLC0415 - lazy: rclpy-free at import time
+        from rclpy.parameter import parameter_value_to_python  # noqa: PLC0415 - lazy: rclpy-free at import time
 
         req = GetParameters.Request()
         req.names = list(names)

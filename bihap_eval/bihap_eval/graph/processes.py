@@ -61,6 +61,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
+import yaml
+
 #: ROS domain ids handed out (Fast DDS maps ids > 101 past the port range).
 DOMAIN_IDS = range(1, 102)
 #: Where the per-domain lock files live: one folder for every experiment and test run here.
@@ -163,7 +165,6 @@ class DomainLease:
 # ------------------------------------------------------------------------ files
 def write_params_file(path: Path, params: Mapping[str, Any], node_name: str = "/**") -> Path:
     """A ROS 2 parameter YAML for ``node_name`` (``/**`` matches any name); see the module."""
-    import yaml  # noqa: PLC0415
 
     def plain(v: Any) -> Any:
         if isinstance(v, (list, tuple)):
@@ -184,7 +185,7 @@ def resolve_executable(package: str, executable: str,
     Raises ``error`` naming what is missing: the package is not in the ament index, or
     it has no such executable (the ones it has are listed).
     """
-    from ament_index_python.packages import PackageNotFoundError, get_package_prefix  # noqa: PLC0415
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix  # noqa: PLC0415 - lazy: rclpy-free at import time
 
     try:
         prefix = Path(get_package_prefix(package))

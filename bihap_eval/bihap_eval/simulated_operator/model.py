@@ -109,7 +109,8 @@ class SubjectParams:
     visual_delay: float = 0.20           #: s, perception + decision delay of the visual channel
     visual_noise: float = 0.004          #: rad rms, error-estimation noise (OU)
     visual_noise_time: float = 0.3       #: s, correlation time of the visual noise
-    visual_deadband: float = 0.012       #: rad, errors below this are seen as "on target" (satisficing inside the white region)
+    #: rad, errors below this are seen as "on target" (satisficing inside the white region)
+    visual_deadband: float = 0.012
     visual_timeout: float = 0.5          #: s, no frame this long: no visual drive
     # visual servo
     gain: float = 2.5                    #: 1/s, K: hand speed per rad of seen error (crossover)

@@ -18,6 +18,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from bihap_eval.experiments.cli import default_checkpoint
+from bihap_eval.graph.runner import Graph, GraphError, NodeSpec, sigterm_as_interrupt
+
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     """Command-line options."""
@@ -57,7 +60,6 @@ def device_link(device: str) -> str | None:
 
 def graph_specs(args: argparse.Namespace, work: Path, checkpoint: str) -> list:
     """The station's nodes."""
-    from bihap_eval.graph.runner import NodeSpec  # noqa: PLC0415
 
     link = device_link(args.device)
     pty = work / "device.pty"
@@ -88,8 +90,6 @@ def graph_specs(args: argparse.Namespace, work: Path, checkpoint: str) -> list:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the station until Ctrl-C; 0 on a clean stop, 1 when a node failed, 2 on bad options."""
-    from bihap_eval.experiments.cli import default_checkpoint  # noqa: PLC0415
-    from bihap_eval.graph.runner import Graph, GraphError, sigterm_as_interrupt  # noqa: PLC0415
 
     args = parse_args(argv)
     ckpt = args.checkpoint or default_checkpoint()

@@ -15,12 +15,11 @@ from __future__ import annotations
 import asyncio
 import collections
 import json
-import math
 import random
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Callable
 
 import aiohttp
 

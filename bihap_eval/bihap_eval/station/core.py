@@ -567,7 +567,8 @@ class Study:
 
 
 __all__ = [
-    "Action", "COUNTDOWN", "CONDITIONS", "OPERATORS", "ControlArbiter", "DONE", "FINISHING", "IDLE", "LiveState", "Limits",
+    "Action", "COUNTDOWN", "CONDITIONS", "OPERATORS", "ControlArbiter", "DONE", "FINISHING", "IDLE", "LiveState",
+    "Limits",
     "REJECT_REASONS", "RUNNING", "Rejected", "SOURCE_DEVICE", "SOURCE_EMULATED_HAND", "SOURCE_PAGE", "Study",
     "StudySettings", "TRIAL_DONE", "TokenBucket", "TrialRun", "dot_of", "game_geometry", "input_source",
     "page_config", "page_state", "parse_message", "screen_map", "screen_scale",

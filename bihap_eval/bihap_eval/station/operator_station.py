@@ -57,6 +57,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ament_index_python.packages import get_package_share_directory
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.srv import GetParameters, SetParametersAtomically
 from rclpy.clock import Clock, ClockType
@@ -69,10 +70,13 @@ from bihap_common.angles import yaw_from_quaternion, yaw_to_quaternion
 from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import run_node
 from bihap_common.params import declare_parameters
+from bihap_eval.bags.recorder import RecorderNode
 from bihap_eval.game.rules import GameConfig
+from bihap_eval.graph.runner import git_revision
 from bihap_eval.station import core
 from bihap_eval.station.core import FINISHING, Action, ControlArbiter, LiveState, Rejected, Study, TokenBucket
 from bihap_eval.station.params import DEFAULT_RECORD, PARAMETERS, is_loopback, station_config
+from bihap_eval.station.server import StationServer
 from bihap_msgs.msg import DeviceState, FeedbackCommand, FeedbackState, GameScore
 
 __all__ = ["OperatorStation", "PARAMETERS", "DEFAULT_RECORD", "main"]
@@ -98,8 +102,6 @@ def static_files(folder: str) -> dict[str, tuple[bytes, str]]:
     """The page's files from ``folder`` ('' = the installed share/bihap_eval/station); ValueError
     naming a missing one (a bad ``static_dir``: exit 2)."""
     if not folder:
-        from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415
-
         folder = str(Path(get_package_share_directory("bihap_eval")) / "station")
     base = Path(folder)
     names = {"/": ("index.html", "text/html"), "/station.js": ("station.js", "text/javascript"),
@@ -181,7 +183,6 @@ class OperatorStation(Node):
     # ------------------------------------------------------------------ server
     def start_server(self) -> str:
         """Bind and serve; the URL. OSError when the address cannot be bound."""
-        from bihap_eval.station.server import StationServer  # noqa: PLC0415
 
         v = self.values
         self.server = StationServer(self, self.files, host=v["host"], port=int(v["port"]),
@@ -472,14 +473,10 @@ class OperatorStation(Node):
 
     def _git_revision(self) -> str:
         if not self._git:
-            from bihap_eval.graph.runner import git_revision  # noqa: PLC0415
-
             self._git = git_revision()
         return self._git
 
     def _open_bag(self, run: core.TrialRun) -> None:
-        from bihap_eval.bags.recorder import RecorderNode  # noqa: PLC0415
-
         if self._recorder is not None:
             self._close_bag("interrupted")
         st = self.study.settings

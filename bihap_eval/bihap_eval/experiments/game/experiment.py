@@ -35,13 +35,25 @@ takes it (and every ``./bihap experiment`` option) and sets the environment flag
 from __future__ import annotations
 
 import math
+import os
+import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from bihap_eval import paper
+from bihap_eval.bags.storage import read_bag_decoded
+from bihap_eval.experiments import cli as experiments
+from bihap_eval.experiments.game import over_graph as eg
+from bihap_eval.experiments.game.from_bags import analyse_recorded_trials, operators_label
+from bihap_eval.experiments.game.in_process import HandSimPlant, LoopConfig, run_trial
+from bihap_eval.game.game import yaw_of
+from bihap_eval.game.rules import GameConfig
+from bihap_eval.graph.runner import Progress
 
 NAME = "game"
 SUBJECTS = "ABCDE"
@@ -65,10 +77,8 @@ def mixed_model(rows: list[dict]) -> dict:
     ('discrete'/'continuous') and ``subject``. Returns per fixed effect β, SE, p (and
     the intercept), the subject variance, n, and whether the fit converged.
     """
-    import warnings  # noqa: PLC0415
 
-    import pandas as pd  # noqa: PLC0415
-    import statsmodels.formula.api as smf  # noqa: PLC0415
+    import statsmodels.formula.api as smf  # noqa: PLC0415 - lazy: statsmodels is slow to import
 
     df = pd.DataFrame({
         "score": [float(r["fit_count"]) for r in rows],
@@ -125,7 +135,6 @@ def table_iii(rows: list[dict]) -> list[dict]:
 
 def in_process_requested(opts: Any) -> bool:
     """``opts.in_process`` (when the CLI has it) or ``BIHAP_GAME_IN_PROCESS=1``."""
-    import os  # noqa: PLC0415
 
     return bool(getattr(opts, "in_process", False)) or os.environ.get(IN_PROCESS_ENV, "") not in ("", "0")
 
@@ -145,7 +154,6 @@ def run_from_bags(opts: Any) -> dict:
     The same replay as :func:`run_over_graph` (:mod:`bihap_eval.experiments.game.from_bags`); who played is
     what the bags' metadata says.
     """
-    from bihap_eval.experiments.game.from_bags import analyse_recorded_trials, operators_label  # noqa: PLC0415
 
     root = Path(opts.from_bags)
     t0 = time.monotonic()
@@ -163,7 +171,8 @@ def run_from_bags(opts: Any) -> dict:
         "over_ros_graph": True, "mode": "from bags", "from_bags": str(root), "bags": a["bags"],
         "skipped": a["skipped"],
         "how": "recorded bags replayed: per trial, the poses from its first /bihap/game/score to its final one "
-               "through bihap_eval.game.rules.play (bihap_eval.experiments.game.over_graph.replay_trial), cross-checked with the "
+               "through bihap_eval.game.rules.play (bihap_eval.experiments.game.over_graph.replay_trial), "
+               "cross-checked with the "
                "node's final score",
         "metrics_source": f"bags under {root}",
         "cross_check": {"node_matches_bag": int(sum(r["node_matches_bag"] for r in rows)), "trials": len(rows),
@@ -176,8 +185,6 @@ def run_from_bags(opts: Any) -> dict:
 
 def run_over_graph(opts: Any) -> dict:
     """The lockstep ROS graph version (:mod:`bihap_eval.experiments.game.over_graph`); fit counts from the bag."""
-    from bihap_eval.experiments.game import over_graph as eg  # noqa: PLC0415
-    from bihap_eval.game.rules import GameConfig  # noqa: PLC0415
 
     size = dict(QUICK_GRAPH) if opts.quick else {**FULL, "warmup": None}
     trials = int(opts.tests or size["trials"])
@@ -196,7 +203,8 @@ def run_over_graph(opts: Any) -> dict:
         "experiment": NAME, "tables": ["III"], "source": SOURCE_NOTE, "operators": "simulated operators",
         "rows": table_iii(rows), "trials": rows, "model": model, "paper_model": PAPER_MODEL,
         "over_ros_graph": True, "mode": "lockstep",
-        "how": "ROS graph in lockstep (bihap_eval.experiments.game.over_graph): simulated_operator -> device_emulator (pty, "
+        "how": "ROS graph in lockstep (bihap_eval.experiments.game.over_graph): simulated_operator -> "
+               "device_emulator (pty, "
                "1 kHz, /clock) -> device_bridge -> conductor (barrier, EF_t re-stamped) -> policy_node -> "
                "sim_node (MuJoCo hand) -> game + feedback_node -> bridge -> emulator torque sensor -> operator",
         "metrics_source": f"bag {info['bag']}: {eg.POSE_TOPIC} yaw replayed through bihap_eval.game.rules.play per "
@@ -217,8 +225,6 @@ def run_over_graph(opts: Any) -> dict:
 
 def _plot_from_bag(bag: Path, plans: list, rows: list[dict]) -> dict | None:
     """The first discrete feedback-on trial's goal and cube yaw (from the bag) for the report."""
-    from bihap_eval.bags.storage import read_bag_decoded  # noqa: PLC0415
-    from bihap_eval.game.game import yaw_of  # noqa: PLC0415
 
     pick = next((p for p in plans if p.scene == "discrete" and p.feedback and p.t0_ns >= 0), None)
     if pick is None:
@@ -240,9 +246,6 @@ def _plot_from_bag(bag: Path, plans: list, rows: list[dict]) -> dict | None:
 
 def run_in_process(opts: Any) -> dict:
     """Run the game experiment (in-process closed loop); the JSON result."""
-    from bihap_eval.experiments.game.in_process import HandSimPlant, LoopConfig, run_trial  # noqa: PLC0415
-    from bihap_eval.game.rules import GameConfig  # noqa: PLC0415
-    from bihap_eval.graph.runner import Progress  # noqa: PLC0415
 
     size = dict(QUICK if opts.quick else FULL)
     trials = int(opts.tests or size["trials"])
@@ -251,7 +254,7 @@ def run_in_process(opts: Any) -> dict:
     use_hand = bool(opts.checkpoint)
     policy = None
     if use_hand:
-        from bihap_policy.policy import Policy  # noqa: PLC0415
+        from bihap_policy.policy import Policy  # noqa: PLC0415 - lazy: bihap_policy imports torch
 
         policy = Policy.load(opts.checkpoint)
     cells = [(sc, s, fb) for sc in SCENES for s in SUBJECTS for fb in (True, False)]
@@ -285,7 +288,8 @@ def run_in_process(opts: Any) -> dict:
         "experiment": NAME, "tables": ["III"], "source": SOURCE_NOTE, "operators": "simulated operators",
         "rows": table_iii(rows), "trials": rows, "model": model, "paper_model": PAPER_MODEL,
         "over_ros_graph": False,
-        "how": "in-process closed loop (bihap_eval.experiments.game.in_process.run_trial): simulated operator, device emulator "
+        "how": "in-process closed loop (bihap_eval.experiments.game.in_process.run_trial): simulated operator, "
+               "device emulator "
                "(wire protocol, 1 kHz), feedback strategy, game, plant = "
                + ("MuJoCo hand + policy" if use_hand else "stand-in plant"),
         "trial_duration_s": duration if duration is not None else game_cfg.trial_duration,
@@ -360,10 +364,7 @@ def _p(p: Any) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m bihap_eval.experiments.game.experiment [--in-process] [./bihap experiment options]``."""
-    import os  # noqa: PLC0415
-    import sys  # noqa: PLC0415
 
-    from bihap_eval.experiments import cli as experiments  # noqa: PLC0415
 
     args = list(sys.argv[1:] if argv is None else argv)
     if "--in-process" in args:

@@ -27,6 +27,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from bihap_eval.bags.storage import read_custom_data
+from bihap_eval.experiments.game.over_graph import read_game_topics, replay_trial
+from bihap_eval.game.rules import GameConfig, GameError
+
 STATION_KEY = "bihap.station.trial"
 OPERATORS_KEY = "bihap.operators"
 PLANS_KEY = "bihap.game.plans"
@@ -60,8 +64,6 @@ def find_bags(root: Path) -> list[Path]:
 
 def trials_in_bag(bag: Path) -> tuple[list[BagTrial], str | None]:
     """The trials of one bag, or why it holds none the game analysis can use."""
-    from bihap_eval.bags.storage import read_custom_data  # noqa: PLC0415
-    from bihap_eval.game.rules import GameConfig, GameError  # noqa: PLC0415
 
     data = read_custom_data(bag)
     operators = data.get(OPERATORS_KEY, "unknown")
@@ -89,7 +91,6 @@ def trials_in_bag(bag: Path) -> tuple[list[BagTrial], str | None]:
 
 def analyse_recorded_trials(root: Path) -> dict:
     """Rows (one per scored trial), skipped trials and bags, and who the operators were."""
-    from bihap_eval.experiments.game.over_graph import read_game_topics, replay_trial  # noqa: PLC0415
 
     rows: list[dict] = []
     skipped: list[dict] = []

@@ -57,11 +57,12 @@ from typing import Any, Callable, Iterable, Protocol
 
 import numpy as np
 
-from bihap_sim.hand_sim import CONTROL_DT
-
+from bihap_device import protocol as proto
+from bihap_device.emulator import DeviceEmulator
 from bihap_eval.game.rules import Game, GameConfig, GameStep
 from bihap_eval.simulated_operator.model import SimulatedOperator, SubjectParams, subject
-
+from bihap_feedback.strategy import FeedbackParams, FeedbackStrategy
+from bihap_sim.hand_sim import CONTROL_DT
 
 
 class Plant(Protocol):
@@ -116,7 +117,7 @@ class HandSimPlant:
     """The real MuJoCo hand (``bihap_sim.hand_sim.HandSim``) driven by ``policy(obs61, goal7) -> action20``."""
 
     def __init__(self, policy: Callable[[np.ndarray, np.ndarray], np.ndarray], seed: int = 0) -> None:
-        from bihap_sim.hand_sim import HandSim  # MuJoCo: imported only when used
+        from bihap_sim.hand_sim import HandSim  # MuJoCo: imported only when used  # noqa: PLC0415 - lazy: bihap_sim imports gymnasium (and MuJoCo)
 
         self.policy = policy
         self.seed = int(seed)
@@ -192,9 +193,6 @@ def _imu_yaw(msg: Any) -> float | None:
 
 def run_trial(config: LoopConfig, plant: Plant | None = None, *, initial_yaw: float = 0.0) -> TrialResult:
     """Play one trial of the game in process; see the module docstring."""
-    from bihap_device import protocol as proto
-    from bihap_device.emulator import DeviceEmulator
-    from bihap_feedback.strategy import FeedbackParams, FeedbackStrategy
 
     started = time.perf_counter()
     dt = config.control_period

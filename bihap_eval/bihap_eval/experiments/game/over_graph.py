@@ -58,6 +58,7 @@ with the step's stamp (``goal_max_abs_diff``).
 """
 from __future__ import annotations
 
+import json
 import math
 import shutil
 import threading
@@ -68,6 +69,11 @@ from typing import Any
 
 import numpy as np
 
+from bihap_common.angles import yaw_to_quaternion
+from bihap_eval.bags.storage import read_bag_decoded
+from bihap_eval.game.game import yaw_of
+from bihap_eval.game.rules import GameConfig, play, wrap_angle
+from bihap_eval.graph.runner import Graph, GraphClient, GraphError, NodeSpec, Progress
 from bihap_sim.hand_sim import CONTROL_DT
 
 IMU_RATE = 200.0
@@ -126,10 +132,11 @@ class GameConductor:
     """The lockstep barrier and EF_t relay (see the module docstring); callbacks on the client's thread."""
 
     def __init__(self, client: Any, barrier_timeout: float = 2.0) -> None:
-        from bihap_msgs.msg import FeedbackCommand, GameScore, HandObservation  # noqa: PLC0415
-        from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
-        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415
-        from std_msgs.msg import Float64  # noqa: PLC0415
+        from geometry_msgs.msg import PoseStamped  # noqa: PLC0415 - lazy: rclpy-free at import time
+        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - lazy: rclpy-free at import time
+        from std_msgs.msg import Float64  # noqa: PLC0415 - lazy: rclpy-free at import time
+
+        from bihap_msgs.msg import FeedbackCommand, GameScore, HandObservation  # noqa: PLC0415 - lazy: rclpy-free at import time
 
         self.client = client
         node = client.node
@@ -174,8 +181,6 @@ class GameConductor:
             self._cond.notify_all()
 
     def _on_ef(self, msg: Any) -> None:
-        from bihap_eval.game.game import yaw_of  # noqa: PLC0415
-
         y = yaw_of(msg.pose.orientation)
         with self._cond:
             if math.isfinite(y):
@@ -250,8 +255,6 @@ class GameConductor:
         self.step_wall.append(time.monotonic())
 
     def _publish(self, stamp_ns: int, yaw: float) -> None:
-        from bihap_common.angles import yaw_to_quaternion  # noqa: PLC0415
-
         msg = self._PoseStamped()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
         msg.header.frame_id = "bihap_device_origin"
@@ -268,7 +271,6 @@ class GameConductor:
 
     def wait(self, pred: Any, timeout: float, what: str, graph: Any = None, tick: Any = None) -> None:
         """Wait for ``pred()`` (under the lock), nodes watched, ``tick()`` every 0.5 s."""
-        from bihap_eval.graph.runner import GraphError  # noqa: PLC0415
 
         deadline = time.monotonic() + timeout
         with self._cond:
@@ -292,7 +294,6 @@ class GameConductor:
 def bag_metadata(plans: list[TrialPlan], duration: float | None, warmup: float | None) -> dict[str, str]:
     """The bag's ``custom_data``: who played and every trial's plan, so that
     ``./bihap experiment game --from-bags`` can replay it (:mod:`bihap_eval.experiments.game.from_bags`)."""
-    import json  # noqa: PLC0415
 
     return {"bihap.operators": "simulated operators",
             "bihap.game.plans": json.dumps([{"index": p.index, "scene": p.scene, "subject": p.subject,
@@ -303,9 +304,7 @@ def bag_metadata(plans: list[TrialPlan], duration: float | None, warmup: float |
 
 def graph_specs(work: Path, bag: Path, checkpoint: str, seed: int, metadata: dict[str, str] | None = None) -> list:
     """The experiment's nodes (recorder first, so it stops last); ``metadata`` goes into the bag."""
-    import json  # noqa: PLC0415
 
-    from bihap_eval.graph.runner import NodeSpec  # noqa: PLC0415
 
     link = work / "device.pty"
     return [
@@ -331,8 +330,6 @@ def graph_specs(work: Path, bag: Path, checkpoint: str, seed: int, metadata: dic
 
 
 def _game_config(scene: str, duration: float | None, warmup: float | None) -> Any:
-    from bihap_eval.game.rules import GameConfig  # noqa: PLC0415
-
     kw: dict[str, Any] = {"scene": scene}
     if duration is not None:
         kw["trial_duration"] = float(duration)
@@ -344,10 +341,10 @@ def _game_config(scene: str, duration: float | None, warmup: float | None) -> An
 def run_graph(opts: Any, plans: list[TrialPlan], duration: float | None, warmup: float | None,
               progress_label: str = "game") -> dict:
     """Start the graph, play every trial of ``plans`` (filled in), stop; run info."""
-    from bihap_msgs.srv import ResetSim  # noqa: PLC0415
-    from std_srvs.srv import Trigger  # noqa: PLC0415
+    from std_srvs.srv import Trigger  # noqa: PLC0415 - lazy: rclpy-free at import time
 
-    from bihap_eval.graph.runner import Graph, GraphClient, Progress  # noqa: PLC0415
+    from bihap_msgs.srv import ResetSim  # noqa: PLC0415 - lazy: rclpy-free at import time
+
 
     work = opts.out / "game"
     bag = opts.out / "bags" / "game"
@@ -412,7 +409,7 @@ def run_graph(opts: Any, plans: list[TrialPlan], duration: float | None, warmup:
                 plan.episode = int(resp.episode)
                 with cond._cond:
                     cond.episode = plan.episode
-                cond.wait(lambda: cond.last_obs[0] == plan.episode, 30.0,
+                cond.wait(lambda plan=plan: cond.last_obs[0] == plan.episode, 30.0,
                           f"no observation of episode {plan.episode}", graph)
                 plan.t0_ns = cond.last_obs[2] if cond.last_obs[1] == 0 else -1
                 r0 = cond.released
@@ -461,8 +458,6 @@ class GameTopics:
 
 def read_game_topics(bag: Path) -> GameTopics:
     """Poses, goals and scores of a bag (any number of trials, told apart by GameScore.trial)."""
-    from bihap_eval.bags.storage import read_bag_decoded  # noqa: PLC0415
-    from bihap_eval.game.game import yaw_of  # noqa: PLC0415
 
     def ns(stamp: Any) -> int:
         return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
@@ -497,7 +492,6 @@ def replay_trial(topics: GameTopics, index: int, cfg: Any, seed: int) -> dict:
     their Eq. 10 count is the fit count. ``node_matches_bag``: the node's final score
     equals it; ``goal_max_abs_diff``: the replayed goal against the recorded one.
     """
-    from bihap_eval.game.rules import play, wrap_angle  # noqa: PLC0415
 
     final = topics.finals.get(index)
     t0 = topics.firsts.get(index, -1)
