@@ -63,3 +63,9 @@ def test_get_message() -> None:
         bag_ros.get_message('geometry_msgs/msg/NoSuchType')
     with pytest.raises(LookupError):
         bag_ros.get_message('bad')
+
+
+def test_split_ros_args_hands_the_tail_to_the_node() -> None:
+    assert bag_ros.split_ros_args(["bag", "--rate", "2", "--ros-args", "-p", "x:=1"]) == (
+        ["bag", "--rate", "2"], ["--ros-args", "-p", "x:=1"])
+    assert bag_ros.split_ros_args(["bag"]) == (["bag"], [])

@@ -159,3 +159,19 @@ def test_align_branch_removes_a_whole_turn_only() -> None:
     assert np.max(np.abs(g - yaw)) < 0.1
     # a real tracking error is kept
     assert np.allclose(align_branch(np.zeros(3), np.full(3, 0.5)), 0.0)
+
+
+def test_table_cells_and_yaw_poses_shared_by_the_experiments() -> None:
+    from types import SimpleNamespace
+
+    from bihap_eval.experiments.tables import fill_yaw_pose, fmt_cell
+
+    assert fmt_cell(0.123456) == "0.1235" and fmt_cell(2.5, 2) == "2.50"
+    assert fmt_cell(None) == fmt_cell(float("nan")) == "–"
+    msg = SimpleNamespace(header=SimpleNamespace(stamp=SimpleNamespace(sec=0, nanosec=0), frame_id=""),
+                          pose=SimpleNamespace(orientation=SimpleNamespace(x=0.0, y=0.0, z=0.0, w=1.0)))
+    out = fill_yaw_pose(msg, 3_000_000_123, np.pi / 2, "world")
+    assert out is msg and (msg.header.stamp.sec, msg.header.stamp.nanosec) == (3, 123)
+    assert msg.header.frame_id == "world"
+    o = msg.pose.orientation
+    assert (o.x, o.y) == (0.0, 0.0) and np.isclose(o.z, np.sqrt(0.5)) and np.isclose(o.w, np.sqrt(0.5))

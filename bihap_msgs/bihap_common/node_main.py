@@ -150,3 +150,18 @@ def _close(node: object, executor: object) -> None:
     except Exception:  # noqa: BLE001
         print("error while destroying the node:", file=sys.stderr)
         traceback.print_exc()
+
+
+def publish_unless_shutting_down(node: object, publisher: object, msg: object) -> bool:
+    """``publisher.publish(msg)``; False instead of an error while ``node``'s context shuts down.
+
+    A signal can arrive between a callback's start and its publish: rclpy then raises (RCLError)
+    because the context is invalid. That is a stop, not a crash; any other failure is raised.
+    """
+    try:
+        publisher.publish(msg)  # type: ignore[attr-defined]
+    except Exception:  # noqa: BLE001 - rclpy raises RCLError once the context is invalid
+        if node.context.ok():  # type: ignore[attr-defined]
+            raise
+        return False
+    return True

@@ -249,3 +249,26 @@ def test_unwrap_across_the_branch_cut() -> None:
         ref = unwrap(ref, wrap_angle(0.3 * k))
         out.append(ref)
     assert out == pytest.approx([0.3 * k for k in range(40)], abs=1e-9)
+
+
+def test_publish_unless_shutting_down_drops_only_during_a_shutdown() -> None:
+    from types import SimpleNamespace
+
+    from bihap_common.node_main import publish_unless_shutting_down
+
+    class Pub:
+        def __init__(self, fail: bool) -> None:
+            self.fail, self.sent = fail, []
+
+        def publish(self, msg: object) -> None:
+            if self.fail:
+                raise RuntimeError("context is invalid")
+            self.sent.append(msg)
+
+    up = SimpleNamespace(context=SimpleNamespace(ok=lambda: True))
+    down = SimpleNamespace(context=SimpleNamespace(ok=lambda: False))
+    ok = Pub(False)
+    assert publish_unless_shutting_down(up, ok, 1) is True and ok.sent == [1]
+    assert publish_unless_shutting_down(down, Pub(True), 2) is False  # a stop, not a crash
+    with pytest.raises(RuntimeError):
+        publish_unless_shutting_down(up, Pub(True), 3)  # while running: a real error

@@ -14,17 +14,14 @@ import argparse
 import sys
 
 from bihap_eval.bags import player as player_node
+from bihap_eval.bags.ros_io import split_ros_args
 
 __all__ = ['main']
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``./bihap play``; returns the exit code."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    ros_args: list[str] = []
-    if '--ros-args' in argv:
-        i = argv.index('--ros-args')
-        argv, ros_args = argv[:i], argv[i:]
+    argv, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     ap = argparse.ArgumentParser(prog='bihap play',
                                  description='replay a bag with its original timing, as the recorded bytes')
     ap.add_argument('bag', help='bag directory (complete or crash-truncated)')

@@ -15,6 +15,7 @@ import math
 import sys
 
 from bihap_eval.bags import recorder as recorder_node
+from bihap_eval.bags.ros_io import split_ros_args
 from bihap_eval.bags.storage import BagError, reindex
 
 __all__ = ['main']
@@ -22,11 +23,7 @@ __all__ = ['main']
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``./bihap record``; returns the exit code."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    ros_args: list[str] = []
-    if '--ros-args' in argv:
-        i = argv.index('--ros-args')
-        argv, ros_args = argv[:i], argv[i:]
+    argv, ros_args = split_ros_args(sys.argv[1:] if argv is None else argv)
     ap = argparse.ArgumentParser(
         prog='bihap record',
         description='record topics to an MCAP rosbag2 (metadata v9), crash-tolerant; Ctrl-C finalises')

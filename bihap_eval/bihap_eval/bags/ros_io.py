@@ -47,6 +47,15 @@ __all__ = [
 ]
 
 
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """A CLI's own arguments and the ``--ros-args ...`` tail it hands to its node."""
+    argv = list(argv)
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        return argv[:i], argv[i:]
+    return argv, []
+
+
 def get_message(msgtype: str) -> type:
     """The rosidl Python class for ``pkg/msg/Name``.
 

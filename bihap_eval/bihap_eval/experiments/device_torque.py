@@ -62,6 +62,7 @@ from bihap_device.firmware import FirmwareConfig
 from bihap_eval import metrics, paper
 from bihap_eval import metrics as m
 from bihap_eval.bags.signals import extract_signals, tracking_pairs, zoh_resample
+from bihap_eval.experiments.tables import fmt_cell
 from bihap_eval.graph.runner import Graph, GraphClient, NodeSpec, Progress
 from bihap_sim.goals import waveform
 
@@ -630,19 +631,15 @@ def table_lines(result: dict) -> list[str]:
         for r in rows:
             cells = []
             for k in keys:
-                cells += [_fmt(r["ours"].get(k)), _fmt(r["paper"].get(k)), _fmt(r["ratio"].get(k), 2)]
+                cells += [fmt_cell(r["ours"].get(k)), fmt_cell(r["paper"].get(k)), fmt_cell(r["ratio"].get(k), 2)]
             if extra:
-                cells.append(_fmt(r["ours"].get("step_overshoot"), 2))
+                cells.append(fmt_cell(r["ours"].get("step_overshoot"), 2))
             lines.append(f"| {r['mode']} | {r['amplitude']:g} | {r['omega']:g} | " + " | ".join(cells)
                          + f" | {r['tests']} |")
         lines.append("")
     return lines
 
 
-def _fmt(x: Any, digits: int = 4) -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "–"
-    return f"{x:.{digits}f}"
 
 
 __all__ = ["MODE_NAMES", "NAME", "PAPER_TABLE_IV", "PAPER_TABLE_V", "SINE_CONDITIONS", "SQUARE_CONDITIONS",

@@ -44,10 +44,10 @@ from typing import Any
 
 import numpy as np
 
-from bihap_common.angles import yaw_to_quaternion
 from bihap_eval import metrics, paper
 from bihap_eval.bags.signals import extract_signals
 from bihap_eval.bags.storage import read_bag_decoded
+from bihap_eval.experiments.tables import fill_yaw_pose, fmt_cell
 from bihap_eval.graph.runner import Graph, GraphClient, GraphError, NodeSpec, Progress
 from bihap_eval.reference.waveforms import ReferenceConfig, reference_yaw
 from bihap_policy.seeds import REPORT_BASE
@@ -165,14 +165,7 @@ class Conductor:
 
     def publish_target(self, stamp_ns: int, yaw: float) -> None:
         """Publish one EF_t (pure yaw) stamped ``stamp_ns``."""
-
-        msg = self._PoseStamped()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
-        msg.header.frame_id = "world"
-        q = yaw_to_quaternion(float(yaw))
-        o = msg.pose.orientation
-        o.x, o.y, o.z, o.w = q
-        self.pub.publish(msg)
+        self.pub.publish(fill_yaw_pose(self._PoseStamped(), stamp_ns, yaw, "world"))
 
     def warm_up(self, graph: Any, timeout: float = 60.0) -> int:
         """Step the graph past sim time 0 until the generator publishes on sim time.
@@ -618,17 +611,13 @@ def table_lines(result: dict) -> list[str]:
             cells = []
             for k in keys:
                 o, p, q = r["ours"].get(k), r["paper"].get(k), r["ratio"].get(k)
-                cells += [_fmt(o), _fmt(p), _fmt(q, 2)]
+                cells += [fmt_cell(o), fmt_cell(p), fmt_cell(q, 2)]
             lines.append(f"| {r['amplitude']:g} | {r['omega']:g} | " + " | ".join(cells)
                          + f" | {r['tests']} | {r['ours'].get('drops', '')} |")
         lines.append("")
     return lines
 
 
-def _fmt(x: Any, digits: int = 4) -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "–"
-    return f"{x:.{digits}f}"
 
 
 __all__ = ["NAME", "Conductor", "TrackingTestPlan", "extract_tests", "tracking_rows_from_bag", "graph_specs", "run",

@@ -53,7 +53,7 @@ from std_srvs.srv import Trigger
 
 from bihap_common.angles import yaw_from_quaternion
 from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
-from bihap_common.node_main import run_node
+from bihap_common.node_main import publish_unless_shutting_down, run_node
 from bihap_common.param_change import change_error, merged
 from bihap_common.params import declare_parameters
 from bihap_eval.simulated_operator.model import SimulatedOperator
@@ -111,12 +111,7 @@ class OperatorNode(Node):
         self.get_logger().info(f"up: {self._describe()} (SIMULATED operator), clock={self._values['clock']}")
 
     def _send(self, publisher: Any, msg: Any) -> None:
-        """Publish, except while the context shuts down (a signal between a callback's start and end)."""
-        try:
-            publisher.publish(msg)
-        except Exception:  # noqa: BLE001 - rclpy raises RCLError once the context is invalid
-            if self.context.ok():
-                raise
+        publish_unless_shutting_down(self, publisher, msg)
 
     # ------------------------------------------------------------ parameters
     def _describe(self) -> str:

@@ -68,7 +68,7 @@ from std_msgs.msg import Float64
 
 from bihap_common.angles import yaw_from_quaternion, yaw_to_quaternion
 from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
-from bihap_common.node_main import run_node
+from bihap_common.node_main import publish_unless_shutting_down, run_node
 from bihap_common.params import declare_parameters
 from bihap_eval.bags.recorder import RecorderNode
 from bihap_eval.game.rules import GameConfig
@@ -324,12 +324,8 @@ class OperatorStation(Node):
             self._send(self._hand_pub, Float64(data=float(yaw)))
             self.stats["hand_published"] += 1
 
-    def _send(self, pub: Any, msg: Any) -> None:
-        try:
-            pub.publish(msg)
-        except Exception:  # noqa: BLE001 - the context may be shutting down
-            if self.context.ok():
-                raise
+    def _send(self, publisher: Any, msg: Any) -> None:
+        publish_unless_shutting_down(self, publisher, msg)
 
     def _republish(self) -> None:
         with self._lock:

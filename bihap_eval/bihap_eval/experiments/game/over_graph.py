@@ -69,8 +69,8 @@ from typing import Any
 
 import numpy as np
 
-from bihap_common.angles import yaw_to_quaternion
 from bihap_eval.bags.storage import read_bag_decoded
+from bihap_eval.experiments.tables import fill_yaw_pose
 from bihap_eval.game.game import yaw_of
 from bihap_eval.game.rules import GameConfig, play, wrap_angle
 from bihap_eval.graph.runner import Graph, GraphClient, GraphError, NodeSpec, Progress
@@ -255,13 +255,7 @@ class GameConductor:
         self.step_wall.append(time.monotonic())
 
     def _publish(self, stamp_ns: int, yaw: float) -> None:
-        msg = self._PoseStamped()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
-        msg.header.frame_id = "bihap_device_origin"
-        q = yaw_to_quaternion(float(yaw))
-        o = msg.pose.orientation
-        o.x, o.y, o.z, o.w = q
-        self.pub.publish(msg)
+        self.pub.publish(fill_yaw_pose(self._PoseStamped(), stamp_ns, yaw, "bihap_device_origin"))
 
     def release_now(self) -> None:
         """Let the held step go (the main thread is done reconfiguring)."""
