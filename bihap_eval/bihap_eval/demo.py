@@ -108,7 +108,7 @@ def graph_specs(args: argparse.Namespace, out: Path, checkpoint: str, full: bool
 class _Watch:
     """The demo's own subscriptions: the game score and the feedback torque."""
 
-    def __init__(self, client: Any) -> None:
+    def __init__(self, client: GraphClient) -> None:
         from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - lazy: rclpy-free at import time
 
         from bihap_msgs.msg import DeviceState, FeedbackCommand, GameScore, HandCommand  # noqa: PLC0415 - lazy: rclpy-free at import time

@@ -62,6 +62,7 @@ from bihap_device.firmware import FirmwareConfig
 from bihap_eval import metrics, paper
 from bihap_eval import metrics as m
 from bihap_eval.bags.signals import extract_signals, tracking_pairs, zoh_resample
+from bihap_eval.experiments.cli import Options
 from bihap_eval.experiments.tables import fmt_cell
 from bihap_eval.graph.runner import Graph, GraphClient, NodeSpec, Progress
 from bihap_sim.goals import waveform
@@ -81,12 +82,12 @@ FLYWHEEL_J = 4.8e-5  # kg·m², the paper's flywheel (same as the emulator)
 MODES = ("velocity_pid", "feedforward")
 
 
-def _in_process_requested(opts: Any) -> bool:
+def _in_process_requested(opts: Options) -> bool:
     return bool(getattr(opts, "in_process", False)) or os.environ.get("BIHAP_DEVICE_TORQUE_IN_PROCESS") == "1" \
         or "--in-process" in tuple(getattr(opts, "argv", ()) or ())
 
 
-def run(opts: Any) -> dict:
+def run(opts: Options) -> dict:
     """Run Tables IV/V (over the ROS graph unless --in-process); the JSON result."""
     if _in_process_requested(opts):
         return run_in_process(opts)
@@ -173,7 +174,7 @@ class _DeviceWatch:
 class ReferencePublisher:
     """Publishes FeedbackCommand on /bihap/feedback/command from the experiment process."""
 
-    def __init__(self, client: Any, watch: _DeviceWatch) -> None:
+    def __init__(self, client: GraphClient, watch: _DeviceWatch) -> None:
         from bihap_msgs.msg import DeviceState, FeedbackCommand  # noqa: PLC0415 - lazy: rclpy-free at import time
 
         self.client = client
@@ -196,7 +197,7 @@ class ReferencePublisher:
         self.pub.publish(msg)
 
     def stream(self, value_at: Any, duration_s: float, t0_ns: int | None = None,
-               graph: Any = None) -> tuple[int, int, float]:
+               graph: Graph = None) -> tuple[int, int, float]:
         """Publish ``value_at(t)`` (t s since t0) at COMMAND_RATE_HZ for ``duration_s``.
 
         Returns (t0_ns, commands published, longest gap between commands, s)."""
@@ -226,7 +227,7 @@ class ReferencePublisher:
                 check = time.monotonic()
         return t0, n, max_gap
 
-    def recentre_wheel(self, graph: Any) -> None:
+    def recentre_wheel(self, graph: Graph) -> None:
         """Drive the firmware's speed target to 0 (tau = J k w_t), then hold zero torque."""
         def value(_t: float) -> float:
             with self.watch.lock:
@@ -238,7 +239,7 @@ class ReferencePublisher:
 
 
 def run_mode(mode: str, plans: list[TorqueTestPlan], work: Path, bag: Path, seed: int, quiet: bool,
-             prog: Any, done0: int) -> dict:
+             prog: Progress, done0: int) -> dict:
     """One graph for one rendering mode; fills the plans' t0_ns; returns run facts."""
 
 
@@ -352,7 +353,7 @@ def summarize(per_test: list[dict]) -> list[dict]:
     return rows
 
 
-def run_graph(opts: Any) -> dict:
+def run_graph(opts: Options) -> dict:
     """The ROS-graph experiment (see the module docstring)."""
 
     size = dict(QUICK if opts.quick else FULL)
@@ -581,7 +582,7 @@ def run_device_torque(modes: Iterable[int] = (p.MODE_VELOCITY_PID, p.MODE_FEEDFO
 
 
 # ------------------------------------------------------------------ in-process experiment
-def run_in_process(opts: Any) -> dict:
+def run_in_process(opts: Options) -> dict:
     """Tables IV/V with the in-process emulator (no ROS, no bag)."""
 
     tests = int(opts.tests or (QUICK if opts.quick else FULL)["tests"])

@@ -47,6 +47,7 @@ import numpy as np
 from bihap_eval import metrics, paper
 from bihap_eval.bags.signals import extract_signals
 from bihap_eval.bags.storage import read_bag_decoded
+from bihap_eval.experiments.cli import Options
 from bihap_eval.experiments.tables import fill_yaw_pose, fmt_cell
 from bihap_eval.graph.runner import Graph, GraphClient, GraphError, NodeSpec, Progress
 from bihap_eval.reference.waveforms import ReferenceConfig, reference_yaw
@@ -100,7 +101,7 @@ class _ObsState:
 class Conductor:
     """Relays EF_t inside the current test window; resets and re-configures between tests."""
 
-    def __init__(self, client: Any) -> None:
+    def __init__(self, client: GraphClient) -> None:
         from geometry_msgs.msg import PoseStamped  # noqa: PLC0415 - lazy: rclpy-free at import time
         from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - lazy: rclpy-free at import time
 
@@ -140,7 +141,7 @@ class Conductor:
                                  self.obs.count + 1)
             self._cond.notify_all()
 
-    def wait_obs(self, pred: Any, timeout: float, what: str, graph: Any = None,
+    def wait_obs(self, pred: Any, timeout: float, what: str, graph: Graph = None,
                  tick: Any = None) -> _ObsState:
         """Wait for an observation state satisfying ``pred`` (nodes watched, ``tick()`` every 0.5 s)."""
 
@@ -167,7 +168,7 @@ class Conductor:
         """Publish one EF_t (pure yaw) stamped ``stamp_ns``."""
         self.pub.publish(fill_yaw_pose(self._PoseStamped(), stamp_ns, yaw, "world"))
 
-    def warm_up(self, graph: Any, timeout: float = 60.0) -> int:
+    def warm_up(self, graph: Graph, timeout: float = 60.0) -> int:
         """Step the graph past sim time 0 until the generator publishes on sim time.
 
         The conductor answers each observation with a target (yaw 0) stamped like it,
@@ -198,7 +199,7 @@ class Conductor:
                 continue
         return steps
 
-    def run_test(self, plan: TrackingTestPlan, row: dict, steps: int, graph: Any, timeout: float,
+    def run_test(self, plan: TrackingTestPlan, row: dict, steps: int, graph: Graph, timeout: float,
                  on_step: Any = None) -> None:
         """Reset, configure, release one test of ``steps`` steps; fills plan.episode/t0_ns."""
         from bihap_msgs.srv import ResetSim  # noqa: PLC0415 - lazy: rclpy-free at import time
@@ -355,7 +356,7 @@ def _load_policy(checkpoint: str | None) -> Any:
         raise SystemExit(2) from exc
 
 
-def run_in_process(opts: Any) -> dict:
+def run_in_process(opts: Options) -> dict:
     """The experiment on the simulation core, no ROS graph (labelled ``over_ros_graph: false``)."""
     size = dict(QUICK if opts.quick else FULL)
     if opts.tests:
@@ -520,7 +521,7 @@ def graph_specs(bag: Path, checkpoint: str, seed: int) -> list:
     ]
 
 
-def run(opts: Any) -> dict:
+def run(opts: Options) -> dict:
     """Run the experiment (``opts``: bihap_eval.experiments.cli.Options); the JSON result.
 
     ``opts.in_process``: :func:`run_in_process` (the simulation core, no ROS graph).

@@ -48,6 +48,7 @@ import pandas as pd
 from bihap_eval import paper
 from bihap_eval.bags.storage import read_bag_decoded
 from bihap_eval.experiments import cli as experiments
+from bihap_eval.experiments.cli import Options
 from bihap_eval.experiments.game import over_graph as eg
 from bihap_eval.experiments.game.from_bags import analyse_recorded_trials, operators_label
 from bihap_eval.experiments.game.in_process import HandSimPlant, LoopConfig, run_trial
@@ -133,13 +134,13 @@ def table_iii(rows: list[dict]) -> list[dict]:
     return out
 
 
-def in_process_requested(opts: Any) -> bool:
+def in_process_requested(opts: Options) -> bool:
     """``opts.in_process`` (when the CLI has it) or ``BIHAP_GAME_IN_PROCESS=1``."""
 
     return bool(getattr(opts, "in_process", False)) or os.environ.get(IN_PROCESS_ENV, "") not in ("", "0")
 
 
-def run(opts: Any) -> dict:
+def run(opts: Options) -> dict:
     """Run the game experiment (over the ROS graph, or in-process when asked); the JSON result."""
     if getattr(opts, "from_bags", None):
         return run_from_bags(opts)
@@ -148,7 +149,7 @@ def run(opts: Any) -> dict:
     return run_over_graph(opts)
 
 
-def run_from_bags(opts: Any) -> dict:
+def run_from_bags(opts: Options) -> dict:
     """Table III and the model from recorded trials (people at the station or simulated operators).
 
     The same replay as :func:`run_over_graph` (:mod:`bihap_eval.experiments.game.from_bags`); who played is
@@ -183,7 +184,7 @@ def run_from_bags(opts: Any) -> dict:
     }
 
 
-def run_over_graph(opts: Any) -> dict:
+def run_over_graph(opts: Options) -> dict:
     """The lockstep ROS graph version (:mod:`bihap_eval.experiments.game.over_graph`); fit counts from the bag."""
 
     size = dict(QUICK_GRAPH) if opts.quick else {**FULL, "warmup": None}
@@ -244,7 +245,7 @@ def _plot_from_bag(bag: Path, plans: list, rows: list[dict]) -> dict | None:
             "subject": pick.subject, "scene": pick.scene}
 
 
-def run_in_process(opts: Any) -> dict:
+def run_in_process(opts: Options) -> dict:
     """Run the game experiment (in-process closed loop); the JSON result."""
 
     size = dict(QUICK if opts.quick else FULL)

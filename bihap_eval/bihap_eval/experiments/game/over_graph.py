@@ -70,6 +70,7 @@ from typing import Any
 import numpy as np
 
 from bihap_eval.bags.storage import read_bag_decoded
+from bihap_eval.experiments.cli import Options
 from bihap_eval.experiments.tables import fill_yaw_pose
 from bihap_eval.game.game import yaw_of
 from bihap_eval.game.rules import GameConfig, play, wrap_angle
@@ -131,7 +132,7 @@ class _Barrier:
 class GameConductor:
     """The lockstep barrier and EF_t relay (see the module docstring); callbacks on the client's thread."""
 
-    def __init__(self, client: Any, barrier_timeout: float = 2.0) -> None:
+    def __init__(self, client: GraphClient, barrier_timeout: float = 2.0) -> None:
         from geometry_msgs.msg import PoseStamped  # noqa: PLC0415 - lazy: rclpy-free at import time
         from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - lazy: rclpy-free at import time
         from std_msgs.msg import Float64  # noqa: PLC0415 - lazy: rclpy-free at import time
@@ -263,7 +264,7 @@ class GameConductor:
             self.hold = False
             self._try_release()
 
-    def wait(self, pred: Any, timeout: float, what: str, graph: Any = None, tick: Any = None) -> None:
+    def wait(self, pred: Any, timeout: float, what: str, graph: Graph = None, tick: Any = None) -> None:
         """Wait for ``pred()`` (under the lock), nodes watched, ``tick()`` every 0.5 s."""
 
         deadline = time.monotonic() + timeout
@@ -332,7 +333,7 @@ def _game_config(scene: str, duration: float | None, warmup: float | None) -> An
     return GameConfig(**kw)
 
 
-def run_graph(opts: Any, plans: list[TrialPlan], duration: float | None, warmup: float | None,
+def run_graph(opts: Options, plans: list[TrialPlan], duration: float | None, warmup: float | None,
               progress_label: str = "game") -> dict:
     """Start the graph, play every trial of ``plans`` (filled in), stop; run info."""
     from std_srvs.srv import Trigger  # noqa: PLC0415 - lazy: rclpy-free at import time
