@@ -20,15 +20,11 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory) -> Path:
+    """A snapshot of the shipped policy (committed; a `policy ship` during the run cannot change it)."""
     from bihap_policy.policy import SHIPPED_POLICY
 
-    src = Path(SHIPPED_POLICY)
-    if not src.is_file():
-        src = ROOT / "bihap_policy" / "runs" / "ddpg_her_s1" / "best.pt"
-    if not src.is_file():
-        pytest.skip("no policy checkpoint")
     dst = tmp_path_factory.mktemp("ckpt") / "policy.pt"
-    shutil.copy(src, dst)
+    shutil.copy(SHIPPED_POLICY, dst)
     return dst
 
 

@@ -19,19 +19,15 @@ import pytest
 from cli_runner import run_json
 
 ROOT = Path(__file__).resolve().parents[1]
-DEV_CKPT = ROOT / "bihap_policy" / "runs" / "ddpg_her_s1" / "best.pt"
 
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory) -> Path:
-    """A snapshot of the policy (training may rewrite the dev checkpoint meanwhile)."""
+    """A snapshot of the shipped policy (committed; a `policy ship` during the run cannot change it)."""
     from bihap_policy.policy import SHIPPED_POLICY
 
-    src = Path(SHIPPED_POLICY) if Path(SHIPPED_POLICY).is_file() else DEV_CKPT
-    if not src.is_file():
-        pytest.skip("no policy checkpoint (shipped or development run)")
     dst = tmp_path_factory.mktemp("ckpt") / "policy.pt"
-    shutil.copy(src, dst)
+    shutil.copy(SHIPPED_POLICY, dst)
     return dst
 
 
