@@ -281,3 +281,22 @@ def test_node_argv_has_params_remaps_rename_and_ros_args(launcher: NodeLauncher,
     bare = launcher.start_node("bihap_eval", "reference_generator", args=["-c", "pass"])
     assert bare.wait(timeout=20.0) == 0
     assert bare.argv == [sys.executable, "-c", "pass"]  # no empty --ros-args
+
+
+def test_wait_on_condition_returns_when_notified_and_fails_with_the_message() -> None:
+    import threading
+
+    from bihap_eval.graph.runner import GraphError, wait_on_condition
+
+    cond, box, ticks = threading.Condition(), {"v": 0}, []
+
+    def later() -> None:
+        with cond:
+            box["v"] = 1
+            cond.notify_all()
+
+    threading.Timer(0.05, later).start()
+    wait_on_condition(cond, lambda: box["v"] == 1, 10.0, lambda: "never", tick=lambda: ticks.append(1))
+    assert ticks  # the lock was released to tick between the waits
+    with pytest.raises(GraphError, match="still 1"):
+        wait_on_condition(cond, lambda: box["v"] == 2, 0.2, lambda: f"still {box['v']}", period=0.05)

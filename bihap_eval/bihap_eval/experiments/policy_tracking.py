@@ -49,7 +49,7 @@ from bihap_eval.bags.signals import extract_signals
 from bihap_eval.bags.storage import read_bag_decoded
 from bihap_eval.experiments.cli import Options
 from bihap_eval.experiments.tables import fill_yaw_pose, fmt_cell
-from bihap_eval.graph.runner import Graph, GraphClient, GraphError, NodeSpec, Progress
+from bihap_eval.graph.runner import Graph, GraphClient, GraphError, NodeSpec, Progress, wait_on_condition
 from bihap_eval.reference.waveforms import ReferenceConfig, reference_yaw
 from bihap_policy.seeds import REPORT_BASE
 from bihap_sim.goals import GoalSchedule
@@ -141,27 +141,13 @@ class Conductor:
                                  self.obs.count + 1)
             self._cond.notify_all()
 
-    def wait_obs(self, pred: Any, timeout: float, what: str, graph: Graph = None,
-                 tick: Any = None) -> _ObsState:
+    def wait_obs(self, pred: Callable[[_ObsState], Any], timeout: float, what: str, graph: Graph | None = None,
+                 tick: Callable[[], None] | None = None) -> _ObsState:
         """Wait for an observation state satisfying ``pred`` (nodes watched, ``tick()`` every 0.5 s)."""
-
-        deadline = time.monotonic() + timeout
+        wait_on_condition(self._cond, lambda: pred(self.obs), timeout, lambda: (
+            f"{what} within {timeout:g} s (last observation: episode {self.obs.episode}, step {self.obs.step})"),
+            graph, tick)
         with self._cond:
-            while not pred(self.obs):
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise GraphError(f"{what} within {timeout:g} s (last observation: episode "
-                                     f"{self.obs.episode}, step {self.obs.step})")
-                self._cond.wait(min(left, 0.5))
-                if graph is not None or tick is not None:
-                    self._cond.release()
-                    try:
-                        if graph is not None:
-                            graph.check_alive()
-                        if tick is not None:
-                            tick()
-                    finally:
-                        self._cond.acquire()
             return self.obs
 
     def publish_target(self, stamp_ns: int, yaw: float) -> None:

@@ -61,6 +61,33 @@ def sigterm_as_interrupt() -> Callable[[], None]:
 
 
 # ------------------------------------------------------------------------ progress
+def wait_on_condition(cond: threading.Condition, pred: Callable[[], Any], timeout: float,
+                      failure: Callable[[], str], graph: Graph | None = None,
+                      tick: Callable[[], None] | None = None, period: float = 0.5) -> None:
+    """Wait until ``pred()`` (called holding ``cond``) is true; GraphError(``failure()``) after ``timeout`` s.
+
+    Every ``period`` s at most (and at each notify) the lock is released to check that the
+    graph's required nodes are alive and to call ``tick()`` (e.g. to re-send a request).
+    """
+    deadline = time.monotonic() + timeout
+    with cond:
+        while not pred():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise GraphError(failure())
+            cond.wait(min(left, period))
+            if graph is None and tick is None:
+                continue
+            cond.release()
+            try:
+                if graph is not None:
+                    graph.check_alive()
+                if tick is not None:
+                    tick()
+            finally:
+                cond.acquire()
+
+
 class Progress:
     """Progress lines ``label: done/total (pct) rate/s ETA`` at most every ``period`` s (stderr)."""
 
@@ -95,4 +122,4 @@ class Progress:
 
 __all__ = ["DomainLease", "ExecutableNotFound", "Graph", "GraphClient", "GraphError", "MessageLog", "NodeProc",
            "NodeProcess", "NodeSpec", "Progress", "git_revision", "resolve_executable", "sigterm_as_interrupt",
-           "write_params_file"]
+           "wait_on_condition", "write_params_file"]

@@ -63,6 +63,7 @@ import math
 import shutil
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -74,7 +75,7 @@ from bihap_eval.experiments.cli import Options
 from bihap_eval.experiments.tables import fill_yaw_pose
 from bihap_eval.game.game import yaw_of
 from bihap_eval.game.rules import GameConfig, play, wrap_angle
-from bihap_eval.graph.runner import Graph, GraphClient, GraphError, NodeSpec, Progress
+from bihap_eval.graph.runner import Graph, GraphClient, NodeSpec, Progress, wait_on_condition
 from bihap_sim.hand_sim import CONTROL_DT
 
 IMU_RATE = 200.0
@@ -264,25 +265,12 @@ class GameConductor:
             self.hold = False
             self._try_release()
 
-    def wait(self, pred: Any, timeout: float, what: str, graph: Graph = None, tick: Any = None) -> None:
+    def wait(self, pred: Callable[[], Any], timeout: float, what: str, graph: Graph | None = None,
+             tick: Callable[[], None] | None = None) -> None:
         """Wait for ``pred()`` (under the lock), nodes watched, ``tick()`` every 0.5 s."""
-
-        deadline = time.monotonic() + timeout
-        with self._cond:
-            while not pred():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise GraphError(f"{what} within {timeout:g} s (last observation {self.last_obs}, "
-                                     f"score trial {self.b.score_trial} elapsed {self.b.score_elapsed:.2f})")
-                self._cond.wait(min(left, 0.5))
-                self._cond.release()
-                try:
-                    if graph is not None:
-                        graph.check_alive()
-                    if tick is not None:
-                        tick()
-                finally:
-                    self._cond.acquire()
+        wait_on_condition(self._cond, pred, timeout, lambda: (
+            f"{what} within {timeout:g} s (last observation {self.last_obs}, "
+            f"score trial {self.b.score_trial} elapsed {self.b.score_elapsed:.2f})"), graph, tick)
 
 
 # ------------------------------------------------------------------ graph
