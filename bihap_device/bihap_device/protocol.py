@@ -8,7 +8,7 @@ One frame on the wire is::
   Bit 7 of ``type`` (:data:`AUTH_FLAG`) says the frame carries the authentication
   trailer; the message type is ``type & 0x7F``.
 * ``payload``: fixed layout per message type (see the ``FORMAT`` of each class and
-  the tables in ``bihap_device/README.md``). Floats are IEEE-754 **float32,
+  the tables in ``bihap_device/PROTOCOL.md``). Floats are IEEE-754 **float32,
   little-endian**; integers are unsigned little-endian; ``16s`` fields are raw bytes.
 * ``counter | mac`` (12 bytes, only with :data:`AUTH_FLAG`): a u32 counter that increases
   with every authenticated frame of a session, and the first 8 bytes of

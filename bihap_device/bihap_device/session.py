@@ -1,6 +1,6 @@
 """Who may command the device: identity, keys, the handshake and session MACs (rclpy-free).
 
-The handshake (protocol v2, bytes in ``bihap_device/README.md``)::
+The handshake (protocol v2, bytes in ``bihap_device/PROTOCOL.md``)::
 
     device -> host  Announce(device_id, auth)          to a peer without a session, every 0.1 s
     host -> device  Hello(host_nonce, wanted id)       only after the host heard a valid device frame

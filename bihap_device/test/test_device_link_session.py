@@ -354,12 +354,12 @@ def test_key_files_hex_or_raw_owner_only(tmp_path):
 
 
 def test_readme_test_vectors():
-    """The vectors in bihap_device/README.md (the firmware authors' contract) are what the code does."""
+    """The worked handshake in bihap_device/PROTOCOL.md (the firmware authors' contract) is what the code does."""
     from cobs import cobs
 
     from bihap_device.session import device_proof, host_proof, session_key
 
-    readme = open(os.path.join(os.path.dirname(__file__), "..", "README.md"), encoding="utf-8").read()
+    readme = open(os.path.join(os.path.dirname(__file__), "..", "PROTOCOL.md"), encoding="utf-8").read()
     host_nonce, challenge, did = bytes(range(16)), bytes(range(16, 32)), p.encode_device_id("cube-01")
     ping = p.encode(p.Ping(seq=1, stamp_us=1000, nonce=0x01020304))
     skey = session_key(KEY, host_nonce, challenge, did)
