@@ -1,0 +1,69 @@
+"""Stock parts over real ptys: the emulated GY-95T stream read by the host's decoder into the
+orientation estimate, its rate command echoed and applied."""
+
+import threading
+import time
+
+import pytest
+
+from bihap_device import gy95t as g
+from bihap_device.link import SerialLink, wait_for
+from bihap_device.orientation import OrientationEstimator
+from bihap_device.stock_emulator import StockEmulator
+
+
+@pytest.fixture
+def stock(tmp_path):
+    emu = StockEmulator(str(tmp_path / "imu"), str(tmp_path / "foc"), seed=3,
+                        operator=lambda t: (0.5 * t, 0.0, 0.0))
+    emu.start()
+    yield emu, tmp_path
+    emu.close()
+
+
+class _ImuHost:
+    def __init__(self, url):
+        self.lock = threading.Lock()
+        self.stream = g.Gy95tImuStream(rate=200.0)
+        self.est = OrientationEstimator()
+        self.samples, self.yaws, self.arrivals = [], [], []
+        self.link = SerialLink(url, on_bytes=self._on_bytes, baudrate=115200)
+
+    def _on_bytes(self, data):
+        with self.lock:
+            for s in self.stream.feed(data):
+                self.samples.append(s)
+                self.arrivals.append(time.monotonic())
+                self.yaws.append(self.est.update(s).yaw)
+
+
+def test_gy95t_stream_over_a_pty_gives_the_orientation(stock):
+    emu, tmp = stock
+    host = _ImuHost(str(tmp / "imu"))
+    host.link.start()
+    try:
+        assert wait_for(lambda: len(host.samples) >= 300, 10.0)
+        with host.lock:
+            n0, t0, yaw0 = len(host.samples), host.arrivals[-1], host.yaws[-1]
+        time.sleep(1.0)
+        with host.lock:
+            n1, t1, yaw1 = len(host.samples), host.arrivals[-1], host.yaws[-1]
+            stats = host.stream.decoder.stats
+        rate = (n1 - n0) / (t1 - t0)
+        print(f"GY-95T over pty: {rate:.0f} frames/s, yaw rate {(yaw1 - yaw0) / (t1 - t0):.3f} rad/s, {stats}")
+        assert 120.0 < rate < 260.0  # 200 Hz nominal, a busy machine
+        assert (yaw1 - yaw0) / (t1 - t0) == pytest.approx(0.5, abs=0.1)  # the hand turns at 0.5 rad/s
+        assert stats.bad_checksum == 0 and stats.inconsistent == 0
+        # the rate command is echoed and applied
+        assert host.link.write(g.rate_command(50))
+        assert wait_for(lambda: host.stream.decoder.stats.echoes >= 1, 5.0)
+        assert host.stream.decoder.echoes[-1] == g.rate_command(50)
+        time.sleep(0.3)
+        with host.lock:
+            n2, t2 = len(host.samples), time.monotonic()
+        time.sleep(1.0)
+        with host.lock:
+            rate50 = (len(host.samples) - n2) / (time.monotonic() - t2)
+        assert 30.0 < rate50 < 70.0
+    finally:
+        host.link.stop()
