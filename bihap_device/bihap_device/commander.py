@@ -88,11 +88,13 @@ _REPLIES = [
 
 
 def format_number(value: float, decimals: int = 3) -> str:
-    """A float as the host sends it: fixed point, no exponent (``atof`` reads it back)."""
+    """A float as the host sends it: fixed point, no exponent, no trailing zeros (``atof`` reads it back)."""
     if not math.isfinite(value):
         raise ValueError(f"not a finite number: {value}")
     text = f"{value:.{decimals}f}"
-    return "0" if text in ("-0", f"-0.{'0' * decimals}") else text
+    if "." in text:
+        text = text.rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
 
 
 def command_line(text: str, eol: str = "\n") -> bytes:

@@ -175,6 +175,42 @@ class FirmwareConfig:
 
 
 @dataclass(frozen=True)
+class SpeedStep:
+    """One step of the torque -> wheel speed target path.
+
+    target: the new speed target, rad/s. accel: its rate of change over the step, rad/s^2.
+    torque: the commanded torque after the clamp, N*m. speed_limited: the target hit the limit.
+    """
+
+    target: float
+    accel: float
+    torque: float
+    speed_limited: bool
+
+
+def speed_target_step(speed_target: float, torque: float, dt: float, *, inertia: float, torque_limit: float,
+                      speed_limit: float, washout_tau: float, washout_deadband: float) -> SpeedStep:
+    """Steps 2 and 3 of the firmware loop (module docstring): the body torque ``torque`` (N*m,
+    clamped to +-``torque_limit``) asks for wheel acceleration -torque/J; speed beyond the dead
+    band is bled off with ``washout_tau``; the target is clamped to +-``speed_limit``.
+
+    The same function runs in the firmware (Bi-Hap protocol) and on the host in front of a stock
+    SimpleFOC board (velocity targets over its Commander, :mod:`bihap_device.simplefoc_link`).
+    """
+    tau = constrain(torque, -torque_limit, torque_limit)
+    accel = -tau / inertia
+    excess = abs(speed_target) - washout_deadband
+    if excess > 0.0:
+        accel -= math.copysign(excess, speed_target) / washout_tau
+    target = speed_target + accel * dt
+    limited = abs(target) > speed_limit
+    if limited:
+        target = math.copysign(speed_limit, target)
+    accel = (target - speed_target) / dt if dt > 0.0 else 0.0
+    return SpeedStep(target, accel, tau, limited)
+
+
+@dataclass(frozen=True)
 class FirmwareConstants:
     """Fixed firmware constants (not changeable over the link).
 
@@ -311,19 +347,14 @@ class Firmware:
         if self.watchdog_tripped or self.last_host_time is None:
             self.torque_request = 0.0
             self.vibration_amplitude = 0.0
-        # 2. torque -> wanted wheel acceleration
-        tau = constrain(self.torque_request, -c.torque_limit, c.torque_limit)
-        self.torque_command = tau
-        accel = -tau / m.inertia
-        # 3. desaturation
-        excess = abs(self.speed_target) - c.washout_deadband
-        if excess > 0.0:
-            accel -= math.copysign(excess, self.speed_target) / c.washout_tau
-        target = self.speed_target + accel * dt
-        if abs(target) > c.speed_limit:
-            target = math.copysign(c.speed_limit, target)
+        # 2. torque -> wanted wheel acceleration, 3. desaturation (shared with the host of a stock board)
+        step = speed_target_step(self.speed_target, self.torque_request, dt, inertia=m.inertia,
+                                 torque_limit=c.torque_limit, speed_limit=c.speed_limit,
+                                 washout_tau=c.washout_tau, washout_deadband=c.washout_deadband)
+        self.torque_command = step.torque
+        if step.speed_limited:
             self.faults_latched |= p.FAULT_BITS["SPEED_LIMIT"]
-        accel = (target - self.speed_target) / dt if dt > 0.0 else 0.0
+        target, accel = step.target, step.accel
         self.speed_target = target
         self.torque_active = -m.inertia * accel
         # 4. measured speed

@@ -67,3 +67,50 @@ def test_gy95t_stream_over_a_pty_gives_the_orientation(stock):
         assert 30.0 < rate50 < 70.0
     finally:
         host.link.stop()
+
+
+def _board(emu, fn):
+    return emu.call(fn, emu.board)
+
+
+@pytest.mark.parametrize("echo", [False, True])
+def test_simplefoc_driver_over_a_pty(tmp_path, echo):
+    from bihap_device.commander import MON_VEL, MON_VOLT_Q, BoardOptions
+    from bihap_device.simplefoc_link import SimpleFocConfig, SimpleFocDriver
+
+    emu = StockEmulator(str(tmp_path / "imu"), str(tmp_path / "foc"), seed=1, board=BoardOptions(echo=echo))
+    emu.start()
+    replies = []
+    drv = SimpleFocDriver(SimpleFocConfig(url=str(tmp_path / "foc"), vel_i=15.0, monitor_downsample=20),
+                          on_reply=replies.append)
+    drv.start()
+    try:
+        # the setup lines reach the board: velocity mode, the gains, monitoring of Vq and velocity
+        assert wait_for(lambda: drv.stats.monitor >= 5, 10.0)
+        assert _board(emu, lambda b: (b.controller, b.torque_controller, b.enabled, b.pid.I, b.monitor_variables,
+                                      b.monitor_downsample)) == ("vel", "volt", True, 15.0, MON_VOLT_Q | MON_VEL, 20)
+        kinds = {r.kind for r in replies}
+        assert {"motion", "torque_type", "pid_vel", "limit", "monitor_set", "monitor_downsample", "status",
+                "target", "monitor"} <= kinds
+        assert ("echo" in kinds) == echo
+        assert drv.parser.stats.unparsed == 0 and drv.parser.stats.errors == 0
+        # +5 mN*m on the body: the wheel target runs negative at -tau/J = -104 rad/s^2, the board follows
+        for _ in range(25):
+            drv.set_torque(0.005)
+            time.sleep(0.02)
+        assert wait_for(lambda: drv.state.speed < -20.0, 5.0), drv.snapshot()
+        board_target = _board(emu, lambda b: b.target)
+        assert board_target < -20.0 and abs(board_target - drv.state.speed_target) < 15.0
+        assert abs(drv.state.voltage_q) <= 6.0
+        # a line the parser cannot place is logged and counted
+        emu.call(lambda: emu.foc_pty.write(b"garbage from the board\r\n"))
+        assert wait_for(lambda: drv.parser.stats.unparsed == 1, 5.0)
+        assert drv.parser.last_unparsed == "garbage from the board"
+        # the ROS side goes quiet: the host watchdog ramps the target to zero and sends M0
+        assert wait_for(lambda: drv.state.stale and _board(emu, lambda b: b.target) == 0.0, 5.0)
+        assert drv.stats.stale == 1
+    finally:
+        drv.stop()
+        # a clean stop disables the motor (the wheel coasts)
+        assert wait_for(lambda: not _board(emu, lambda b: b.enabled), 5.0)
+        emu.close()
