@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.timeout(420)
 def test_device_torque_quick_over_the_graph_from_the_bags(tmp_path: Path):
     # a hang bound only (the experiment's own waits are the real checks); the group is killed on a hang
-    r = run_json(["experiment", "device-torque", "--quick", "--quiet", "--out", str(tmp_path), "--json"], timeout=400)
+    r = run_json(["experiment", "device-torque", "--quick", "--quiet", "--out", str(tmp_path), "--json", "--allow-dirty"],
+                 timeout=400)
     assert r["over_ros_graph"] is True and r["tests_per_row"] == 1
     assert set(r["exit_codes"].values()) == {0}, r["exit_codes"]
     for mode in ("velocity_pid", "feedforward"):

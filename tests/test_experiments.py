@@ -33,7 +33,7 @@ def checkpoint(tmp_path_factory) -> Path:
 
 def _experiment(args: list[str], timeout: float) -> dict:
     """``./bihap experiment ARGS --json`` in its own process group (:func:`cli_runner.run_json`)."""
-    return run_json(["experiment", *args, "--json"], timeout)
+    return run_json(["experiment", *args, "--json", "--allow-dirty"], timeout)
 
 
 def test_policy_tracking_quick_prints_tables_from_the_bag(tmp_path: Path, checkpoint: Path):
@@ -101,7 +101,7 @@ def test_game_quick_over_the_graph_prints_table_iii_from_the_bag(tmp_path: Path,
 
 def test_game_in_process_is_still_available_and_labelled(tmp_path: Path, checkpoint: Path):
     proc = subprocess.run([sys.executable, "-m", "bihap_eval.experiments.game.experiment", "--in-process", "--quick", "--steps", "25",
-                           "--out", str(tmp_path), "--checkpoint", str(checkpoint), "--quiet", "--json"],
+                           "--out", str(tmp_path), "--checkpoint", str(checkpoint), "--quiet", "--json", "--allow-dirty"],
                           capture_output=True, text=True, timeout=240, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-4000:]
     r = json.loads(proc.stdout.strip().splitlines()[-1])

@@ -215,7 +215,7 @@ def test_the_game_in_chromium_and_a_recorded_study(launch_node, probe, browser, 
 
     # ./bihap experiment game --from-bags (the command's own entry point, in this process)
     out = tmp_path / "out"
-    assert experiment(["game", "--from-bags", str(study), "--out", str(out)]) == 0
+    assert experiment(["game", "--from-bags", str(study), "--out", str(out), "--allow-dirty"]) == 0
     r = json.loads((out / "game.json").read_text())
     assert r["operators"] == "simulated operators" and len(r["trials"]) == 4
     assert [s["reason"] for s in r["skipped"]] == ["trial aborted"]           # the browser's stopped trial

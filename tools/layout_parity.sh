@@ -9,10 +9,10 @@ out="${1:-out/layout_parity/$rev}"
 mkdir -p "$out"
 strip='del d["provenance"]; d.pop("wall_s", None)'
 ./bihap policy track --tests 2 --steps 120 --seed 2000000 --json > "$out/policy_tracking.json"
-./bihap experiment device-torque --in-process --quick --seed 0 --json --quiet --out "$out/raw" \
+./bihap experiment device-torque --in-process --quick --seed 0 --json --quiet --allow-dirty --out "$out/raw" \
   | python3 -c "import json,sys; d=json.load(sys.stdin); $strip; json.dump(d, sys.stdout, indent=1, sort_keys=True)" \
   > "$out/device_torque.json"
-./bihap experiment game --in-process --quick --seed 0 --json --quiet --out "$out/raw" \
+./bihap experiment game --in-process --quick --seed 0 --json --quiet --allow-dirty --out "$out/raw" \
   | python3 -c "import json,sys; d=json.load(sys.stdin); $strip; json.dump(d, sys.stdout, indent=1, sort_keys=True)" \
   > "$out/game.json"
 rm -rf "$out/raw"

@@ -66,8 +66,9 @@ WHEEL_PYTHON_PREFIX = "/opt/python/cp311-cp311"
 BUILD_INPUT_FILES = ("package.xml", "setup.py", "setup.cfg", "CMakeLists.txt")
 #: Interface definition folders (content hashed).
 INTERFACE_DIRS = ("msg", "srv", "action")
-#: Folders whose *file list* matters (content is symlinked into share/).
-LISTED_DIRS = ("config", "launch", "resource", "station")
+#: Folders whose *file list* matters (content is symlinked into share/; bihap_msgs installs the
+#: bihap_common Python package file by file, so a new module there needs a colcon run too).
+LISTED_DIRS = ("config", "launch", "resource", "station", "bihap_common")
 
 IN_HELP = ("-h", "--help", "help")
 

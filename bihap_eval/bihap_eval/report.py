@@ -25,6 +25,7 @@ from typing import Any
 from bihap_eval.experiments import device_torque, policy_tracking
 from bihap_eval.experiments.game import experiment as game_experiment
 from bihap_eval.graph.runner import git_revision
+from bihap_eval.workspace import workspace_root
 
 DEFAULT_DIR = Path("out/experiments")
 FILES = {"policy-tracking": "policy_tracking.json", "device-torque": "device_torque.json",
@@ -182,7 +183,8 @@ def build_report(d: Path) -> Path:
             lines += [f"![game]({name})", ""]
         lines += provenance_lines(r) + [""]
     path = d / "report.md"
-    path.write_text("\n".join(lines))
+    # paths inside the repository relative to it: the report reads the same on every machine
+    path.write_text("\n".join(lines).replace(str(workspace_root()).rstrip("/") + "/", ""))
     return path
 
 

@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             page.close()
         graph.stop()
-    return experiment(["game", "--from-bags", str(study), "--out", str(out)])
+    return experiment(["game", "--from-bags", str(study), "--out", str(out), "--allow-dirty"])
 
 
 if __name__ == "__main__":

@@ -175,3 +175,15 @@ def test_table_cells_and_yaw_poses_shared_by_the_experiments() -> None:
     assert msg.header.frame_id == "world"
     o = msg.pose.orientation
     assert (o.x, o.y) == (0.0, 0.0) and np.isclose(o.z, np.sqrt(0.5)) and np.isclose(o.w, np.sqrt(0.5))
+
+
+def test_a_dirty_tree_is_refused_unless_allowed_and_paths_become_relative(monkeypatch, capsys, tmp_path) -> None:
+    from bihap_eval.experiments import cli as experiments_cli
+
+    monkeypatch.setattr(experiments_cli, "code_state",
+                        lambda root: {"revision": "abc", "dirty": True, "diff_sha256": "d1"})
+    assert experiments_cli.main(["device-torque", "--in-process", "--out", str(tmp_path)]) == 2
+    assert "--allow-dirty" in capsys.readouterr().err
+    root = experiments_cli.workspace_root()
+    assert experiments_cli.relative_paths({"bag": f"{root}/out/x/bag", "n": [f"in {root}/a.pt"], "o": "/tmp/y"},
+                                          root) == {"bag": "out/x/bag", "n": ["in a.pt"], "o": "/tmp/y"}

@@ -1,12 +1,10 @@
 """Checkpoints: full training state (resume) and the small inference file (shipping)."""
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import platform
 import random
-import subprocess
 import time
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -14,6 +12,8 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from bihap_common.provenance import code_state
 
 _VERSIONED = ("torch", "numpy", "mujoco", "gymnasium", "gymnasium-robotics")
 
@@ -73,20 +73,9 @@ whether its tree was dirty (with a hash of the diff), and the time (written by `
 
 
 def code_revision(cwd: Path | None = None) -> dict[str, Any]:
-    """The git revision of the code that runs, whether the tree is dirty, and the diff's sha256."""
-
-    where = cwd or Path(__file__).resolve().parent
-
-    def git(*args: str) -> str:
-        return subprocess.run(["git", *args], capture_output=True, text=True, check=True, cwd=where).stdout
-
-    try:
-        rev = git("rev-parse", "HEAD").strip()
-        diff = git("diff", "HEAD", "--", ".")
-    except (OSError, subprocess.CalledProcessError):
-        return {"revision": "unknown", "dirty": None, "diff_sha256": None}
-    return {"revision": rev, "dirty": bool(diff),
-            "diff_sha256": hashlib.sha256(diff.encode()).hexdigest() if diff else None}
+    """The git revision of the code that runs, whether the tree is dirty, and the diff's sha256
+    (:func:`bihap_common.provenance.code_state`)."""
+    return code_state(cwd or Path(__file__).resolve().parent)
 
 
 def log_session(run_dir: Path, env_steps: int) -> None:

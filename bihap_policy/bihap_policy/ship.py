@@ -11,7 +11,6 @@ commands that produced them, and the run's resume-time config changes from ``ove
 from __future__ import annotations
 
 import datetime as dt
-import hashlib
 import json
 import math
 import subprocess
@@ -21,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from bihap_common.provenance import sha256_file
 from bihap_policy.checkpoint import package_versions, read_config_changes, read_sessions, save_policy_file
 from bihap_policy.evaluation import evaluate_standard_task
 from bihap_policy.policy import SHIPPED_POLICY, Policy
@@ -36,8 +36,8 @@ def _git_revision() -> str:
 
 
 def sha256_of(path: Path) -> str:
-    """Hex sha256 of a file's bytes."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    """Hex sha256 of a file's bytes (:func:`bihap_common.provenance.sha256_file`)."""
+    return sha256_file(path)
 
 
 def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE,

@@ -8,8 +8,11 @@ NAME is one of :data:`EXPERIMENTS`; each lives in its own module with
 - ``game`` (:mod:`bihap_eval.experiments.game.experiment`): Table III and the mixed-effects model
   (``--from-bags DIR``: from recorded trials, e.g. people at the operator station).
 
-The result is written to ``DIR/<name>.json`` (default DIR ``out/experiments``), with
-the command line, git revision, checkpoint, seed and date, for ``./bihap report DIR``;
+The result is written to ``DIR/<name>.json`` (default DIR ``out/experiments``), with its
+provenance taken at the *start*: the command line, the git revision, whether the tree was dirty
+(and the sha256 of its diff), the checkpoint with its sha256, the seed and the start and end
+times, for ``./bihap report DIR``. A dirty tree is refused unless ``--allow-dirty`` (then the
+diff hash is recorded). Paths inside the repository are written relative to it.
 ``--json`` prints it on stdout (progress goes to stderr). Exit code 0 on success, 1
 when the experiment failed, 2 on bad options, 130 on Ctrl-C (nodes stopped, the bag
 finalised).
@@ -26,7 +29,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from bihap_common.provenance import code_state, sha256_file
 from bihap_eval.graph.runner import GraphError, git_revision, sigterm_as_interrupt
+from bihap_eval.workspace import workspace_root
 
 #: experiment name -> module
 EXPERIMENTS: dict[str, str] = {
@@ -77,6 +82,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--tests", type=int, default=None, help="override tests (trials) per condition")
     ap.add_argument("--steps", type=int, default=None, help="override control steps per test")
     ap.add_argument("--quiet", action="store_true", help="no progress lines")
+    ap.add_argument("--allow-dirty", action="store_true",
+                    help="run from a tree with uncommitted changes (recorded in the provenance)")
     ap.add_argument("--in-process", action="store_true",
                     help="device-torque / game: the in-process version instead of the ROS graph (labelled as such)")
     ap.add_argument("--from-bags", type=Path, default=None, metavar="DIR",
@@ -104,11 +111,25 @@ def jsonable(x: Any) -> Any:
 
 
 def provenance(opts: Options) -> dict:
-    """How the numbers were produced."""
-
+    """How the numbers are produced, taken before the experiment starts."""
+    state = code_state(workspace_root())
+    ckpt = Path(opts.checkpoint) if opts.checkpoint else None
     return {"command": "./bihap experiment " + " ".join(opts.argv), "git_revision": git_revision(),
-            "date": time.strftime("%Y-%m-%d %H:%M:%S"), "checkpoint": opts.checkpoint,
+            "code": state, "date": time.strftime("%Y-%m-%d %H:%M:%S"), "checkpoint": opts.checkpoint,
+            "checkpoint_sha256": sha256_file(ckpt) if ckpt is not None and ckpt.is_file() else None,
             "seed": opts.seed, "quick": opts.quick}
+
+
+def relative_paths(x: Any, root: Path) -> Any:
+    """``x`` with every string that names a path inside ``root`` made relative to it."""
+    prefix = str(root).rstrip("/") + "/"
+    if isinstance(x, dict):
+        return {k: relative_paths(v, root) for k, v in x.items()}
+    if isinstance(x, list):
+        return [relative_paths(v, root) for v in x]
+    if isinstance(x, str) and prefix in x:
+        return x.replace(prefix, "")
+    return x
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -136,6 +157,11 @@ def main(argv: list[str] | None = None) -> int:
                    args.from_bags.resolve() if args.from_bags is not None else None)
     opts.out.mkdir(parents=True, exist_ok=True)
     module = importlib.import_module(EXPERIMENTS[args.name])
+    prov = provenance(opts)
+    if prov["code"]["dirty"] and not args.allow_dirty:
+        print("bihap experiment: the working tree has uncommitted changes; commit them so the result names "
+              "the code that made it, or pass --allow-dirty (the diff's sha256 is then recorded)", file=sys.stderr)
+        return 2
 
     undo = sigterm_as_interrupt()
     t0 = time.monotonic()
@@ -149,9 +175,9 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         undo()
-    result["provenance"] = provenance(opts)
+    result["provenance"] = {**prov, "finished": time.strftime("%Y-%m-%d %H:%M:%S")}
     result["wall_s"] = round(time.monotonic() - t0, 1)
-    result = jsonable(result)
+    result = relative_paths(jsonable(result), workspace_root())
     path = opts.out / f"{module.NAME.replace('-', '_')}.json"
     path.write_text(json.dumps(result, indent=1))
     if args.json:
