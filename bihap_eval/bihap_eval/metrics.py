@@ -26,6 +26,8 @@ Definitions (``PAPER.md``):
   (:func:`rise_time`). Steps are detected on the desired signal (:func:`detect_steps`).
 - Eq. 10 fit count FC = number of samples with |e| <= tolerance (default 1.6 deg),
   and :func:`count_completions`, targets held within tolerance for a hold time.
+- Uncertainty of a table row: :func:`mean_interval`, the mean over its tests with a 95 %
+  percentile-bootstrap interval (resampling tests), and the number of tests that define it.
 """
 
 from __future__ import annotations
@@ -490,3 +492,33 @@ def count_completions(
             else:
                 armed = False
     return count
+
+
+#: Bootstrap resamples of :func:`mean_interval` and its fixed seed (rows are reproducible).
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_SEED = 0
+
+
+def mean_interval(values: ArrayLike, level: float = 0.95, resamples: int = BOOTSTRAP_RESAMPLES,
+                  seed: int = BOOTSTRAP_SEED) -> dict[str, float | int | None]:
+    """Mean of the finite ``values`` (one per test) with a percentile-bootstrap interval.
+
+    Returns ``{"mean", "lo", "hi", "n", "undefined"}``: the mean and the ``level`` interval over
+    ``resamples`` resamplings of the tests (seeded: the same values give the same interval), n the
+    finite values, undefined the non-finite ones left out. With fewer than two values the interval
+    is None (one test says nothing about its spread); with none the mean is None too.
+    """
+    a = np.asarray(values, dtype=np.float64).ravel()
+    ok = a[np.isfinite(a)]
+    out: dict[str, float | int | None] = {"mean": None, "lo": None, "hi": None, "n": int(ok.size),
+                                          "undefined": int(a.size - ok.size)}
+    if ok.size == 0:
+        return out
+    out["mean"] = float(ok.mean())
+    if ok.size < 2:
+        return out
+    rng = np.random.default_rng(seed)
+    means = ok[rng.integers(0, ok.size, size=(resamples, ok.size))].mean(axis=1)
+    alpha = (1.0 - level) / 2.0
+    out["lo"], out["hi"] = (float(x) for x in np.quantile(means, [alpha, 1.0 - alpha]))
+    return out

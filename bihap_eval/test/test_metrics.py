@@ -236,3 +236,18 @@ def test_count_completions_hold_time() -> None:
     assert mt.count_completions(t, e, hold_time=1.6, repeat=True) == 3
     assert mt.count_completions(t, e, hold_time=0.0) == 3
     assert mt.count_completions(t, np.ones_like(t), hold_time=0.1) == 0
+
+
+def test_mean_interval_covers_the_mean_is_seeded_and_counts_undefined() -> None:
+    rng = np.random.default_rng(1)
+    x = rng.normal(1.0, 0.2, size=20)
+    r = mt.mean_interval(np.r_[x, np.nan])
+    assert r["n"] == 20 and r["undefined"] == 1 and r["mean"] == pytest.approx(float(x.mean()))
+    assert r["lo"] < r["mean"] < r["hi"]
+    # about 1.96 standard errors each side
+    se = float(x.std(ddof=1) / np.sqrt(x.size))
+    assert (r["hi"] - r["lo"]) == pytest.approx(2 * 1.96 * se, rel=0.25)
+    assert mt.mean_interval(np.r_[x, np.nan]) == r  # seeded
+    one = mt.mean_interval([0.5])
+    assert one["mean"] == 0.5 and one["lo"] is None and one["hi"] is None
+    assert mt.mean_interval([np.nan])["mean"] is None

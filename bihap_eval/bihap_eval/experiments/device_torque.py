@@ -63,7 +63,7 @@ from bihap_eval import metrics, paper
 from bihap_eval import metrics as m
 from bihap_eval.bags.signals import extract_signals, tracking_pairs, zoh_resample
 from bihap_eval.experiments.cli import Options
-from bihap_eval.experiments.tables import fmt_cell
+from bihap_eval.experiments.tables import fmt_cell, with_interval
 from bihap_eval.graph.runner import Graph, GraphClient, NodeSpec, Progress
 from bihap_sim.goals import waveform
 
@@ -332,7 +332,7 @@ def torque_rows_from_bag(bag: Path, plans: list[TorqueTestPlan]) -> list[dict]:
 
 
 def summarize(per_test: list[dict]) -> list[dict]:
-    """Table rows: mean (std) per (mode, condition) beside the paper's numbers and the ratio."""
+    """Table rows: mean (std, 95 % interval) per (mode, condition) beside the paper's numbers and the ratio."""
     rows = []
     for mode in MODES:
         for signal, a, w in conditions():
@@ -347,6 +347,8 @@ def summarize(per_test: list[dict]) -> list[dict]:
             rows.append({
                 "table": "IV" if signal == "sine" else "V", "mode": mode, "signal": signal,
                 "amplitude": a, "omega": w, "tests": len(rs), "ours": mean, "std": std, "paper": paper,
+                # the 95 % bootstrap interval over tests of each mean, with n (bihap_eval.metrics.mean_interval)
+                "ci95": {k: metrics.mean_interval([r["metrics"][k] for r in rs]) for k in keys} if rs else {},
                 "ratio": {k: (mean[k] / v if k in mean and v and math.isfinite(mean[k]) else None)
                           for k, v in paper.items()},
             })
@@ -624,7 +626,7 @@ def table_lines(result: dict) -> list[str]:
         rows = [r for r in result["rows"] if r["table"] == table]
         if not rows:
             continue
-        head = " | ".join(f"{k} ours | paper | ratio" for k in keys)
+        head = " | ".join(f"{k} ours [95 % CI] | paper | ratio" for k in keys)
         extra = " step OS ours |" if table == "V" else ""
         lines += [f"Table {table} ({rows[0]['signal']}; over the ROS graph: {result['over_ros_graph']})", "",
                   f"| mode | A (N·m) | ω (rad/s) | {head} |{extra} tests |",
@@ -632,7 +634,8 @@ def table_lines(result: dict) -> list[str]:
         for r in rows:
             cells = []
             for k in keys:
-                cells += [fmt_cell(r["ours"].get(k)), fmt_cell(r["paper"].get(k)), fmt_cell(r["ratio"].get(k), 2)]
+                cells += [with_interval(r["ours"].get(k), (r.get("ci95") or {}).get(k)), fmt_cell(r["paper"].get(k)),
+                          fmt_cell(r["ratio"].get(k), 2)]
             if extra:
                 cells.append(fmt_cell(r["ours"].get("step_overshoot"), 2))
             lines.append(f"| {r['mode']} | {r['amplitude']:g} | {r['omega']:g} | " + " | ".join(cells)

@@ -48,7 +48,7 @@ from bihap_eval import metrics, paper
 from bihap_eval.bags.signals import extract_signals
 from bihap_eval.bags.storage import read_bag_decoded
 from bihap_eval.experiments.cli import Options
-from bihap_eval.experiments.tables import fill_yaw_pose, fmt_cell
+from bihap_eval.experiments.tables import fill_yaw_pose, fmt_cell, with_interval
 from bihap_eval.graph.runner import Graph, GraphClient, GraphError, NodeSpec, Progress, wait_on_condition
 from bihap_eval.reference.waveforms import ReferenceConfig, reference_yaw
 from bihap_policy.seeds import REPORT_BASE
@@ -275,12 +275,8 @@ def run_tracking_test(sim: Any, act: ActFn, waveform: str, amplitude: float, ome
     return TrackRun(np.asarray(t), align_branch(goal, yaw), np.asarray(yaw), dropped)
 
 
-def row_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> dict[str, float]:
-    """The paper's metrics of one condition, averaged over its runs.
-
-    A metric a run does not define (no rise, no lag found) is left out of the mean and counted
-    in ``<metric>_undefined``; ``drops`` counts the runs in which the cube fell.
-    """
+def per_test_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> dict[str, list[float]]:
+    """The paper's metrics of each run of one condition (NaN where a run does not define one)."""
     out: dict[str, list[float]] = {"rmse": []}
     for r in runs:
         out["rmse"].append(metrics.rmse(r.yaw, r.goal))
@@ -290,8 +286,17 @@ def row_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> dict[s
             centre = float(r.goal[0])
             out.setdefault("overshoot", []).append(metrics.overshoot(r.yaw, amplitude, reference=centre))
             out.setdefault("rise_time", []).append(metrics.rise_time(r.t, r.yaw, r.goal))
+    return out
+
+
+def row_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> dict[str, float]:
+    """The paper's metrics of one condition, averaged over its runs.
+
+    A metric a run does not define (no rise, no lag found) is left out of the mean and counted
+    in ``<metric>_undefined``; ``drops`` counts the runs in which the cube fell.
+    """
     res: dict[str, float] = {}
-    for k, v in out.items():
+    for k, v in per_test_metrics(runs, waveform, amplitude).items():
         a = np.asarray(v, dtype=float)
         ok = np.isfinite(a)
         res[k] = float(a[ok].mean()) if ok.any() else float("nan")
@@ -299,6 +304,13 @@ def row_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> dict[s
             res[f"{k}_undefined"] = int((~ok).sum())
     res["drops"] = int(sum(r.dropped for r in runs))
     return res
+
+
+def row_uncertainty(runs: list[TrackRun], waveform: str, amplitude: float) -> dict[str, dict]:
+    """Per metric of one condition: the per-test values and the 95 % bootstrap interval of their
+    mean over tests (:func:`bihap_eval.metrics.mean_interval`: lo, hi, n defined, undefined)."""
+    return {k: {"per_test": v, **metrics.mean_interval(v)}
+            for k, v in per_test_metrics(runs, waveform, amplitude).items()}
 
 
 def run_paper_tracking(act: ActFn, *, tests: int = 20, steps: int = 250, seed: int = DEFAULT_SEED,
@@ -320,9 +332,10 @@ def run_paper_tracking(act: ActFn, *, tests: int = 20, steps: int = 250, seed: i
                 print(f"[track] {row['waveform']} A={row['amplitude']} w={row['omega']}: test {j + 1}/{tests}",
                       file=sys.stderr, flush=True)
         ours = row_metrics(runs, row["waveform"], row["amplitude"])
+        spread = row_uncertainty(runs, row["waveform"], row["amplitude"])
         results.append({"waveform": row["waveform"], "amplitude": row["amplitude"], "omega": row["omega"],
                         "time_base": "per control step (0.04 s)", "tests": tests, "steps": steps,
-                        "ours": ours, "paper": row["paper"],
+                        "ours": ours, "paper": row["paper"], "ci95": spread,
                         "ratio": {k: ours[k] / v for k, v in row["paper"].items() if k in ours and v}})
     sim.close()
     return results
@@ -468,12 +481,13 @@ def tracking_rows_from_bag(bag: Path, rows: list[dict], plans: list[TrackingTest
         runs = [TrackRun(series[n]["t"], series[n]["goal"], series[n]["yaw"], series[n]["dropped"])
                 for n in idx if series[n]["t"].size > 10]
         ours = row_metrics(runs, row["waveform"], row["amplitude"]) if runs else {}
+        spread = row_uncertainty(runs, row["waveform"], row["amplitude"]) if runs else {}
         first = series[idx[0]] if idx else None
         results.append({
             "table": "I" if row["waveform"] == "sine" else "II",
             "waveform": row["waveform"], "amplitude": row["amplitude"], "omega": row["omega"],
             "time_base": "per control step (0.04 s)", "tests": len(runs), "steps": steps,
-            "ours": ours, "paper": row["paper"],
+            "ours": ours, "paper": row["paper"], "ci95": spread,
             "ratio": {k: (ours[k] / v if k in ours and v else None) for k, v in row["paper"].items()},
             "per_test_rmse": [float(np.sqrt(np.mean(np.square(
                 np.asarray(series[n]["yaw"]) - series[n]["goal"])))) if series[n]["t"].size else None
@@ -590,15 +604,16 @@ def table_lines(result: dict) -> list[str]:
         rows = [r for r in result["rows"] if r["table"] == table]
         if not rows:
             continue
-        head = " | ".join(f"{k} ours | paper | ratio" for k in keys)
-        lines += [f"Table {table} ({rows[0]['waveform']}, ω per control step)", "",
+        head = " | ".join(f"{k} ours [95 % CI] | paper | ratio" for k in keys)
+        lines += [f"Table {table} ({rows[0]['waveform']}, ω per control step; the interval: bootstrap over "
+                  "tests of the mean)", "",
                   f"| A (rad) | ω | {head} | tests | drops |",
                   "|---|---|" + "---|" * (3 * len(keys)) + "---|---|"]
         for r in rows:
             cells = []
             for k in keys:
                 o, p, q = r["ours"].get(k), r["paper"].get(k), r["ratio"].get(k)
-                cells += [fmt_cell(o), fmt_cell(p), fmt_cell(q, 2)]
+                cells += [with_interval(o, (r.get("ci95") or {}).get(k)), fmt_cell(p), fmt_cell(q, 2)]
             lines.append(f"| {r['amplitude']:g} | {r['omega']:g} | " + " | ".join(cells)
                          + f" | {r['tests']} | {r['ours'].get('drops', '')} |")
         lines.append("")
