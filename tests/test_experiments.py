@@ -9,6 +9,7 @@ simulated operators; its in-process version (--in-process) is labelled over_ros_
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -47,7 +48,11 @@ def test_policy_tracking_quick_prints_tables_from_the_bag(tmp_path: Path, checkp
         ("square", 0.25, 0.1), ("square", 0.5, 0.1)]
     for row in r["rows"]:
         assert row["tests"] == 2 and row["missing_samples"] == 0
-        assert 0.0 < row["ours"]["rmse"] < 1.0
+        # better than a motionless cube (RMSE A/sqrt(2) for a sine about the centre, A for a square);
+        # lockstep makes these numbers deterministic (they equal the in-process test's)
+        motionless = row["amplitude"] / math.sqrt(2) if row["waveform"] == "sine" else row["amplitude"]
+        assert 0.0 < row["ours"]["rmse"] < 0.9 * motionless, row
+        assert row["ci95"]["rmse"]["n"] == 2 and row["ci95"]["rmse"]["lo"] <= row["ours"]["rmse"]
         keys = ("rmse", "latency") if row["waveform"] == "sine" else ("rmse", "overshoot", "rise_time")
         assert set(keys) <= set(row["ours"]) and set(keys) == set(row["paper"])
         assert row["ratio"]["rmse"] == pytest.approx(row["ours"]["rmse"] / row["paper"]["rmse"])

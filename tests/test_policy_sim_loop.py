@@ -1,8 +1,8 @@
 """sim_node + policy_node in lockstep rotate the cube to a fixed EF_t target (over topics).
 
-The target is one the shipped policy handles: the test first runs the same seed, initial
-yaw and goal in-process (HandSim + Policy) over a short list of candidates and takes the
-first the policy solves; then the ROS graph must solve it too.
+One fixed target (seed 11, initial yaw 0, goal 0.6 rad): the shipped policy reaches it
+in-process (HandSim + Policy, 0.019 rad after 100 steps); the ROS graph must reach it too, and
+end where the in-process run ends (lockstep: the same observations, the same actions).
 """
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 STEPS = 100
-CANDIDATES = [(11, 0.0, 0.6), (12, 1.0, 0.4), (13, -1.0, -1.5), (14, 2.0, 2.8), (15, 0.5, -0.2),
-              (16, -2.0, -1.2)]  # (sim seed, initial yaw, goal yaw) in rad
+TARGET = (11, 0.0, 0.6)  # (sim seed, initial yaw rad, goal yaw rad)
 
 
-def _in_process_final_distance(seed: int, yaw0: float, goal: float) -> float:
+def _in_process_final(seed: int, yaw0: float, goal: float) -> tuple[float, float]:
+    """(final distance to the goal rad, final object yaw rad) of the in-process run."""
     from bihap_policy.policy import Policy
     from bihap_sim.hand_sim import HandSim
     from bihap_sim.reward import goal_distance
@@ -26,16 +26,15 @@ def _in_process_final_distance(seed: int, yaw0: float, goal: float) -> float:
     for _ in range(STEPS):
         st = sim.step(pol.act(st.observation, st.goal))
     sim.close()
-    return float(goal_distance(st.achieved_goal, st.goal))
+    return float(goal_distance(st.achieved_goal, st.goal)), float(st.object_yaw)
 
 
 def test_sim_and_policy_reach_a_fixed_target(launch_node, probe) -> None:
     from bihap_msgs.msg import HandObservation
 
-    chosen = next(((s, y, g) for s, y, g in CANDIDATES if _in_process_final_distance(s, y, g) < 0.05), None)
-    if chosen is None:
-        pytest.fail("the shipped policy solves none of the candidate targets in-process")
-    seed, yaw0, goal = chosen
+    seed, yaw0, goal = TARGET
+    distance, yaw_in_process = _in_process_final(seed, yaw0, goal)
+    assert distance < 0.05, f"the shipped policy no longer reaches {TARGET} in-process ({distance:.3f} rad)"
     log = probe.subscribe("/bihap/hand/observation", HandObservation)
     launch_node("bihap_eval", "reference_generator",
                 params={"waveform": "constant", "offset": goal, "amplitude": 0.0, "use_sim_time": True})
@@ -50,7 +49,8 @@ def test_sim_and_policy_reach_a_fixed_target(launch_node, probe) -> None:
     steps = [m.step for m in log.snapshot()]
     assert steps == list(range(steps[0], STEPS + 1)), steps  # every step once, in order
     err = abs(math.remainder(goal - last.object_yaw, 2 * math.pi))
-    assert err < 0.1, f"final yaw error {err:.3f} rad (goal {goal}, seed {seed})"
+    assert err < 0.05, f"final yaw error {err:.3f} rad (goal {goal}, seed {seed})"
+    assert last.object_yaw == pytest.approx(yaw_in_process, abs=1e-3)  # the graph ran the same episode
     assert not last.object_dropped
     gq = np.asarray(last.goal_orientation)
     assert abs(math.remainder(2 * math.atan2(gq[2], gq[3]) - goal, 2 * math.pi)) < 1e-6  # the sim got EF_t too
