@@ -114,23 +114,40 @@ def mixed_model(rows: list[dict]) -> dict:
     return out
 
 
+#: What an ours / paper fit-count ratio would have to assume: the paper does not state its trial length.
+RATIO_ASSUMPTION = ("fit counts compare only between trials of equal length; the paper does not state its "
+                    "trial length, so ours / paper says nothing unless ours ran as long (an assumption)")
+
+
+def _fit_fraction(trials: list[dict]) -> float | None:
+    """Fit count / scored steps, pooled over ``trials`` (None when they do not say how many steps)."""
+    steps = sum(int(r.get("scored_steps") or 0) for r in trials)
+    return float(sum(r["fit_count"] for r in trials) / steps) if steps else None
+
+
 def table_iii(rows: list[dict]) -> list[dict]:
-    """Mean fit count per (scene, feedback, subject), beside the paper's."""
+    """Mean fit count per (scene, feedback, subject), beside the paper's, with the fit fraction
+    (fit count / scored steps) and the scored steps of each cell."""
     out = []
     for scene in SCENES:
         for fb in ("on", "off"):
             cell = [r for r in rows if r["scene"] == scene and r["feedback"] == fb]
             if not cell:
                 continue
-            subj = {}
+            subj, frac = {}, {}
             for s in sorted({r["subject"] for r in cell}):
-                subj[s] = float(np.mean([r["fit_count"] for r in cell if r["subject"] == s]))
+                mine = [r for r in cell if r["subject"] == s]
+                subj[s] = float(np.mean([r["fit_count"] for r in mine]))
+                frac[s] = _fit_fraction(mine)
             paper = dict(zip(SUBJECTS, PAPER_TABLE_III[(scene, fb)]))
             mean = float(np.mean(list(subj.values())))
             pmean = float(np.mean(list(paper.values())))
+            steps = [r.get("scored_steps") for r in cell if r.get("scored_steps")]
             out.append({"scene": scene, "feedback": fb, "ours": subj, "ours_mean": mean,
+                        "fit_fraction": frac, "fit_fraction_mean": _fit_fraction(cell),
+                        "scored_steps_mean": float(np.mean(steps)) if steps else None,
                         "paper": paper, "paper_mean": pmean, "ratio_mean": mean / pmean,
-                        "trials": len(cell)})
+                        "ratio_assumption": RATIO_ASSUMPTION, "trials": len(cell)})
     return out
 
 
@@ -300,6 +317,16 @@ def run_in_process(opts: Options) -> dict:
     }
 
 
+def _frac(row: dict) -> str:
+    f = row.get("fit_fraction_mean")
+    return "–" if f is None else f"{f:.3f}"
+
+
+def _steps(row: dict) -> str:
+    n = row.get("scored_steps_mean")
+    return "–" if n is None else f"{n:.0f}"
+
+
 def table_lines(result: dict) -> list[str]:
     """Table III and the model as Markdown."""
     who = result.get("operators", "simulated operators")
@@ -313,25 +340,30 @@ def table_lines(result: dict) -> list[str]:
         note = "All numbers below come from simulated operators, not from people."
     else:
         note = f"The numbers below come from {who} (the bags' metadata)."
-    lines = [f"Table III: fit count per trial ({result['source']}; over the ROS graph: "
-             f"{result['over_ros_graph']}; {dur_text} trials)", "", note, ""]
+    # who played is said once, in the note below the title
+    lines = [f"Table III: fit count per trial (over the ROS graph: {result['over_ros_graph']}; {dur_text} trials)",
+             "", note, ""]
     if paper_cols:
         lines += ["| scene | feedback | " + " | ".join(f"{s} ours / paper" for s in SUBJECTS)
-                  + " | mean ours | mean paper | ratio |", "|---|---|" + "---|" * (len(SUBJECTS) + 3)]
+                  + " | mean ours | mean paper | fit fraction ours | scored steps |",
+                  "|---|---|" + "---|" * (len(SUBJECTS) + 4)]
     else:
-        lines += ["| scene | feedback | " + " | ".join(subjects) + " | mean ours | trials | mean paper | ratio |",
-                  "|---|---|" + "---|" * (len(subjects) + 4)]
+        lines += ["| scene | feedback | " + " | ".join(subjects)
+                  + " | mean ours | trials | mean paper | fit fraction ours | scored steps |",
+                  "|---|---|" + "---|" * (len(subjects) + 5)]
     for r in result["rows"]:
         if paper_cols:
             cells = [f"{r['ours'][s]:.0f} / {r['paper'][s]}" if s in r["ours"] else f"– / {r['paper'][s]}"
                      for s in SUBJECTS]
             lines.append(f"| {r['scene']} | {r['feedback']} | " + " | ".join(cells)
-                         + f" | {r['ours_mean']:.0f} | {r['paper_mean']:.0f} | {r['ratio_mean']:.2f} |")
+                         + f" | {r['ours_mean']:.0f} | {r['paper_mean']:.0f} | {_frac(r)} | {_steps(r)} |")
         else:
             cells = [f"{r['ours'][s]:.0f}" if s in r["ours"] else "–" for s in subjects]
             lines.append(f"| {r['scene']} | {r['feedback']} | " + " | ".join(cells)
                          + f" | {r['ours_mean']:.0f} | {r['trials']} | {r['paper_mean']:.0f} | "
-                         f"{r['ratio_mean']:.2f} |")
+                         f"{_frac(r)} | {_steps(r)} |")
+    lines += ["", "Fit counts compare only between trials of equal length: the paper does not state its "
+              "trial length, so no ours / paper ratio is shown (the JSON's ratio_mean assumes equal lengths).", ""]
     m = result["model"]
     f = m["feedback"]
     if m.get("error"):
