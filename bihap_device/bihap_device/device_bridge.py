@@ -12,6 +12,10 @@ true only while a session (a handshake the device answered) is up and frames arr
 Subscribes ``/bihap/feedback/command`` (bihap_msgs/FeedbackCommand). Service
 ``/bihap/device/recentre`` (std_srvs/Trigger).
 
+``transport:=stock`` (the tethered stock-parts configuration): the same topics from a GY-95T
+on ``imu_url`` and a stock SimpleFOC board on ``motor_url``
+(:class:`~bihap_device.stock_bridge_core.StockBridgeCore`; no torque sensor, no vibration).
+
 Parameters: :data:`bihap_device.params.BRIDGE_PARAMETERS`. Bad parameters: one line on stderr,
 exit 2. SIGINT/SIGTERM: exit 0; the core (and its link thread) stops in ``destroy_node``, before
 the ROS context goes (bihap_common.node_main.run_node installs no rclpy signal handler), so a
@@ -39,8 +43,9 @@ from bihap_msgs.msg import DeviceState, FeedbackCommand
 from . import protocol as p
 from . import quaternion as qt
 from .bridge_core import BridgeCore
-from .params import BRIDGE_PARAMETERS, bridge_config
+from .params import BRIDGE_PARAMETERS, bridge_config, check_transport, stock_config
 from .session import load_key
+from .stock_bridge_core import StockBridgeCore
 
 __all__ = ["DeviceBridgeNode", "main"]
 
@@ -53,6 +58,7 @@ class DeviceBridgeNode(Node):
         self._values = declare_parameters(self, BRIDGE_PARAMETERS)
         self._key = load_key(self._values["key_file"]) if self._values["key_file"] else None  # ValueError
         cfg = bridge_config(self._values, self._key)  # ValueError -> main: one line, exit 2
+        self.transport = check_transport(self._values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.frame_id = self._values["frame_id"]
         self.target_frame_id = self._values["target_frame_id"]
@@ -61,17 +67,22 @@ class DeviceBridgeNode(Node):
         self.pub_target = self.create_publisher(PoseStamped, "/bihap/end_effect_target", 10)
         self.pub_state = self.create_publisher(DeviceState, "/bihap/device/state", 10)
         self.pub_torque = self.create_publisher(WrenchStamped, "/bihap/device/torque_sensor", 10)
-        self.diagnostics = DiagnosticsPublisher(self, str(self._values["url"]))
+        where = (f"GY-95T {self._values['imu_url']} + SimpleFOC {self._values['motor_url']}"
+                 if self.transport == "stock" else str(self._values["url"]))
+        self.diagnostics = DiagnosticsPublisher(self, where)
         self.create_subscription(FeedbackCommand, "/bihap/feedback/command", self._on_command, 10)
         self.create_service(Trigger, "/bihap/device/recentre", self._on_recentre)
-        self.core = BridgeCore(cfg, on_imu=self._on_imu, on_torque=self._on_torque, on_link=self._on_link,
-                               on_config_result=self._on_config_result)
+        if self.transport == "stock":
+            self.core = StockBridgeCore(stock_config(self._values), on_imu=self._on_imu, on_link=self._on_link)
+        else:
+            self.core = BridgeCore(cfg, on_imu=self._on_imu, on_torque=self._on_torque, on_link=self._on_link,
+                                   on_config_result=self._on_config_result)
         self.create_timer(1.0 / float(self._values["state_rate"]), self._publish_state)
         self.create_timer(1.0, self._publish_diagnostics)
         self._diag_prev = (time.monotonic(), 0, 0)
         self._skipped_prev = 0
         self.core.start()
-        self.get_logger().info(f"device bridge on {self._values['url']}")
+        self.get_logger().info(f"device bridge on {where}")
 
     # ------------------------------------------------------------------ parameters
 
@@ -89,7 +100,7 @@ class DeviceBridgeNode(Node):
             lim = self.core.limiter
             lim.torque_limit, lim.torque_rate_limit = cfg.torque_limit, cfg.torque_rate_limit
             lim.max_vibration_frequency = cfg.max_vibration_frequency
-            if cfg.device_config != self.core.config.device_config and cfg.send_config:
+            if self.transport == "bihap" and cfg.device_config != self.core.config.device_config and cfg.send_config:
                 self.core.send_config(cfg.device_config)
         return SetParametersResult(successful=True)
 

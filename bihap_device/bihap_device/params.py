@@ -24,9 +24,11 @@ from bihap_common.params import Param
 from . import protocol as p
 from .bridge_core import BridgeConfig
 from .firmware import DEFAULT_GAINS, HARD_LIMITS, ConfigRejected, FirmwareConfig
+from .simplefoc_link import SimpleFocConfig
+from .stock_bridge_core import StockConfig
 
-__all__ = ["BRIDGE_PARAMETERS", "EMULATOR_PARAMETERS", "EmulatorSettings", "bridge_config", "emulator_settings",
-           "firmware_config"]
+__all__ = ["BRIDGE_PARAMETERS", "EMULATOR_PARAMETERS", "EmulatorSettings", "bridge_config", "check_transport",
+           "emulator_settings", "firmware_config", "stock_config"]
 
 _MAX = {name: float(f"{v:.6g}") for name, v in HARD_LIMITS.maximum.items()}  # 0.2, not 0.2000000030
 #: The firmware defaults (one set: bihap_device.protocol.Config, via FirmwareConfig).
@@ -84,6 +86,18 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
     Param("target_frame_id", "bihap_device_origin",
           "fixed frame of /bihap/end_effect_target and the IMU orientation", read_only=True),
     Param("state_rate", 100.0, "/bihap/device/state rate (Hz)", 1.0, 1000.0, read_only=True),
+    # the tethered "stock parts" configuration: a GY-95T and a stock SimpleFOC board on two ports
+    Param("transport", "bihap",
+          "'bihap': a Bi-Hap device on url (the wire protocol); 'stock': a GY-95T on imu_url and a "
+          "SimpleFOC board on motor_url", read_only=True, allowed="'bihap' or 'stock'"),
+    Param("imu_url", "/dev/ttyUSB0", "transport 'stock': the GY-95T's serial port (or a pty)", read_only=True),
+    Param("imu_baudrate", 115200, "transport 'stock': the GY-95T's baud rate", 1200, 12000000, read_only=True),
+    Param("imu_rate", 200.0, "transport 'stock': GY-95T output rate commanded at connection (10, 50, 100, 200 Hz)",
+          10.0, 200.0, read_only=True),
+    Param("motor_url", "/dev/ttyACM0", "transport 'stock': the SimpleFOC board's serial port (or a pty)",
+          read_only=True),
+    Param("motor_baudrate", 115200, "transport 'stock': the SimpleFOC board's baud rate", 1200, 12000000,
+          read_only=True),
 )
 
 
@@ -131,6 +145,33 @@ def bridge_config(values: dict, key: bytes | None = None) -> BridgeConfig:
     cfg.validate()
     return cfg
 
+
+
+def stock_config(values: dict) -> StockConfig:
+    """The StockConfig (transport 'stock') that the parameter ``values`` describe (validated): the
+    firmware values (gains, limits, washout) go to the host's torque -> velocity path and the board."""
+    fw = firmware_config(values)
+    motor = SimpleFocConfig(url=str(values["motor_url"]), baudrate=int(values["motor_baudrate"]),
+                            torque_limit=fw.torque_limit, speed_limit=fw.speed_limit, washout_tau=fw.washout_tau,
+                            washout_deadband=fw.washout_deadband, command_timeout=float(values["command_timeout"]),
+                            vel_p=fw.vel_p, vel_i=fw.vel_i, vel_d=fw.vel_d, output_ramp=fw.output_ramp,
+                            lpf_tf=fw.lpf_tf, voltage_limit=fw.voltage_limit,
+                            backoff_initial=float(values["backoff_initial"]), backoff_max=float(values["backoff_max"]))
+    cfg = StockConfig(imu_url=str(values["imu_url"]), imu_baudrate=int(values["imu_baudrate"]),
+                      imu_rate=float(values["imu_rate"]), motor=motor, torque_limit=float(values["torque_limit"]),
+                      torque_rate_limit=float(values["torque_rate_limit"]),
+                      max_vibration_frequency=float(values["max_vibration_frequency"]),
+                      link_timeout=float(values["link_timeout"]), calibration_time=float(values["calibration_time"]))
+    cfg.validate()
+    return cfg
+
+
+def check_transport(values: dict) -> str:
+    """The transport parameter, checked ('bihap' | 'stock')."""
+    transport = str(values["transport"])
+    if transport not in ("bihap", "stock"):
+        raise ValueError(f"transport = {transport!r}: allowed 'bihap' or 'stock'")
+    return transport
 
 
 # ------------------------------------------------------------------ device_emulator
