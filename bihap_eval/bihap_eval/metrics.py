@@ -22,8 +22,10 @@ Definitions (``PAPER.md``):
   per-step variant relative to each step's size is :func:`step_overshoot`.
 - rise time: from the instant of each step of the desired signal (0 % = the
   previous level) until the measured signal first reaches 90 % of the way to the
-  new level (linear interpolation between samples), averaged over steps
-  (:func:`rise_time`). Steps are detected on the desired signal (:func:`detect_steps`).
+  new level (linear interpolation between samples), averaged over the steps reached
+  (:func:`rise_time`); :func:`rise_time_summary` adds the censored mean (a step never
+  reached counts as the time to the next edge) and the steps reached / total. Steps are
+  detected on the desired signal (:func:`detect_steps`).
 - Eq. 10 fit count FC = number of samples with |e| <= tolerance (default 1.6 deg),
   and :func:`count_completions`, targets held within tolerance for a hold time.
 - Uncertainty of a table row: :func:`mean_interval`, the mean over its tests with a 95 %
@@ -372,6 +374,33 @@ def rise_time(
     r = rise_times(t, measured, desired, fraction=fraction, threshold=threshold)
     r = r[np.isfinite(r)]
     return float(np.mean(r)) if r.size else math.nan
+
+
+def rise_time_summary(
+    t: ArrayLike,
+    measured: ArrayLike,
+    desired: ArrayLike,
+    *,
+    fraction: float = 0.9,
+    threshold: float | None = None,
+) -> dict[str, float | int]:
+    """Rise times with the steps never reached accounted for (unit of ``t``).
+
+    Returns ``{"mean_reached", "censored_mean", "reached", "steps"}``: the mean over the steps
+    reached (:func:`rise_time`), the mean over *all* steps where a step never reached counts as
+    the time to the next edge (a lower bound of its rise time: right-censored, so a policy that
+    reaches few steps cannot look fast), and how many of the steps were reached.
+    """
+    m, d = _pair(measured, desired)
+    tt = _time(t, m.size)
+    r = rise_times(tt, m, d, fraction=fraction, threshold=threshold)
+    steps = detect_steps(d, threshold=threshold)
+    censored = [float(x) if math.isfinite(x) else float(tt[st.end - 1] - tt[st.index])
+                for x, st in zip(r, steps)]
+    reached = r[np.isfinite(r)]
+    return {"mean_reached": float(np.mean(reached)) if reached.size else math.nan,
+            "censored_mean": float(np.mean(censored)) if censored else math.nan,
+            "reached": int(reached.size), "steps": len(steps)}
 
 
 def overshoot(measured: ArrayLike, amplitude: float, *, reference: float = 0.0) -> float:

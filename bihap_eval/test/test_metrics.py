@@ -251,3 +251,15 @@ def test_mean_interval_covers_the_mean_is_seeded_and_counts_undefined() -> None:
     one = mt.mean_interval([0.5])
     assert one["mean"] == 0.5 and one["lo"] is None and one["hi"] is None
     assert mt.mean_interval([np.nan])["mean"] is None
+
+
+def test_rise_time_summary_censors_a_step_never_reached() -> None:
+    t = np.arange(0.0, 4.0, 0.01)
+    desired = np.where((t >= 1.0) & (t < 2.0), 1.0, 0.0) + np.where(t >= 3.0, 1.0, 0.0)
+    measured = np.where((t >= 1.1) & (t < 2.0), 1.0, 0.0)  # the first step after 0.1 s; the last never
+    r = mt.rise_time_summary(t, measured, desired)
+    assert r["steps"] == 3 and r["reached"] == 2  # up at 1, down at 2 (at once), up at 3 (never)
+    assert r["mean_reached"] == pytest.approx(mt.rise_time(t, measured, desired))
+    # the unreached step counts as its whole window (3.0 -> 3.99 s): the censored mean is larger
+    assert r["censored_mean"] == pytest.approx((r["mean_reached"] * 2 + 0.99) / 3, abs=0.011)
+    assert r["censored_mean"] > r["mean_reached"]

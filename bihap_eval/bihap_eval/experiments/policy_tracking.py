@@ -275,6 +275,10 @@ def run_tracking_test(sim: Any, act: ActFn, waveform: str, amplitude: float, ome
     return TrackRun(np.asarray(t), align_branch(goal, yaw), np.asarray(yaw), dropped)
 
 
+#: Per-test values that a row sums instead of averaging.
+COUNTS = ("steps_reached", "steps_total")
+
+
 def per_test_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> dict[str, list[float]]:
     """The paper's metrics of each run of one condition (NaN where a run does not define one)."""
     out: dict[str, list[float]] = {"rmse": []}
@@ -285,7 +289,11 @@ def per_test_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> d
         else:
             centre = float(r.goal[0])
             out.setdefault("overshoot", []).append(metrics.overshoot(r.yaw, amplitude, reference=centre))
-            out.setdefault("rise_time", []).append(metrics.rise_time(r.t, r.yaw, r.goal))
+            rise = metrics.rise_time_summary(r.t, r.yaw, r.goal)
+            out.setdefault("rise_time", []).append(rise["mean_reached"])
+            out.setdefault("rise_time_censored", []).append(rise["censored_mean"])
+            out.setdefault("steps_reached", []).append(rise["reached"])
+            out.setdefault("steps_total", []).append(rise["steps"])
     return out
 
 
@@ -293,10 +301,15 @@ def row_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> dict[s
     """The paper's metrics of one condition, averaged over its runs.
 
     A metric a run does not define (no rise, no lag found) is left out of the mean and counted
-    in ``<metric>_undefined``; ``drops`` counts the runs in which the cube fell.
+    in ``<metric>_undefined``; ``drops`` counts the runs in which the cube fell. Square rows also
+    carry ``rise_time_censored`` (a step never reached counts as the time to the next edge) and
+    ``steps_reached`` of ``steps_total``.
     """
     res: dict[str, float] = {}
     for k, v in per_test_metrics(runs, waveform, amplitude).items():
+        if k in COUNTS:  # summed over the runs: steps reached of steps in all
+            res[k] = int(sum(v))
+            continue
         a = np.asarray(v, dtype=float)
         ok = np.isfinite(a)
         res[k] = float(a[ok].mean()) if ok.any() else float("nan")
@@ -310,7 +323,7 @@ def row_uncertainty(runs: list[TrackRun], waveform: str, amplitude: float) -> di
     """Per metric of one condition: the per-test values and the 95 % bootstrap interval of their
     mean over tests (:func:`bihap_eval.metrics.mean_interval`: lo, hi, n defined, undefined)."""
     return {k: {"per_test": v, **metrics.mean_interval(v)}
-            for k, v in per_test_metrics(runs, waveform, amplitude).items()}
+            for k, v in per_test_metrics(runs, waveform, amplitude).items() if k not in COUNTS}
 
 
 def run_paper_tracking(act: ActFn, *, tests: int = 20, steps: int = 250, seed: int = DEFAULT_SEED,
@@ -605,15 +618,21 @@ def table_lines(result: dict) -> list[str]:
         if not rows:
             continue
         head = " | ".join(f"{k} ours [95 % CI] | paper | ratio" for k in keys)
+        extra = " rise, censored [95 % CI] | steps reached |" if table == "II" else ""
         lines += [f"Table {table} ({rows[0]['waveform']}, ω per control step; the interval: bootstrap over "
-                  "tests of the mean)", "",
-                  f"| A (rad) | ω | {head} | tests | drops |",
-                  "|---|---|" + "---|" * (3 * len(keys)) + "---|---|"]
+                  "tests of the mean" + ("; censored rise: a step never reached counts to the next edge"
+                                         if table == "II" else "") + ")", "",
+                  f"| A (rad) | ω | {head} |{extra} tests | drops |",
+                  "|---|---|" + "---|" * (3 * len(keys) + (2 if extra else 0)) + "---|---|"]
         for r in rows:
             cells = []
             for k in keys:
                 o, p, q = r["ours"].get(k), r["paper"].get(k), r["ratio"].get(k)
                 cells += [with_interval(o, (r.get("ci95") or {}).get(k)), fmt_cell(p), fmt_cell(q, 2)]
+            if extra:
+                cells += [with_interval(r["ours"].get("rise_time_censored"),
+                                        (r.get("ci95") or {}).get("rise_time_censored")),
+                          f"{r['ours'].get('steps_reached', '–')} / {r['ours'].get('steps_total', '–')}"]
             lines.append(f"| {r['amplitude']:g} | {r['omega']:g} | " + " | ".join(cells)
                          + f" | {r['tests']} | {r['ours'].get('drops', '')} |")
         lines.append("")
