@@ -76,7 +76,7 @@ def plot_torque(result: dict, out: Path) -> str | None:
     for ax, (title, p) in zip(axes[:, 0], plots.items()):
         ax.plot(p["t"], [x * 1e3 for x in p["measured"]], lw=0.6, alpha=0.8, label="measured (500 Hz sensor)")
         ax.plot(p["t"], [x * 1e3 for x in p["desired"]], lw=1.2, label="reference")
-        ax.set_title(title + " (velocity PID)", fontsize=9)
+        ax.set_title(title + " (emulated device, velocity PID)", fontsize=9)
         ax.set_ylabel("torque (mN·m)")
     axes[-1, 0].set_xlabel("t (s)")
     axes[0, 0].legend(fontsize=8, loc="upper right")
@@ -167,7 +167,9 @@ def build_report(d: Path) -> Path:
         lines += provenance_lines(r) + [""]
     if "device-torque" in results:
         r = results["device-torque"]
-        lines += ["## Device torque (Tables IV and V)", ""]
+        lines += ["## Device torque on the emulated device (Tables IV and V)", "",
+                  "**These numbers come from the emulated device (bihap_device.emulator: assumed motor and "
+                  "flywheel parameters, see bihap_device/README.md), not from the paper's hardware.**", ""]
         lines += device_torque.table_lines(r)
         name = plot_torque(r, d)
         if name:
