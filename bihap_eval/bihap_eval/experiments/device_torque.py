@@ -60,8 +60,7 @@ from bihap_device import protocol as p
 from bihap_device.emulator import DeviceEmulator, EmulatorOptions
 from bihap_device.firmware import FirmwareConfig
 from bihap_eval import metrics, paper
-from bihap_eval import metrics as m
-from bihap_eval.bags.signals import extract_signals, tracking_pairs, zoh_resample
+from bihap_eval.bags.signals import extract_signals, tracking_pairs
 from bihap_eval.experiments.cli import Options
 from bihap_eval.experiments.tables import fmt_cell, with_interval
 from bihap_eval.graph.runner import Graph, GraphClient, NodeSpec, Progress
@@ -288,14 +287,15 @@ def run_mode(mode: str, plans: list[TorqueTestPlan], work: Path, bag: Path, seed
 
 # ------------------------------------------------------------------ analysis (bag only)
 def torque_rows_from_bag(bag: Path, plans: list[TorqueTestPlan]) -> list[dict]:
-    """Per-test metrics from the bag's commanded vs measured torque (header stamps)."""
+    """Per-test metrics from the bag: the measured torque (header stamps) against the continuous
+    reference of the test, and the commands the bag holds in the window (their count and gaps)."""
 
     sig = extract_signals(bag, names=["torque_command", "torque_measured"])
     pair = tracking_pairs(sig, time_base="header").get("torque")
     if pair is None:
         raise RuntimeError(f"bag {bag} holds no commanded/measured torque pair")
     tm_all, vm_all = pair.t, pair.measured
-    td_all, vd_all = pair.t_desired_own, pair.desired_own
+    td_all = pair.t_desired_own  # command stamps: the count in each window
     out = []
     for plan in plans:
         t0 = plan.t0_ns * 1e-9
@@ -317,15 +317,12 @@ def torque_rows_from_bag(bag: Path, plans: list[TorqueTestPlan]) -> list[dict]:
                            f"{int(np.count_nonzero(wd))} commands"
             out.append(row)
             continue
-        td, vd = td_all, vd_all
-        des = zoh_resample(td, vd, tm)  # what the device was told: the last command before each sample
-        met = {"rmse": m.rmse(meas, des),
-               "latency": m.phase_lag(tm, meas, vd[wd], t_desired=td[wd]).latency}
-        if plan.signal == "square":
-            met["overshoot"] = m.overshoot(meas, plan.amplitude)
-            met["step_overshoot"] = m.step_overshoot(meas, des)
-            met["rise_time"] = m.rise_time(tm, meas, des)
-        row["metrics"] = met
+        # the same estimators as in-process (trial_metrics): against the continuous reference at the
+        # sensor's stamps, t0 = the stamp of the test's first command
+        rel = tm - t0
+        desired = np.array([reference(plan.signal, plan.amplitude, plan.omega, x) for x in rel])
+        row["metrics"] = trial_metrics(plan.signal, plan.amplitude,
+                                       TrialResult(rel, meas, desired, max_speed=math.nan, saturated=False))
         row["sensor_rate_hz"] = round(float((tm.size - 1) / (tm[-1] - tm[0])), 1) if tm.size > 1 else None
         out.append(row)
     return out
@@ -516,13 +513,20 @@ def run_trial(kind: str, amplitude: float, omega: float, mode: int, *, seed: int
 
 
 def trial_metrics(kind: str, amplitude: float, trial: TrialResult) -> dict[str, float]:
-    """The paper's metrics of one test (Table IV for sines, Table V for squares), + latency for both."""
+    """The paper's metrics of one test (Table IV for sines, Table V for squares), + latency for both.
+
+    The one estimator of every metric, in-process and over the graph: ``trial.desired`` is the
+    continuous reference at the sensor's sample times; RMSE (Eq. 7), latency = the phase lag at
+    the dominant frequency (Eq. 8), and for squares Eq. 9's overshoot on the whole record, the
+    per-step overshoot relative to each step's size, and the rise time from the reference edges.
+    """
     out = {
         "rmse": metrics.rmse(trial.measured, trial.desired),
         "latency": metrics.latency(trial.t, trial.measured, trial.desired),
     }
     if kind == "square":
         out["overshoot"] = metrics.overshoot(trial.measured, amplitude)
+        out["step_overshoot"] = metrics.step_overshoot(trial.measured, trial.desired)
         out["rise_time"] = metrics.rise_time(trial.t, trial.measured, trial.desired)
         out["overshoot_filtered"] = metrics.overshoot(_zero_phase_lowpass(trial.t, trial.measured), amplitude)
     return out
