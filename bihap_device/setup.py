@@ -19,7 +19,7 @@ setup(
     zip_safe=True,
     maintainer='Bi-Hap maintainers',
     maintainer_email='bihap@example.org',
-    description='Haptic cube device: binary wire protocol (COBS + CRC-16), serial/TCP transports, device bridge node (IMU, end-effect target, torque/vibration commands) and a device emulator with flywheel physics.',
+    description='Haptic cube device: binary wire protocol v2 (COBS + CRC-32C, HMAC sessions; PROTOCOL.md), serial/TCP transports, device bridge node (IMU, end-effect target, torque/vibration commands; or stock parts: GY-95T + SimpleFOC Commander) and device emulators with flywheel physics.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

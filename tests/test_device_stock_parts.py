@@ -78,7 +78,7 @@ def test_stock_parts_through_one_bridge(launch_node, probe, stock_parts):
     deadline = time.monotonic() + 10.0
     while time.monotonic() < deadline:
         s = state_log.wait_for(len(state_log) + 1, timeout=5.0)[-1]
-        if s.flywheel_speed < -20.0:
+        if s.flywheel_speed < -20.0 and s.flywheel_speed_target < -20.0:
             break
     assert s.flywheel_speed < -20.0 and s.flywheel_speed_target < -20.0, s
     assert s.connected and s.commands_sent > 0
@@ -91,3 +91,17 @@ def test_stock_parts_through_one_bridge(launch_node, probe, stock_parts):
             break
     assert s.flywheel_speed_target == 0.0 and abs(s.flywheel_speed) < 5.0, s
     assert s.watchdog_trips >= 1
+
+
+def test_a_bad_transport_or_stock_parameter_stops_the_bridge_with_one_line():
+    import os
+
+    from harness import resolve_executable
+
+    exe = str(resolve_executable("bihap_device", "device_bridge"))
+    for args, needle in ((["-p", "transport:=carrier"], "transport = 'carrier': allowed 'bihap' or 'stock'"),
+                         (["-p", "transport:=stock", "-p", "imu_rate:=75.0"], "imu_rate = 75.0: one of")):
+        proc = subprocess.run([exe, "--ros-args", *args], capture_output=True, text=True, timeout=60,
+                              env=dict(os.environ))
+        lines = [x for x in proc.stderr.splitlines() if x.strip()]
+        assert proc.returncode == 2 and len(lines) == 1 and needle in lines[0], (proc.returncode, proc.stderr)
