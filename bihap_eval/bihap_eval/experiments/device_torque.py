@@ -286,6 +286,10 @@ def run_mode(mode: str, plans: list[TorqueTestPlan], work: Path, bag: Path, seed
 
 
 # ------------------------------------------------------------------ analysis (bag only)
+#: A test whose command stream paused longer than this (s) is flagged (commands_gap_flag).
+COMMAND_GAP_FLAG_S = 0.02
+
+
 def torque_rows_from_bag(bag: Path, plans: list[TorqueTestPlan]) -> list[dict]:
     """Per-test metrics from the bag: the measured torque (header stamps) against the continuous
     reference of the test, and the commands the bag holds in the window (their count and gaps)."""
@@ -308,6 +312,8 @@ def torque_rows_from_bag(bag: Path, plans: list[TorqueTestPlan]) -> list[dict]:
                                "commands_in_window": int(np.count_nonzero(wd)),
                                "commands_published": plan.commands,
                                "max_command_gap_s": round(plan.max_gap_s, 4),
+                               # a gap in the 200 Hz command stream over 20 ms excites the PID: flagged
+                               "command_gap_flag": bool(plan.max_gap_s > COMMAND_GAP_FLAG_S),
                                "command_rate_hz": round(plan.commands / plan.duration_s, 1),
                                "window_s": [lo, hi], "t0": t0}
         expected = (hi - lo) * 500.0
@@ -328,6 +334,12 @@ def torque_rows_from_bag(bag: Path, plans: list[TorqueTestPlan]) -> list[dict]:
     return out
 
 
+def _mean_of(rows: list[dict], key: str) -> float | None:
+    """Mean of the finite ``key`` values of ``rows`` (None when no row has one)."""
+    v = [float(r[key]) for r in rows if r.get(key) is not None and math.isfinite(float(r[key]))]
+    return float(np.mean(v)) if v else None
+
+
 def summarize(per_test: list[dict]) -> list[dict]:
     """Table rows: mean (std, 95 % interval) per (mode, condition) beside the paper's numbers and the ratio."""
     rows = []
@@ -346,6 +358,11 @@ def summarize(per_test: list[dict]) -> list[dict]:
                 "amplitude": a, "omega": w, "tests": len(rs), "ours": mean, "std": std, "paper": paper,
                 # the 95 % bootstrap interval over tests of each mean, with n (bihap_eval.metrics.mean_interval)
                 "ci95": {k: metrics.mean_interval([r["metrics"][k] for r in rs]) for k in keys} if rs else {},
+                # what the row measures besides tracking: stalled command streams (over the graph) and
+                # the wheel's budget (in-process: share of status periods speed-limited / voltage-saturated)
+                "command_gap_flagged": int(sum(bool(r.get("command_gap_flag")) for r in rs)),
+                "speed_limited_share": _mean_of(rs, "speed_limited_share"),
+                "voltage_saturated_share": _mean_of(rs, "voltage_saturated_share"),
                 "ratio": {k: (mean[k] / v if k in mean and v and math.isfinite(mean[k]) else None)
                           for k, v in paper.items()},
             })
@@ -444,6 +461,10 @@ class TrialResult:
     desired: np.ndarray
     max_speed: float
     saturated: bool
+    #: fraction of the device's status periods (10 Hz) with the speed target clamped at the speed limit
+    speed_limited_share: float = math.nan
+    #: fraction of the status periods with the phase voltage at its limit
+    voltage_saturated_share: float = math.nan
 
 
 def analysis_window(omega: float, duration_s: float, settle_periods: int) -> tuple[float, float]:
@@ -478,6 +499,7 @@ def run_trial(kind: str, amplitude: float, omega: float, mode: int, *, seed: int
     meas: list[float] = []
     max_speed = 0.0
     saturated = False
+    statuses = speed_limited = voltage_saturated = 0
     for k in range(n_cmd + 1):
         t_send = k * period
         if k < n_cmd:
@@ -503,13 +525,18 @@ def run_trial(kind: str, amplitude: float, omega: float, mode: int, *, seed: int
                 max_speed = max(max_speed, abs(msg.speed))
             elif isinstance(msg, p.Status):
                 saturated |= bool(msg.faults & (p.FAULT_BITS["SPEED_LIMIT"] | p.FAULT_BITS["VOLTAGE_SAT"]))
+                statuses += 1
+                speed_limited += bool(msg.faults & p.FAULT_BITS["SPEED_LIMIT"])
+                voltage_saturated += bool(msg.faults & p.FAULT_BITS["VOLTAGE_SAT"])
         if t_next >= duration_s:
             break
     t = np.asarray(ts)
     keep = (t >= start - 1e-9) & (t < duration_s - 1e-9)
     t = t[keep]
     desired = np.array([reference(kind, amplitude, omega, x) for x in t])
-    return TrialResult(t, np.asarray(meas)[keep], desired, max_speed, saturated)
+    return TrialResult(t, np.asarray(meas)[keep], desired, max_speed, saturated,
+                       speed_limited / statuses if statuses else math.nan,
+                       voltage_saturated / statuses if statuses else math.nan)
 
 
 def trial_metrics(kind: str, amplitude: float, trial: TrialResult) -> dict[str, float]:
@@ -551,7 +578,8 @@ def run_device_torque(modes: Iterable[int] = (p.MODE_VELOCITY_PID, p.MODE_FEEDFO
     Row keys: table ('IV'|'V'), signal ('sine'|'square'), amplitude (N*m), omega (rad/s),
     mode (name), mode_id, test, seed, metrics (rmse N*m, latency s; overshoot %, rise_time s
     for squares), paper (the paper's numbers for that condition), max_speed (rad/s),
-    saturated (the device reported speed/voltage saturation), samples, metrics_source.
+    saturated (the device reported speed/voltage saturation), speed_limited_share and
+    voltage_saturated_share (fractions of its 10 Hz status periods), samples, metrics_source.
     """
     if conditions is None:
         conditions = [("sine", a, w) for a, w in SINE_CONDITIONS] + \
@@ -578,6 +606,8 @@ def run_device_torque(modes: Iterable[int] = (p.MODE_VELOCITY_PID, p.MODE_FEEDFO
                     "mode": MODE_NAMES[mode], "mode_id": mode, "test": test, "seed": s,
                     "metrics": trial_metrics(kind, amplitude, trial), "paper": paper_row,
                     "max_speed": trial.max_speed, "saturated": trial.saturated,
+                    "speed_limited_share": trial.speed_limited_share,
+                    "voltage_saturated_share": trial.voltage_saturated_share,
                     "samples": int(trial.t.size), "duration_s": duration_s,
                     "window_s": [float(trial.t[0]), float(trial.t[-1])] if trial.t.size else None,
                     "settle_periods": settle_periods,
@@ -623,6 +653,11 @@ def run_in_process(opts: Options) -> dict:
 
 
 # ------------------------------------------------------------------ tables
+def _budget(row: dict) -> str:
+    sl, vs = row.get("speed_limited_share"), row.get("voltage_saturated_share")
+    return "–" if sl is None or vs is None else f"{sl:.0%} / {vs:.0%}"
+
+
 def table_lines(result: dict) -> list[str]:
     """Markdown tables per mode."""
     lines = []
@@ -632,9 +667,11 @@ def table_lines(result: dict) -> list[str]:
             continue
         head = " | ".join(f"{k} ours [95 % CI] | paper | ratio" for k in keys)
         extra = " step OS ours |" if table == "V" else ""
-        lines += [f"Table {table} ({rows[0]['signal']}; over the ROS graph: {result['over_ros_graph']})", "",
-                  f"| mode | A (N·m) | ω (rad/s) | {head} |{extra} tests |",
-                  "|---|---|---|" + "---|" * (3 * len(keys)) + ("---|" if extra else "") + "---|"]
+        lines += [f"Table {table} ({rows[0]['signal']}; emulated device; over the ROS graph: "
+                  f"{result['over_ros_graph']}; budget: share of the device's status periods speed-limited / "
+                  "voltage-saturated; gaps: tests whose command stream paused > 20 ms)", "",
+                  f"| mode | A (N·m) | ω (rad/s) | {head} |{extra} tests | budget | gaps |",
+                  "|---|---|---|" + "---|" * (3 * len(keys)) + ("---|" if extra else "") + "---|---|---|"]
         for r in rows:
             cells = []
             for k in keys:
@@ -643,7 +680,7 @@ def table_lines(result: dict) -> list[str]:
             if extra:
                 cells.append(fmt_cell(r["ours"].get("step_overshoot"), 2))
             lines.append(f"| {r['mode']} | {r['amplitude']:g} | {r['omega']:g} | " + " | ".join(cells)
-                         + f" | {r['tests']} |")
+                         + f" | {r['tests']} | {_budget(r)} | {r.get('command_gap_flagged', '–')} |")
         lines.append("")
     return lines
 
