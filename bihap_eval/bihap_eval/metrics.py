@@ -25,7 +25,8 @@ Definitions (``PAPER.md``):
   new level (linear interpolation between samples), averaged over the steps reached
   (:func:`rise_time`); :func:`rise_time_summary` adds the censored mean (a step never
   reached counts as the time to the next edge) and the steps reached / total. Steps are
-  detected on the desired signal (:func:`detect_steps`).
+  detected on the desired signal (:func:`detect_steps`). :func:`edge_delays`: the pure delay
+  from each edge to the 10 % and 50 % crossings.
 - Eq. 10 fit count FC = number of samples with |e| <= tolerance (default 1.6 deg),
   and :func:`count_completions`, targets held within tolerance for a hold time.
 - Uncertainty of a table row: :func:`mean_interval`, the mean over its tests with a 95 %
@@ -401,6 +402,23 @@ def rise_time_summary(
     return {"mean_reached": float(np.mean(reached)) if reached.size else math.nan,
             "censored_mean": float(np.mean(censored)) if censored else math.nan,
             "reached": int(reached.size), "steps": len(steps)}
+
+
+def edge_delays(
+    t: ArrayLike,
+    measured: ArrayLike,
+    desired: ArrayLike,
+    *,
+    fractions: tuple[float, ...] = (0.1, 0.5),
+    threshold: float | None = None,
+) -> dict[str, float]:
+    """Pure delay of a step response: from each edge of ``desired`` to the instant ``measured``
+    first crosses 10 % and 50 % of the way to the new level, averaged over the steps that get
+    there (unit of ``t``; keys ``delay_10``, ``delay_50``). Unlike the phase lag (Eq. 8), which a
+    leading controller can make zero or negative, this is a delay a person feels."""
+    return {f"delay_{round(100 * f)}": (float(np.mean(r[np.isfinite(r)])) if np.isfinite(r).any() else math.nan)
+            for f in fractions
+            for r in [rise_times(t, measured, desired, fraction=f, threshold=threshold)]}
 
 
 def overshoot(measured: ArrayLike, amplitude: float, *, reference: float = 0.0) -> float:

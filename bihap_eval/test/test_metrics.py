@@ -263,3 +263,12 @@ def test_rise_time_summary_censors_a_step_never_reached() -> None:
     # the unreached step counts as its whole window (3.0 -> 3.99 s): the censored mean is larger
     assert r["censored_mean"] == pytest.approx((r["mean_reached"] * 2 + 0.99) / 3, abs=0.011)
     assert r["censored_mean"] > r["mean_reached"]
+
+
+def test_edge_delays_measure_the_pure_delay_of_a_step_response() -> None:
+    t = np.arange(0.0, 2.0, 0.001)
+    desired = np.where(t >= 0.5, 1.0, 0.0)
+    measured = np.clip((t - 0.52) / 0.1, 0.0, 1.0)  # 20 ms dead time, then a 100 ms ramp
+    d = mt.edge_delays(t, measured, desired)
+    assert d["delay_10"] == pytest.approx(0.03, abs=0.002) and d["delay_50"] == pytest.approx(0.07, abs=0.002)
+    assert math.isnan(mt.edge_delays(t, np.zeros_like(t), desired)["delay_50"])  # never reached

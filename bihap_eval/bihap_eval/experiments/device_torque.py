@@ -555,6 +555,7 @@ def trial_metrics(kind: str, amplitude: float, trial: TrialResult) -> dict[str, 
         out["overshoot"] = metrics.overshoot(trial.measured, amplitude)
         out["step_overshoot"] = metrics.step_overshoot(trial.measured, trial.desired)
         out["rise_time"] = metrics.rise_time(trial.t, trial.measured, trial.desired)
+        out.update(metrics.edge_delays(trial.t, trial.measured, trial.desired))  # pure delay, beside Eq. 8
         out["overshoot_filtered"] = metrics.overshoot(_zero_phase_lowpass(trial.t, trial.measured), amplitude)
     return out
 
@@ -666,19 +667,20 @@ def table_lines(result: dict) -> list[str]:
         if not rows:
             continue
         head = " | ".join(f"{k} ours [95 % CI] | paper | ratio" for k in keys)
-        extra = " step OS ours |" if table == "V" else ""
+        extra = " step OS ours | pure delay 10 / 50 % (s) |" if table == "V" else ""
         lines += [f"Table {table} ({rows[0]['signal']}; emulated device; over the ROS graph: "
                   f"{result['over_ros_graph']}; budget: share of the device's status periods speed-limited / "
                   "voltage-saturated; gaps: tests whose command stream paused > 20 ms)", "",
                   f"| mode | A (N·m) | ω (rad/s) | {head} |{extra} tests | budget | gaps |",
-                  "|---|---|---|" + "---|" * (3 * len(keys)) + ("---|" if extra else "") + "---|---|---|"]
+                  "|---|---|---|" + "---|" * (3 * len(keys)) + ("---|---|" if extra else "") + "---|---|---|"]
         for r in rows:
             cells = []
             for k in keys:
                 cells += [with_interval(r["ours"].get(k), (r.get("ci95") or {}).get(k)), fmt_cell(r["paper"].get(k)),
                           fmt_cell(r["ratio"].get(k), 2)]
             if extra:
-                cells.append(fmt_cell(r["ours"].get("step_overshoot"), 2))
+                cells += [fmt_cell(r["ours"].get("step_overshoot"), 2),
+                          f"{fmt_cell(r['ours'].get('delay_10'))} / {fmt_cell(r['ours'].get('delay_50'))}"]
             lines.append(f"| {r['mode']} | {r['amplitude']:g} | {r['omega']:g} | " + " | ".join(cells)
                          + f" | {r['tests']} | {_budget(r)} | {r.get('command_gap_flagged', '–')} |")
         lines.append("")

@@ -294,6 +294,8 @@ def per_test_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> d
             out.setdefault("rise_time_censored", []).append(rise["censored_mean"])
             out.setdefault("steps_reached", []).append(rise["reached"])
             out.setdefault("steps_total", []).append(rise["steps"])
+            for k, v in metrics.edge_delays(r.t, r.yaw, r.goal).items():  # pure delay, beside Eq. 8
+                out.setdefault(k, []).append(v)
     return out
 
 
@@ -618,12 +620,12 @@ def table_lines(result: dict) -> list[str]:
         if not rows:
             continue
         head = " | ".join(f"{k} ours [95 % CI] | paper | ratio" for k in keys)
-        extra = " rise, censored [95 % CI] | steps reached |" if table == "II" else ""
+        extra = " rise, censored [95 % CI] | steps reached | pure delay 10 / 50 % (s) |" if table == "II" else ""
         lines += [f"Table {table} ({rows[0]['waveform']}, ω per control step; the interval: bootstrap over "
                   "tests of the mean" + ("; censored rise: a step never reached counts to the next edge"
                                          if table == "II" else "") + ")", "",
                   f"| A (rad) | ω | {head} |{extra} tests | drops |",
-                  "|---|---|" + "---|" * (3 * len(keys) + (2 if extra else 0)) + "---|---|"]
+                  "|---|---|" + "---|" * (3 * len(keys) + (3 if extra else 0)) + "---|---|"]
         for r in rows:
             cells = []
             for k in keys:
@@ -632,7 +634,8 @@ def table_lines(result: dict) -> list[str]:
             if extra:
                 cells += [with_interval(r["ours"].get("rise_time_censored"),
                                         (r.get("ci95") or {}).get("rise_time_censored")),
-                          f"{r['ours'].get('steps_reached', '–')} / {r['ours'].get('steps_total', '–')}"]
+                          f"{r['ours'].get('steps_reached', '–')} / {r['ours'].get('steps_total', '–')}",
+                          f"{fmt_cell(r['ours'].get('delay_10'), 3)} / {fmt_cell(r['ours'].get('delay_50'), 3)}"]
             lines.append(f"| {r['amplitude']:g} | {r['omega']:g} | " + " | ".join(cells)
                          + f" | {r['tests']} | {r['ours'].get('drops', '')} |")
         lines.append("")
