@@ -446,8 +446,9 @@ class Gy95tImuStream:
     """GY-95T bytes -> the protocol's :class:`~bihap_device.protocol.ImuSample` stream.
 
     The module sends no time stamps: sample ``n`` of a connection is stamped ``n / rate``
-    (the module's own clock; frames lost to a bad checksum leave their slot empty when the
-    caller passes ``stamp_us`` itself). seq counts samples mod 2**16 like a device's.
+    (the module's own clock). A frame lost to an error is not counted as a slot, so each one
+    stamps the later samples one period early on this clock; the bridge's lower-envelope clock
+    mapping then follows at its drift rate (1 ms/s). seq counts samples mod 2**16 like a device's.
     use_quaternion: pass the module's fused quaternion (else the bridge integrates the gyro
     after its bias calibration).
     """
