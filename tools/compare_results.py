@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Compare two folders of experiment JSON results leaf by leaf (standard library only).
 
-    python3 tools/compare_results.py out/layout_parity/before out/layout_parity/after
+    python3 tools/compare_results.py out/layout_parity/before out/layout_parity/after [--common]
+
+``--common``: compare only the leaves both results have (a later revision that adds keys).
 
 Numbers must be equal exactly; keys that hold wall-clock durations (TIMING_KEYS) are skipped;
 differing strings are listed (descriptions naming a module that moved). Exit 0 when every
@@ -30,13 +32,17 @@ def leaves(x, path=""):
 
 
 def main(argv: list[str]) -> int:
+    common = "--common" in argv
+    argv = [a for a in argv if a != "--common"]
     a_dir, b_dir = Path(argv[0]), Path(argv[1])
     bad = 0
     for fa in sorted(a_dir.glob("*.json")):
         fb = b_dir / fa.name
+        if not fb.exists():
+            continue
         la, lb = dict(leaves(json.loads(fa.read_text()))), dict(leaves(json.loads(fb.read_text())))
         numbers = strings = 0
-        for key in sorted(set(la) | set(lb)):
+        for key in sorted(set(la) & set(lb) if common else set(la) | set(lb)):
             va, vb = la.get(key, "<missing>"), lb.get(key, "<missing>")
             if isinstance(va, str) and isinstance(vb, str):
                 strings += 1
