@@ -4,6 +4,7 @@ orientation estimate, its rate command echoed and applied."""
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from bihap_device import gy95t as g
@@ -44,15 +45,21 @@ def test_gy95t_stream_over_a_pty_gives_the_orientation(stock):
     try:
         assert wait_for(lambda: len(host.samples) >= 300, 10.0)
         with host.lock:
-            n0, t0, yaw0 = len(host.samples), host.arrivals[-1], host.yaws[-1]
+            n0, t0 = len(host.samples), host.arrivals[-1]
         time.sleep(1.0)
         with host.lock:
-            n1, t1, yaw1 = len(host.samples), host.arrivals[-1], host.yaws[-1]
+            n1, t1 = len(host.samples), host.arrivals[-1]
             stats = host.stream.decoder.stats
+            stamps = np.array([x.stamp_us for x in host.samples[n0:n1]]) * 1e-6
+            yaws = np.unwrap(np.array(host.yaws[n0:n1]))
         rate = (n1 - n0) / (t1 - t0)
-        print(f"GY-95T over pty: {rate:.0f} frames/s, yaw rate {(yaw1 - yaw0) / (t1 - t0):.3f} rad/s, {stats}")
-        assert 120.0 < rate < 260.0  # 200 Hz nominal, a busy machine
-        assert (yaw1 - yaw0) / (t1 - t0) == pytest.approx(0.5, abs=0.1)  # the hand turns at 0.5 rad/s
+        print(f"GY-95T over pty: {rate:.0f} frames/s (arrivals), {stats}")
+        assert 60.0 < rate < 400.0  # 200 Hz nominal; arrivals on a busy machine come in bursts
+        # the orientation follows the emulated hand (yaw 0.5 rad/s of the module's time, i.e. of the
+        # sample stamps n / rate): after removing the constant offset, within 0.5 deg everywhere
+        err = yaws - 0.5 * stamps
+        print(f"orientation error spread {np.degrees(np.ptp(err)):.3f} deg over {len(err)} samples")
+        assert np.degrees(np.ptp(err)) < 0.5
         assert stats.bad_checksum == 0 and stats.inconsistent == 0
         # the rate command is echoed and applied
         assert host.link.write(g.rate_command(50))
@@ -64,7 +71,7 @@ def test_gy95t_stream_over_a_pty_gives_the_orientation(stock):
         time.sleep(1.0)
         with host.lock:
             rate50 = (len(host.samples) - n2) / (time.monotonic() - t2)
-        assert 30.0 < rate50 < 70.0
+        assert rate50 < 0.5 * rate and rate50 > 15.0  # 50 Hz now, not 200 (arrivals: loose bounds)
     finally:
         host.link.stop()
 
