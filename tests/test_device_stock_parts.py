@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 from harness import stamp_to_seconds
 
@@ -68,6 +69,15 @@ def test_stock_parts_through_one_bridge(launch_node, probe, stock_parts):
         qt.yaw((t0.pose.orientation.x, t0.pose.orientation.y, t0.pose.orientation.z, t0.pose.orientation.w))
     dt = stamp_to_seconds(t1.header.stamp) - stamp_to_seconds(t0.header.stamp)
     assert dyaw / dt == pytest.approx(0.4, abs=0.1)
+    # and follows the emulated hand (0.4 rad/s) within 0.5 deg over that second, against its own stamps
+    window = [m for m in target_log.snapshot()
+              if stamp_to_seconds(t0.header.stamp) <= stamp_to_seconds(m.header.stamp) <= stamp_to_seconds(t1.header.stamp)]
+    ts = np.array([stamp_to_seconds(m.header.stamp) for m in window])
+    ys = np.unwrap([qt.yaw((m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w))
+                    for m in window])
+    spread = float(np.degrees(np.ptp(ys - 0.4 * ts)))
+    print(f"EF_t vs the emulated hand: {spread:.3f} deg over {len(window)} targets")
+    assert len(window) > 50 and spread < 0.5
     assert state_log.wait_for(1, timeout=10.0)[-1].connected
 
     # +5 mN*m on the body for ~0.6 s: the wheel target runs negative, the board follows
