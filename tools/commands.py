@@ -90,8 +90,9 @@ def lookup(argv: Sequence[str]) -> tuple[str, Command, list[str]] | None:
 def load(target: str) -> Callable:
     """Import ``"module:function"`` (``commands`` is this file)."""
     module_name, _, func_name = target.partition(":")
-    module = sys.modules[__name__] if module_name == "commands" else importlib.import_module(module_name)
-    return getattr(module, func_name)
+    if module_name == "commands":  # this file, however it was loaded (script, import, spec)
+        return globals()[func_name]
+    return getattr(importlib.import_module(module_name), func_name)
 
 
 def call(func: Callable, prog: str, argv: list[str]) -> int:
