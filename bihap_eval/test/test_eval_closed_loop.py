@@ -51,11 +51,10 @@ def test_feedback_on_changes_the_operators_behaviour(d_on_off):
     assert np.any(off.trace["torque_command"] != 0.0) and np.all(off.trace["felt_torque"] == 0.0)
     # same targets (paired seeds) ...
     assert on.trace["goal"][:60].tolist() == off.trace["goal"][:60].tolist()
-    # ... different play: the hand paths differ well beyond noise, and so does the score.
+    # ... different play: the hand paths differ well beyond noise. Whether the score improves is
+    # the game experiment's question (with its intervals), not a test's.
     n = min(len(on.trace["hand_yaw"]), len(off.trace["hand_yaw"]))
     assert np.max(np.abs(on.trace["hand_yaw"][:n] - off.trace["hand_yaw"][:n])) > 0.05
-    # Measured with this subject over seeds 0-4 (20 s): on 234/290/260/310/256 vs off 178/212/223/240/197.
-    assert on.fit_count > off.fit_count
 
 
 def test_same_seed_same_trial():

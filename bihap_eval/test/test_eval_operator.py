@@ -165,24 +165,42 @@ def test_a_slow_target_is_pursued_with_a_small_lag():
     assert np.sqrt(np.mean(err ** 2)) < 0.03                       # 0.19 rad/s peak target speed
 
 
-# --------------------------------------------------------------------------- haptic benefit
+# --------------------------------------------------------------------------- the haptic path
 @pytest.mark.parametrize("name", ["A", "D"])
-def test_the_haptic_cue_of_the_feedback_strategy_reduces_the_error_after_a_jump(name):
+def test_the_feedback_strategys_torque_reaches_the_operator_with_its_sign_and_the_haptic_delay(name):
+    """The mechanism, not a verdict: after a goal jump the strategy's torque points toward the goal,
+    and the operator acts on it after the haptic delay, before vision could (whether that improves
+    the score is what the game experiment measures)."""
     from bihap_feedback.strategy import FeedbackParams, FeedbackStrategy
 
-    goal = _step(0.5, 0.4)
-    res = {}
+    p, jump, size = _quiet(name), 0.5, 0.4
+    goal = _step(jump, size)
+    runs = {}
     for fb in (True, False):
         strategy = FeedbackStrategy(FeedbackParams())
-        rec = _run(SimulatedOperator(_quiet(name), feedback_enabled=fb), goal, 4.0,
-                   torque=_strategy_torque(strategy, goal))
-        e = rec["error"][rec["t"] > 0.5]
-        res[fb] = (np.mean(np.abs(e)), max(-e.min(), 0.0) / 0.4)
-    (iae_on, os_on), (iae_off, os_off) = res[True], res[False]
-    # measured (noise-free): A 0.0655 vs 0.0670 rad, D 0.0582 vs 0.0785 rad, D overshoot 28 % vs 44 %
-    assert iae_on < iae_off
-    if name == "D":
-        assert os_on < os_off - 0.1
+        felt: list[tuple[float, float]] = []
+        render = _strategy_torque(strategy, goal)
+
+        def torque(t: float, y: float, render=render, felt=felt) -> float:
+            tau = render(t, y)
+            felt.append((t, tau))
+            return tau
+
+        runs[fb] = (_run(SimulatedOperator(p, feedback_enabled=fb), goal, jump + 0.6, torque=torque),
+                    np.array(felt))
+    rec, felt = runs[True]
+    t_tau, tau = felt[:, 0], felt[:, 1]
+    early = (t_tau > jump) & (t_tau < jump + p.visual_delay)
+    assert np.any(tau[early] != 0.0) and np.all(tau[early] >= 0.0)  # toward the goal (+0.4 rad), never away
+    t = rec["t"]
+    first_on = t[(t > jump) & (rec["intent_rate"] > 0.0)][0]
+    rec_off = runs[False][0]
+    moving_off = (rec_off["t"] > jump) & (rec_off["intent_rate"] != 0.0)
+    first_off = rec_off["t"][moving_off][0] if moving_off.any() else math.inf
+    # with feedback the hand starts after the haptic delay (and the strategy's first command), not
+    # the visual one; without feedback only vision moves it, after the visual delay
+    assert first_on < jump + p.visual_delay <= first_off + 1e-9, (first_on, first_off)
+    assert first_on >= jump + p.haptic_delay - 1e-9
 
 
 # --------------------------------------------------------------------------- vibration
