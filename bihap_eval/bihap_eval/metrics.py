@@ -336,11 +336,16 @@ def rise_times(
     measured signal never gets there (before the next step) gives NaN.
     """
     m, d = _pair(measured, desired)
-    tt = _time(t, m.size)
+    return _rise_times(_time(t, m.size), m, detect_steps(d, threshold=threshold), fraction)
+
+
+def _rise_times(tt: NDArray[np.float64], m: NDArray[np.float64], steps: list[Step],
+                fraction: float) -> NDArray[np.float64]:
+    """:func:`rise_times` for steps already detected."""
     if not 0.0 < fraction <= 1.0:
         raise ValueError(f'fraction must be in (0, 1], got {fraction}')
     out = []
-    for st in detect_steps(d, threshold=threshold):
+    for st in steps:
         size = st.size
         # progress towards the new level, 0 at the old level, 1 at the new one
         prog = (m[st.index : st.end] - st.before) / size
@@ -394,8 +399,8 @@ def rise_time_summary(
     """
     m, d = _pair(measured, desired)
     tt = _time(t, m.size)
-    r = rise_times(tt, m, d, fraction=fraction, threshold=threshold)
     steps = detect_steps(d, threshold=threshold)
+    r = _rise_times(tt, m, steps, fraction)
     censored = [float(x) if math.isfinite(x) else float(tt[st.end - 1] - tt[st.index])
                 for x, st in zip(r, steps)]
     reached = r[np.isfinite(r)]
@@ -416,9 +421,13 @@ def edge_delays(
     first crosses 10 % and 50 % of the way to the new level, averaged over the steps that get
     there (unit of ``t``; keys ``delay_10``, ``delay_50``). Unlike the phase lag (Eq. 8), which a
     leading controller can make zero or negative, this is a delay a person feels."""
-    return {f"delay_{round(100 * f)}": (float(np.mean(r[np.isfinite(r)])) if np.isfinite(r).any() else math.nan)
-            for f in fractions
-            for r in [rise_times(t, measured, desired, fraction=f, threshold=threshold)]}
+    m, d = _pair(measured, desired)
+    tt, steps = _time(t, m.size), detect_steps(d, threshold=threshold)
+    out = {}
+    for f in fractions:
+        r = _rise_times(tt, m, steps, f)
+        out[f"delay_{round(100 * f)}"] = float(np.mean(r[np.isfinite(r)])) if np.isfinite(r).any() else math.nan
+    return out
 
 
 def overshoot(measured: ArrayLike, amplitude: float, *, reference: float = 0.0) -> float:

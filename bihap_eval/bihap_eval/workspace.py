@@ -1,9 +1,10 @@
-"""Where the workspace is and which revision it is at (rclpy-free, standard library only)."""
+"""Where the workspace is and which revision it is at (rclpy-free; standard library and bihap_common)."""
 from __future__ import annotations
 
 import os
-import subprocess
 from pathlib import Path
+
+from bihap_common.provenance import short_revision
 
 
 def workspace_root() -> Path:
@@ -19,10 +20,5 @@ def workspace_root() -> Path:
 
 
 def git_revision(root: Path | None = None) -> str:
-    """``git describe --always --dirty`` of the workspace ('unknown' without git)."""
-    try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty", "--abbrev=12"],
-                             cwd=root or workspace_root(), capture_output=True, text=True, timeout=10)
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+    """The workspace's revision label, e.g. ``ab12cd34ef56-dirty`` (:func:`bihap_common.provenance.short_revision`)."""
+    return short_revision(root or workspace_root())

@@ -26,11 +26,20 @@ def code_state(cwd: Path | str | None = None) -> dict[str, Any]:
 
     try:
         rev = git("rev-parse", "HEAD").strip()
-        diff = git("diff", "HEAD", "--", ".")
+        diff = git("diff", "HEAD")  # the whole checkout: every package's code may run
     except (OSError, subprocess.SubprocessError):
         return {"revision": "unknown", "dirty": None, "diff_sha256": None}
     return {"revision": rev, "dirty": bool(diff),
             "diff_sha256": hashlib.sha256(diff.encode()).hexdigest() if diff else None}
+
+
+def short_revision(cwd: Path | str | None = None) -> str:
+    """The revision as a short label: 12 hex digits, ``-dirty`` when tracked files differ
+    (what ``git describe --always --dirty --abbrev=12`` prints without tags); "unknown" outside git."""
+    state = code_state(cwd)
+    if state["revision"] == "unknown":
+        return "unknown"
+    return state["revision"][:12] + ("-dirty" if state["dirty"] else "")
 
 
 def sha256_file(path: Path | str) -> str:

@@ -272,3 +272,24 @@ def test_publish_unless_shutting_down_drops_only_during_a_shutdown() -> None:
     assert publish_unless_shutting_down(down, Pub(True), 2) is False  # a stop, not a crash
     with pytest.raises(RuntimeError):
         publish_unless_shutting_down(up, Pub(True), 3)  # while running: a real error
+
+
+def test_code_state_and_short_revision_see_a_dirty_checkout(tmp_path) -> None:
+    from bihap_common.provenance import code_state, sha256_file, short_revision
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", "-c", "user.email=t@t", "-c", "user.name=t", *args], cwd=tmp_path, check=True,
+                       capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "a.txt").write_text("1\n")
+    git("add", "a.txt")
+    git("commit", "-q", "-m", "one")
+    clean = code_state(tmp_path)
+    assert clean["dirty"] is False and clean["diff_sha256"] is None and len(clean["revision"]) == 40
+    assert short_revision(tmp_path) == clean["revision"][:12]
+    (tmp_path / "a.txt").write_text("2\n")
+    dirty = code_state(tmp_path)
+    assert dirty["dirty"] is True and len(dirty["diff_sha256"]) == 64
+    assert short_revision(tmp_path).endswith("-dirty")
+    assert len(sha256_file(tmp_path / "a.txt")) == 64

@@ -13,26 +13,17 @@ from __future__ import annotations
 import datetime as dt
 import json
 import math
-import subprocess
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from bihap_common.provenance import sha256_file
+from bihap_common.provenance import sha256_file, short_revision
 from bihap_policy.checkpoint import package_versions, read_config_changes, read_sessions, save_policy_file
 from bihap_policy.evaluation import evaluate_standard_task
 from bihap_policy.policy import SHIPPED_POLICY, Policy
 from bihap_policy.seeds import PERIODIC_EVAL_BASE, REPORT_BASE, SELECTION_BASE, TRAIN_MAX, block_of
-
-
-def _git_revision() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              check=True, cwd=Path(__file__).parent).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def sha256_of(path: Path) -> str:
@@ -83,7 +74,7 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE,
         "training_wall_time_s": round(counters["wall_time_s"], 1), "training_resumes": counters["resumes"],
         "source_checkpoint": str(checkpoint), "source_checkpoint_sha256": sha256_of(checkpoint),
         "shipped_at": dt.datetime.now(dt.timezone.utc).isoformat(),
-        "git_revision": _git_revision(), "training_sessions": read_sessions(run_dir),
+        "git_revision": short_revision(Path(__file__).resolve().parent), "training_sessions": read_sessions(run_dir),
         "versions": package_versions(), "note": note,
         "seed_blocks": {"training": f"< {TRAIN_MAX}", "periodic": PERIODIC_EVAL_BASE,
                         "selection": SELECTION_BASE, "report": seed},
@@ -118,7 +109,8 @@ def select(candidates: list[Path], *, episodes: int = 200, seed: int = SELECTION
     return {"rule": SELECTION_RULE, "episodes": episodes, "seed_first": seed, "candidates": rows,
             "winner": {"checkpoint": winner["checkpoint"], "score": winner["score"]},
             "reason": f"highest selection score {winner['score']:.4f} of {len(rows)} candidates",
-            "git_revision": _git_revision(), "utc": dt.datetime.now(dt.timezone.utc).isoformat()}
+            "git_revision": short_revision(Path(__file__).resolve().parent),
+            "utc": dt.datetime.now(dt.timezone.utc).isoformat()}
 
 
 #: How ``select`` ranks candidates (selection block only).

@@ -299,16 +299,20 @@ def per_test_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> d
     return out
 
 
-def row_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> dict[str, float]:
+def row_metrics(runs: list[TrackRun], waveform: str, amplitude: float,
+                per_test: dict[str, list[float]] | None = None) -> dict[str, float]:
     """The paper's metrics of one condition, averaged over its runs.
 
     A metric a run does not define (no rise, no lag found) is left out of the mean and counted
     in ``<metric>_undefined``; ``drops`` counts the runs in which the cube fell. Square rows also
     carry ``rise_time_censored`` (a step never reached counts as the time to the next edge) and
-    ``steps_reached`` of ``steps_total``.
+    ``steps_reached`` of ``steps_total``. ``per_test``: :func:`per_test_metrics` of ``runs`` when
+    the caller already has it.
     """
     res: dict[str, float] = {}
-    for k, v in per_test_metrics(runs, waveform, amplitude).items():
+    if per_test is None:
+        per_test = per_test_metrics(runs, waveform, amplitude)
+    for k, v in per_test.items():
         if k in COUNTS:  # summed over the runs: steps reached of steps in all
             res[k] = int(sum(v))
             continue
@@ -321,11 +325,10 @@ def row_metrics(runs: list[TrackRun], waveform: str, amplitude: float) -> dict[s
     return res
 
 
-def row_uncertainty(runs: list[TrackRun], waveform: str, amplitude: float) -> dict[str, dict]:
-    """Per metric of one condition: the per-test values and the 95 % bootstrap interval of their
-    mean over tests (:func:`bihap_eval.metrics.mean_interval`: lo, hi, n defined, undefined)."""
-    return {k: {"per_test": v, **metrics.mean_interval(v)}
-            for k, v in per_test_metrics(runs, waveform, amplitude).items() if k not in COUNTS}
+def row_uncertainty(per_test: dict[str, list[float]]) -> dict[str, dict]:
+    """Per metric of one condition (:func:`per_test_metrics`): the per-test values and the 95 %
+    bootstrap interval of their mean over tests (:func:`bihap_eval.metrics.mean_interval`)."""
+    return {k: {"per_test": v, **metrics.mean_interval(v)} for k, v in per_test.items() if k not in COUNTS}
 
 
 def run_paper_tracking(act: ActFn, *, tests: int = 20, steps: int = 250, seed: int = DEFAULT_SEED,
@@ -346,8 +349,8 @@ def run_paper_tracking(act: ActFn, *, tests: int = 20, steps: int = 250, seed: i
             if progress:
                 print(f"[track] {row['waveform']} A={row['amplitude']} w={row['omega']}: test {j + 1}/{tests}",
                       file=sys.stderr, flush=True)
-        ours = row_metrics(runs, row["waveform"], row["amplitude"])
-        spread = row_uncertainty(runs, row["waveform"], row["amplitude"])
+        per = per_test_metrics(runs, row["waveform"], row["amplitude"])  # once: means and intervals
+        ours, spread = row_metrics(runs, row["waveform"], row["amplitude"], per), row_uncertainty(per)
         results.append({"waveform": row["waveform"], "amplitude": row["amplitude"], "omega": row["omega"],
                         "time_base": "per control step (0.04 s)", "tests": tests, "steps": steps,
                         "ours": ours, "paper": row["paper"], "ci95": spread,
@@ -495,8 +498,9 @@ def tracking_rows_from_bag(bag: Path, rows: list[dict], plans: list[TrackingTest
         idx = [n for n, p in enumerate(plans) if p.row == i]
         runs = [TrackRun(series[n]["t"], series[n]["goal"], series[n]["yaw"], series[n]["dropped"])
                 for n in idx if series[n]["t"].size > 10]
-        ours = row_metrics(runs, row["waveform"], row["amplitude"]) if runs else {}
-        spread = row_uncertainty(runs, row["waveform"], row["amplitude"]) if runs else {}
+        per = per_test_metrics(runs, row["waveform"], row["amplitude"]) if runs else {}
+        ours = row_metrics(runs, row["waveform"], row["amplitude"], per) if runs else {}
+        spread = row_uncertainty(per)
         first = series[idx[0]] if idx else None
         results.append({
             "table": "I" if row["waveform"] == "sine" else "II",
