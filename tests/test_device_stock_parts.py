@@ -41,6 +41,7 @@ def stock_parts(tmp_path):
 
 
 def test_stock_parts_through_one_bridge(launch_node, probe, stock_parts):
+    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
     from sensor_msgs.msg import Imu
 
@@ -53,6 +54,7 @@ def test_stock_parts_through_one_bridge(launch_node, probe, stock_parts):
     imu_log = probe.subscribe("/bihap/device/imu", Imu, qos=1000)
     target_log = probe.subscribe("/bihap/end_effect_target", PoseStamped, qos=100)
     state_log = probe.subscribe("/bihap/device/state", DeviceState, qos=100)
+    diag_log = probe.subscribe("/diagnostics", DiagnosticArray, qos=100)
     imu_log.wait_for(200, timeout=30.0)
     n0 = len(imu_log)
     imu = imu_log.wait_for(n0 + 200, timeout=10.0)[n0:]
@@ -101,6 +103,18 @@ def test_stock_parts_through_one_bridge(launch_node, probe, stock_parts):
             break
     assert s.flywheel_speed_target == 0.0 and abs(s.flywheel_speed) < 5.0, s
     assert s.watchdog_trips >= 1
+    # ... and /diagnostics says how long it took: M0 within the watchdog time of the last fresh
+    # torque (bridge clock; 0.25 s of slack for a command loop woken late on a busy machine)
+    values = {}
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline and not np.isfinite(float(values.get("watchdog_reaction_s", "nan"))):
+        msg = diag_log.wait_for(len(diag_log) + 1, timeout=5.0)[-1]
+        for status in msg.status:
+            if status.name.endswith("bihap_device: link"):
+                values = {kv.key: kv.value for kv in status.values}
+    reaction, budget = float(values["watchdog_reaction_s"]), float(values["watchdog_time_s"])
+    print(f"stock watchdog: M0 {reaction:.3f} s after the last fresh torque (watchdog time {budget:.3f} s)")
+    assert 0.0 < reaction <= budget + 0.25
 
 
 def test_a_bad_transport_or_stock_parameter_stops_the_bridge_with_one_line():

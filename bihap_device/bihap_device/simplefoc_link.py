@@ -10,8 +10,13 @@ target is sent as ``M<rad/s>`` every ``command_period``. The board's monitoring 
 wheel speed and the q-axis voltage (``MMS0100010``: Vq and velocity).
 
 Watchdog (host side): a torque older than ``command_timeout`` (the ROS side went stale) is
-replaced by a ramp of the speed target to zero at ``stale_decel`` (bounded reaction torque
-J x stale_decel on the hand), ending in ``M0``, re-sent while stale. A stock board has no
+replaced by a ramp of the speed target to zero, ending in ``M0``, re-sent while stale. The ramp
+runs at ``stale_decel`` (default ``torque_limit / J``: the wheel is stopped as fast as the
+device may push on the hand, never harder), so ``M0`` goes out at most
+:attr:`SimpleFocConfig.watchdog_time` after the last fresh torque (command_timeout +
+speed_limit / stale_decel + one command period; 0.64 s with the defaults). An ``M0`` at once
+would be worse for the hand: the board's velocity loop would brake the wheel at its voltage
+limit, a reaction torque several times the torque limit. A stock board has no
 watchdog of its own: when the *host* dies the wheel keeps its last target (see README "With
 real parts" for the sketch lines that add one). A clean :meth:`SimpleFocDriver.stop` sends
 ``M0`` and ``ME0`` (motor disabled: the wheel coasts).
@@ -45,7 +50,8 @@ class SimpleFocConfig:
     inertia J, kg*m^2. torque_limit N*m, speed_limit rad/s, washout_tau s, washout_deadband rad/s:
     the torque -> speed path (firmware defaults). command_period: target re-send period, s.
     command_timeout: age after which the torque command is stale, s. stale_decel: rad/s^2 of the
-    stale ramp to zero. vel_p / vel_i / vel_d / output_ramp / lpf_tf / voltage_limit: sent to the
+    stale ramp to zero (0: ``torque_limit / inertia``, the fastest stop within the torque limit;
+    see :attr:`stop_decel`). vel_p / vel_i / vel_d / output_ramp / lpf_tf / voltage_limit: sent to the
     board's velocity loop on every connection. monitor_downsample: board loops per monitoring line.
     """
 
@@ -58,7 +64,7 @@ class SimpleFocConfig:
     washout_deadband: float = 50.0
     command_period: float = 0.02
     command_timeout: float = 0.5
-    stale_decel: float = 200.0
+    stale_decel: float = 0.0
     vel_p: float = 0.2
     vel_i: float = 20.0
     vel_d: float = 0.0
@@ -72,11 +78,11 @@ class SimpleFocConfig:
     def validate(self) -> None:
         """ValueError naming the first bad value."""
         for name in ("inertia", "torque_limit", "speed_limit", "washout_tau", "command_period", "command_timeout",
-                     "stale_decel", "lpf_tf", "voltage_limit", "backoff_initial", "backoff_max"):
+                     "lpf_tf", "voltage_limit", "backoff_initial", "backoff_max"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"{name} = {v}: must be finite and > 0")
-        for name in ("washout_deadband", "vel_p", "vel_i", "vel_d", "output_ramp"):
+        for name in ("stale_decel", "washout_deadband", "vel_p", "vel_i", "vel_d", "output_ramp"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"{name} = {v}: must be finite and >= 0")
@@ -84,6 +90,17 @@ class SimpleFocConfig:
             raise ValueError(f"monitor_downsample = {self.monitor_downsample}: must be 1..10000")
         if self.command_period >= 0.2:
             raise ValueError(f"command_period = {self.command_period}: must be < 0.2 s (a sketch watchdog)")
+
+    @property
+    def stop_decel(self) -> float:
+        """Deceleration of the stale ramp, rad/s^2 (``stale_decel``, or ``torque_limit / inertia``)."""
+        return self.stale_decel if self.stale_decel > 0.0 else self.torque_limit / self.inertia
+
+    @property
+    def watchdog_time(self) -> float:
+        """Longest time from the last fresh torque to ``M0`` on the link, s: command_timeout, the
+        ramp from speed_limit at :attr:`stop_decel`, and one command period (the loop's tick)."""
+        return self.command_timeout + self.speed_limit / self.stop_decel + self.command_period
 
     def setup_lines(self) -> list[str]:
         """Commands sent on every connection: velocity mode with voltage torque control, the loop's
@@ -98,7 +115,9 @@ class SimpleFocConfig:
 @dataclass
 class DriverStats:
     """lines_sent, targets_sent, monitor (monitoring lines), replies, stale (times the ROS side
-    went stale), connects, write_failures."""
+    went stale), connects, write_failures; stale_since (driver clock, s: the last torque that was
+    fresh when the ramp began) and zero_sent_at (driver clock of the first ``M0`` of that stale
+    period; None before it), so ``zero_sent_at - stale_since`` is the watchdog's reaction time."""
 
     lines_sent: int = 0
     targets_sent: int = 0
@@ -107,6 +126,8 @@ class DriverStats:
     stale: int = 0
     connects: int = 0
     write_failures: int = 0
+    stale_since: float | None = None
+    zero_sent_at: float | None = None
 
 
 @dataclass
@@ -196,13 +217,15 @@ class SimpleFocDriver:
             stale = now - self._torque_time > c.command_timeout
             if stale and not self.state.stale:
                 self.stats.stale += 1
+                self.stats.stale_since = self._torque_time
+                self.stats.zero_sent_at = None
                 _log.warning("SimpleFOC: torque command stale (%.2f s old): ramping the wheel to zero",
                              now - self._torque_time)
             self.state.stale = stale
             target0 = self.state.speed_target
             if stale:
-                # straight to zero at stale_decel (no washout on top: the hand feels at most J*stale_decel)
-                target = target0 - math.copysign(min(abs(target0), c.stale_decel * dt), target0)
+                # straight to zero at stop_decel (no washout on top: the hand feels at most J*stop_decel)
+                target = target0 - math.copysign(min(abs(target0), c.stop_decel * dt), target0)
                 accel = (target - target0) / dt if dt > 0.0 else 0.0
             else:
                 step = speed_target_step(target0, self._torque, dt, inertia=c.inertia, torque_limit=c.torque_limit,
@@ -212,8 +235,11 @@ class SimpleFocDriver:
             self.state.speed_target = target
             self.state.torque_command = -c.inertia * accel
             if self.link.connected:
-                if self._write_lines([f"M{cmd.format_number(target)}"]):
+                line = f"M{cmd.format_number(target)}"
+                if self._write_lines([line]):
                     self.stats.targets_sent += 1
+                    if stale and line == "M0" and self.stats.zero_sent_at is None:
+                        self.stats.zero_sent_at = now
             self._last_sent = now
 
     def send(self, line: str) -> bool:

@@ -221,6 +221,13 @@ class StockBridgeCore:
 
     # ------------------------------------------------------------------ state
 
+    def _watchdog_reaction(self) -> float:
+        """Seconds from the last fresh torque to ``M0`` in the last stale period (nan: none yet)."""
+        st = self.driver.stats
+        if st.zero_sent_at is None or st.stale_since is None:
+            return float("nan")
+        return st.zero_sent_at - st.stale_since
+
     def snapshot(self) -> dict:
         """The keys the ``device_bridge`` node reads from ``BridgeCore.snapshot()``, plus the parts' own."""
         now = self.clock()
@@ -249,5 +256,7 @@ class StockBridgeCore:
                 "gy95t_resyncs": dec.resyncs, "gy95t_echoes": dec.echoes,
                 "simplefoc_unparsed": self.driver.parser.stats.unparsed,
                 "simplefoc_errors": self.driver.parser.stats.errors, "simplefoc_stale": self.driver.state.stale,
+                "watchdog_time_s": self.driver.config.watchdog_time,
+                "watchdog_reaction_s": self._watchdog_reaction(),
                 "vibration_dropped": self.vibration_dropped,
             }

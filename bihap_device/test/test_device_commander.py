@@ -99,32 +99,54 @@ def test_host_torque_to_velocity_is_the_firmwares_path():
     assert drv.state.speed_target < -50.0  # positive body torque: the wheel accelerates the other way
 
 
-def test_host_watchdog_ramps_the_target_to_zero_when_the_ros_side_goes_stale():
+@pytest.mark.parametrize("stale_decel", [0.0, 200.0])
+def test_host_watchdog_sends_the_zero_target_within_the_watchdog_time(stale_decel):
+    """The ROS side goes quiet at full wheel speed: the target ramps to zero no harder than the
+    torque limit (default) or ``stale_decel``, and ``M0`` is on the link within watchdog_time."""
     now = [0.0]
-    c = SimpleFocConfig(command_timeout=0.5, stale_decel=200.0)
+    c = SimpleFocConfig(command_timeout=0.5, stale_decel=stale_decel)
     drv = SimpleFocDriver(c, clock=lambda: now[0])
     sent = []
-    drv.link.write = lambda data: sent.append(data) or True
+    drv.link.write = lambda data: sent.append((now[0], data)) or True
     drv.link._port = object()  # "connected" for the test: writes go to ``sent``
     drv.tick(0.0)
-    drv.set_torque(-0.01)
-    for k in range(1, 101):  # 0.5 s of -0.01 N*m: +104 rad/s^2
+    k = 0
+    while drv.state.speed_target < c.speed_limit:  # -0.04 N*m until the wheel target is at its limit
+        k += 1
         now[0] = k * 0.005
-        drv.set_torque(-0.01)
+        drv.set_torque(-0.04)
         drv.tick()
-    assert drv.state.speed_target > 40.0 and not drv.state.stale
-    targets = []
-    for k in range(101, 600):  # the feedback node went quiet
+        assert k < 2000
+    last_fresh = now[0]
+    assert not drv.state.stale and drv.stats.stale == 0
+    targets, torques = [], []
+    while now[0] < last_fresh + 2.0:  # the feedback node went quiet
+        k += 1
         now[0] = k * 0.005
         drv.tick()
         if drv.state.stale:
             targets.append(drv.state.speed_target)
-    assert drv.state.stale and drv.stats.stale == 1
-    assert targets[-1] == 0.0 and sent[-1] == b"M0\n"
+            torques.append(drv.state.torque_command)
+    assert drv.state.stale and drv.stats.stale == 1 and drv.stats.stale_since == last_fresh
+    # the zero target, once, within the watchdog time, and re-sent while stale
+    zero_at = drv.stats.zero_sent_at
+    assert zero_at is not None and zero_at - last_fresh <= c.watchdog_time + 1e-9
+    assert sent[-1][1] == b"M0\n" and min(t for t, d in sent if d == b"M0\n" and t > last_fresh) == zero_at
+    assert c.watchdog_time == pytest.approx(0.5 + c.speed_limit / c.stop_decel + c.command_period)
+    # a ramp, not a step: the hand feels at most J * stop_decel (the torque limit by default)
+    assert targets[0] > 0.5 * c.speed_limit and targets[-1] == 0.0
     steps = [a - b for a, b in zip(targets, targets[1:])]
-    assert max(steps) <= 200.0 * 0.005 + 1e-9  # bounded deceleration: <= J * 200 rad/s^2 on the hand
+    assert min(steps) >= 0.0 and max(steps) <= c.stop_decel * 0.005 + 1e-9
+    assert max(abs(t) for t in torques) <= c.inertia * c.stop_decel + 1e-12
+    if stale_decel == 0.0:
+        assert c.inertia * c.stop_decel == pytest.approx(c.torque_limit)
     drv.set_torque(0.0)  # fresh again
     now[0] += 0.005
     drv.tick()
     assert not drv.state.stale
     drv.link._port = None
+
+
+def test_a_negative_stale_decel_is_refused():
+    with pytest.raises(ValueError, match="stale_decel"):
+        SimpleFocConfig(stale_decel=-1.0).validate()

@@ -113,9 +113,12 @@ def test_simplefoc_driver_over_a_pty(tmp_path, echo):
         emu.call(lambda: emu.foc_pty.write(b"garbage from the board\r\n"))
         assert wait_for(lambda: drv.parser.stats.unparsed == 1, 5.0)
         assert drv.parser.last_unparsed == "garbage from the board"
-        # the ROS side goes quiet: the host watchdog ramps the target to zero and sends M0
+        # the ROS side goes quiet: the host watchdog ramps the target to zero and sends M0 within
+        # the watchdog time of the last fresh torque (driver clock; the exact bound is the unit
+        # test's, here 0.25 s of slack for a command loop that a busy machine wakes late)
         assert wait_for(lambda: drv.state.stale and _board(emu, lambda b: b.target) == 0.0, 5.0)
         assert drv.stats.stale == 1
+        assert drv.stats.zero_sent_at - drv.stats.stale_since <= drv.config.watchdog_time + 0.25
     finally:
         drv.stop()
         # a clean stop disables the motor (the wheel coasts)
