@@ -1,0 +1,80 @@
+"""scripts/train_sb3.py (the issue-12 library learner): a tiny TQC + HER run on the upstream task
+writes metrics.csv, checkpoints, resumes from the checkpoint's counters, stops cleanly on request,
+and refuses arguments that disagree with the run's config.json."""
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import signal
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "train_sb3.py"
+TINY = ["--eval-every-steps", "200", "--eval-episodes", "2", "--seed", "3", "--quiet", "--set", "learning_starts=100",
+        "batch_size=16", "buffer_size=2000", "net_arch=[16,16]", "n_quantiles=5"]
+
+
+@pytest.fixture(scope="module")
+def sb3():
+    spec = importlib.util.spec_from_file_location("train_sb3", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _state(run: Path) -> dict:
+    return json.loads((run / "state.json").read_text())
+
+
+def test_train_resume_stop_and_refusals(sb3, tmp_path, capsys) -> None:
+    run = tmp_path / "tqc"
+    base = ["--run-dir", str(run), "--algo", "tqc"]
+    assert sb3.main([*base, "--total-steps", "300", *TINY]) == 0
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
+    assert set(sb3.CSV_FIELDS) <= set(rows[0]) and {"env_steps", "episodes", "updates", "wall_time_s",
+                                                    "success_rate_0.1", "success_rate_0.05",
+                                                    "final_distance_mean", "steps_per_s"} <= set(rows[0])
+    assert [int(r["env_steps"]) for r in rows] == [200]
+    assert 0.0 <= float(rows[0]["success_rate_0.05"]) <= float(rows[0]["success_rate_0.1"]) <= 1.0
+    first = _state(run)
+    assert first["env_steps"] == 300 and first["updates"] > 0
+    assert {"last.zip", "best.zip", "replay_buffer.pkl", "config.json", "sessions.log"} <= {p.name for p in run.iterdir()}
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["env_id"] == "HandManipulateBlockRotateZ-v1" and cfg["episode_steps"] == 100 and cfg["seed"] == 3
+    assert cfg["hyperparameters"]["batch_size"] == 16 and cfg["hyperparameters"]["gamma"] == 0.95
+    assert {"stable-baselines3", "sb3-contrib", "torch", "gymnasium-robotics"} <= set(cfg["versions"])
+    assert cfg["revision"]["revision"]
+
+    # the same command with a larger budget resumes: counters continue, the replay buffer comes back
+    assert sb3.main([*base, "--total-steps", "400", "--quiet"]) == 0
+    second = _state(run)
+    assert second["env_steps"] == 400 and second["updates"] > first["updates"]
+    assert second["wall_time_s"] > first["wall_time_s"]
+    sessions = [json.loads(x) for x in (run / "sessions.log").read_text().splitlines()]
+    assert [s["env_steps"] for s in sessions] == [0, 300]
+    assert sessions[1]["replay_buffer"].startswith("restored (300 transitions")
+    assert [int(r["env_steps"]) for r in csv.DictReader((run / "metrics.csv").open())] == [200, 400]
+
+    # a stop request (what SIGTERM / SIGINT set) checkpoints mid-episode and exits 130
+    assert sb3.train(sb3.parse_args([*base, "--total-steps", "1000", "--quiet"]), stop_at=430) == 130
+    assert _state(run)["env_steps"] == 429  # the step whose transition was never stored is not counted
+    sb3._handle_signal(signal.SIGTERM, None)
+    assert sb3.STOP.is_set()
+    sb3.STOP.clear()
+
+    # arguments that disagree with config.json, and bad arguments: one line on stderr, exit 2
+    capsys.readouterr()
+    for argv in ([*base, "--total-steps", "500", "--seed", "4"],
+                 ["--run-dir", str(run), "--algo", "td3", "--total-steps", "500"],
+                 [*base, "--total-steps", "500", "--set", "batch_size=32"],
+                 [*base, "--total-steps", "500", "--set", "no_such_key=1"],
+                 ["--run-dir", str(run), "--total-steps", "500"],
+                 ["--run-dir", str(run), "--algo", "ppo", "--total-steps", "500"],
+                 [*base, "--total-steps", "500", "--seed", "1000000"],
+                 [*base, "--total-steps", "500", "--set", "learning_starts=50"]):
+        assert sb3.main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("train_sb3: error:"), err
+    assert _state(run)["env_steps"] == 429 and len((run / "sessions.log").read_text().splitlines()) == 3
