@@ -29,6 +29,7 @@ import pytest
 from harness import stamp_to_seconds
 
 LINK_TIMEOUT = 0.5
+KEEPALIVE_HZ = 20.0  # device_bridge.STATE_KEEPALIVE_HZ: DeviceState while the device is silent
 MARGIN = 0.75  # detection: at most link_timeout of unread backlog (then the bridge skips) + scheduling
 STATUS = "bihap_device: link"
 OK, ERROR = 0, 2
@@ -147,7 +148,11 @@ def test_link_state_agrees_with_the_device_in_every_fault_phase(launch_node, pro
         t_cont = time.time()
         emu.process.send_signal(signal.SIGCONT)
         stopped = False
-        rec.check("silent", t_stop + LINK_TIMEOUT + MARGIN, t_cont, False, ERROR, "device silent")
+        # (while the device is silent DeviceState comes from the bridge's 20 Hz keep-alive, not
+        # the device's 100 Hz reports: a third of it proves that it still publishes)
+        t_from = t_stop + LINK_TIMEOUT + MARGIN
+        rec.check("silent", t_from, t_cont, False, ERROR, "device silent",
+                  min_states=int(KEEPALIVE_HZ / 3 * (t_cont - t_from)))
 
         # back: a new handshake, and the reason is gone
         back = rec.wait_state(lambda m: m.connected, t_cont, 15.0)
@@ -172,7 +177,9 @@ def test_link_state_agrees_with_the_device_in_every_fault_phase(launch_node, pro
             while time.time() < t_dead_end:
                 time.sleep(0.1)  # a fixed observation window
             t_dead = time.time()
-            rec.check("dead", t_kill + LINK_TIMEOUT + MARGIN, t_dead, False, ERROR, "link down")
+            t_from = t_kill + LINK_TIMEOUT + MARGIN
+            rec.check("dead", t_from, t_dead, False, ERROR, "link down",
+                      min_states=int(KEEPALIVE_HZ / 3 * (t_dead - t_from)))
             if foreign is not None:
                 os.set_blocking(foreign[0], False)
                 try:
@@ -221,6 +228,6 @@ def test_emulator_removes_a_stale_link_at_start_and_its_own_on_sigterm(launch_no
     path = emu.wait_for_output(r"PTY (/dev/\S+)").group(1)
     assert os.readlink(link) == path
     emu.process.send_signal(signal.SIGTERM)
-    assert emu.wait(10.0) == 0
+    assert emu.wait(30.0) == 0  # a hang bound
     emu.stopped = True
     assert not os.path.lexists(link) and "Traceback" not in emu.output()

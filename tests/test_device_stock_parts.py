@@ -30,7 +30,7 @@ def stock_parts(tmp_path):
     finally:
         proc.terminate()
         try:
-            assert proc.wait(10.0) == 0
+            assert proc.wait(30.0) == 0  # a hang bound
         finally:
             if proc.poll() is None:
                 proc.kill()

@@ -3,8 +3,10 @@
 Publishes ``/bihap/device/imu`` (sensor_msgs/Imu, REP-145: orientation of the device
 frame in a fixed, recentred frame; angular velocity rad/s and specific force m/s^2 in the
 device frame), ``/bihap/end_effect_target`` (geometry_msgs/PoseStamped: pure yaw of the
-device relative to the recentred zero), ``/bihap/device/state`` (bihap_msgs/DeviceState,
-``state_rate`` Hz), ``/bihap/device/torque_sensor`` (geometry_msgs/WrenchStamped, torque
+device relative to the recentred zero), ``/bihap/device/state`` (bihap_msgs/DeviceState: from
+the link thread when the device reports its motor (each MotorState frame, the GY-95T's samples
+for ``transport:=stock``), at most ``state_rate`` Hz; at once on a link change; at
+:data:`STATE_KEEPALIVE_HZ` while the device is silent), ``/bihap/device/torque_sensor`` (geometry_msgs/WrenchStamped, torque
 about z, N*m) and ``/diagnostics`` (1 Hz: link ERROR while down, with why and since when;
 WARN for device faults, a refused configuration or an unauthenticated TCP link;
 orientation WARN when yaw comes from gyro integration). ``DeviceState.connected`` is
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 
 from geometry_msgs.msg import PoseStamped, WrenchStamped
@@ -47,7 +50,11 @@ from .params import BRIDGE_PARAMETERS, bridge_config, check_transport, stock_con
 from .session import load_key
 from .stock_bridge_core import StockBridgeCore
 
-__all__ = ["DeviceBridgeNode", "main"]
+__all__ = ["DeviceBridgeNode", "main", "STATE_KEEPALIVE_HZ"]
+
+#: /bihap/device/state at least this often, also while no device frames drive it (link down,
+#: device silent), Hz: four messages within the feedback node's 0.2 s input_timeout
+STATE_KEEPALIVE_HZ = 20.0
 
 
 class DeviceBridgeNode(Node):
@@ -72,12 +79,17 @@ class DeviceBridgeNode(Node):
         self.diagnostics = DiagnosticsPublisher(self, where)
         self.create_subscription(FeedbackCommand, "/bihap/feedback/command", self._on_command, 10)
         self.create_service(Trigger, "/bihap/device/recentre", self._on_recentre)
+        # DeviceState rides on the device's own reports (no 100 Hz timer waking the executor)
+        self._state_period = 1.0 / float(self._values["state_rate"])
+        self._state_lock = threading.Lock()
+        self._last_state_pub = float("-inf")  # monotonic s of the last DeviceState
+        self._next_state_due = float("-inf")  # host time of the next report-driven one
         if self.transport == "stock":
-            self.core = StockBridgeCore(stock_config(self._values), on_imu=self._on_imu, on_link=self._on_link)
+            self.core = StockBridgeCore(stock_config(self._values), on_imu=self._on_stock_imu, on_link=self._on_link)
         else:
             self.core = BridgeCore(cfg, on_imu=self._on_imu, on_torque=self._on_torque, on_link=self._on_link,
-                                   on_config_result=self._on_config_result)
-        self.create_timer(1.0 / float(self._values["state_rate"]), self._publish_state)
+                                   on_motor_state=self._on_motor_state, on_config_result=self._on_config_result)
+        self.create_timer(1.0 / STATE_KEEPALIVE_HZ, self._state_keepalive)
         self.create_timer(1.0, self._publish_diagnostics)
         self._diag_prev = (time.monotonic(), 0, 0)
         self._skipped_prev = 0
@@ -149,6 +161,17 @@ class DeviceBridgeNode(Node):
             o.x, o.y, o.z, o.w = qt.from_euler(est.yaw)
             self.pub_target.publish(target)
 
+    def _on_stock_imu(self, est, sample: p.ImuSample, host_time: float) -> None:
+        self._on_imu(est, sample, host_time)
+        self._publish_state(at=host_time)
+
+    def _on_motor_state(self, msg: p.MotorState, host_time: float) -> None:
+        self._publish_state(at=host_time)
+
+    def _state_keepalive(self) -> None:
+        if time.monotonic() - self._last_state_pub >= 1.0 / STATE_KEEPALIVE_HZ:
+            self._publish_state()
+
     def _on_torque(self, sample: p.TorqueSensorSample, host_time: float) -> None:
         msg = self._torque_msg
         msg.header.stamp = self._stamp(host_time)
@@ -160,12 +183,25 @@ class DeviceBridgeNode(Node):
             self.get_logger().info(f"device link up: {reason}")
         else:
             self.get_logger().error(f"device link lost: {reason}; reconnecting")
+        self._publish_state()  # after the log line: a reader that sees the change finds it logged
 
     def _on_config_result(self, msg: p.ConfigResult) -> None:
         if not msg.ok:
             self.get_logger().error(self.core.config_error)
 
-    def _publish_state(self) -> None:
+    def _publish_state(self, at: float | None = None) -> None:
+        """Publish /bihap/device/state (from any thread). ``at``: the host time of the device
+        report that drives it (s, monotonic; device spacing kept): published when due, i.e. at
+        most state_rate Hz on average (a report up to a tenth of a period early counts: device
+        reports at exactly state_rate all pass). None: now, unconditionally (keep-alive, link change)."""
+        period = self._state_period
+        with self._state_lock:
+            if at is not None:
+                if at < self._next_state_due - 0.1 * period:
+                    return
+                due = self._next_state_due + period
+                self._next_state_due = due if due > at - period else at + period  # resync after a gap
+            self._last_state_pub = time.monotonic()
         s = self.core.snapshot()
         msg = DeviceState()
         msg.header.stamp = self.get_clock().now().to_msg()

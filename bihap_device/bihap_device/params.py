@@ -85,7 +85,8 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
     Param("frame_id", "bihap_device", "frame of the IMU and torque-sensor messages", read_only=True),
     Param("target_frame_id", "bihap_device_origin",
           "fixed frame of /bihap/end_effect_target and the IMU orientation", read_only=True),
-    Param("state_rate", 100.0, "/bihap/device/state rate (Hz)", 1.0, 1000.0, read_only=True),
+    Param("state_rate", 100.0, "most /bihap/device/state per second (Hz); driven by the device's motor reports, "
+          "20 Hz keep-alive while it is silent", 1.0, 1000.0, read_only=True),
     # the tethered "stock parts" configuration: a GY-95T and a stock SimpleFOC board on two ports
     Param("transport", "bihap",
           "'bihap': a Bi-Hap device on url (the wire protocol); 'stock': a GY-95T on imu_url and a "

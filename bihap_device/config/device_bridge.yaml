@@ -10,4 +10,4 @@ device_bridge:
     torque_limit: 0.05        # N*m: host-side limit of forwarded torque commands
     rendering_mode: 0         # 0: velocity PID (paper), 1: feed-forward + PID correction
     pid_gains_velocity_pid: [0.2, 20.0, 0.0]  # paper: K_p, K_i, K_d
-    state_rate: 100.0         # Hz: /bihap/device/state
+    state_rate: 100.0         # Hz: the most /bihap/device/state per second (on device reports)

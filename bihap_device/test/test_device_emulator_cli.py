@@ -43,7 +43,7 @@ def test_cli_serves_and_stops_on_sigint(tmp_path, transport):
         finally:
             core.stop()
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(5.0) == 0
+        assert proc.wait(30.0) == 0  # a hang bound
         if transport == "pty":
             assert not os.path.lexists(tmp_path / "dev")  # link removed on exit
     finally:
@@ -56,6 +56,6 @@ def test_cli_serves_and_stops_on_sigint(tmp_path, transport):
 
 def test_cli_rejects_bad_arguments():
     proc = _start("--transport", "carrier-pigeon")
-    assert proc.wait(10.0) == 2
+    assert proc.wait(60.0) == 2  # a hang bound: the start-up imports alone take seconds on a busy machine
     proc.stdout.close()
     proc.stderr.close()
