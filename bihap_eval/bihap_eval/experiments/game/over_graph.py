@@ -124,6 +124,7 @@ class _Barrier:
     score_finished: bool = False
     score_fit: int = 0
     score_elapsed: float = math.nan
+    score_count: int = 0
     feedback_ns: int = -1
     pending: tuple[int, int, int] | None = None     # (episode, step, stamp ns) waiting
     pending_since: float = 0.0
@@ -153,6 +154,11 @@ class GameConductor:
         self.episode: int | None = None    # release only observations of this episode (None: any)
         self.stop_trial: int | None = None  # hold when this trial's final score is in
         self.trial_done = threading.Event()
+        # the held step's pose came after the trial's final one (that step was released by the
+        # barrier timeout): the game has to have seen it before it is reconfigured, or that pose,
+        # still in flight, would score as the next trial's first. The finished game answers every
+        # later pose with its final score again: wait for one more score than this count.
+        self.pose_after_final: int | None = None
         self.last_obs: tuple[int, int, int] = (-1, -1, -1)
         self.obs_count = 0
         self.released = 0
@@ -195,6 +201,7 @@ class GameConductor:
             b = self.b
             b.score_ns, b.score_trial = self._ns(msg.header.stamp), int(msg.trial)
             b.score_finished, b.score_fit, b.score_elapsed = bool(msg.finished), int(msg.fit_count), float(msg.elapsed)
+            b.score_count += 1
             self._try_release()
             self._cond.notify_all()
 
@@ -240,6 +247,7 @@ class GameConductor:
         if (self.stop_trial is not None and b.score_trial == self.stop_trial and b.score_finished
                 and b.score_ns <= ns and not self.trial_done.is_set()):
             b.ef_base, b.hand_base = b.ef_count, b.hand_count
+            self.pose_after_final = b.score_count if b.score_ns < ns else None
             self.trial_done.set()
             self.hold = True
             self._cond.notify_all()
@@ -369,6 +377,12 @@ def run_graph(opts: Options, plans: list[TrialPlan], duration: float | None, war
             released0 = cond.released
             for n, plan in enumerate(plans):
                 t_trial = time.monotonic()
+                if cond.pose_after_final is not None:
+                    seen = cond.pose_after_final
+                    cond.wait(lambda seen=seen: cond.b.score_count > seen, 30.0,
+                              "the game did not answer the pose after its final one", graph)
+                    info["poses_after_final"] = info.get("poses_after_final", 0) + 1
+                    cond.pose_after_final = None
                 # the graph is held at the last step: reconfigure the game and the operator
                 cfg = _game_config(plan.scene, duration, warmup)
                 client.set_parameters("game", {
