@@ -7,8 +7,8 @@ device relative to the recentred zero), ``/bihap/device/state`` (bihap_msgs/Devi
 the link thread when the device reports its motor (each MotorState frame, the GY-95T's samples
 for ``transport:=stock``), at most ``state_rate`` Hz; at once on a link change; at
 :data:`STATE_KEEPALIVE_HZ` while the device is silent), ``/bihap/device/torque_sensor``
-(geometry_msgs/WrenchStamped, torque about z, N*m) and ``/diagnostics`` (1 Hz: link ERROR while down, with why and since when;
-WARN for device faults, a refused configuration or an unauthenticated TCP link;
+(geometry_msgs/WrenchStamped, torque about z, N*m) and ``/diagnostics`` (1 Hz: link ERROR
+while down, with why and since when; WARN for device faults, a refused configuration or an unauthenticated TCP link;
 orientation WARN when yaw comes from gyro integration). ``DeviceState.connected`` is
 true only while a session (a handshake the device answered) is up and frames arrive.
 Subscribes ``/bihap/feedback/command`` (bihap_msgs/FeedbackCommand). Service
