@@ -94,7 +94,7 @@ def plot_runs(run_dirs: list[Path], png_path: Path, window: int = 5) -> None:
         ax.set_ylim(-0.02, 1.02)
     axes[0].set_ylabel(f"success at the last step (mean of {window} evals)")
     axes[0].legend(loc="upper left", fontsize=7)
-    fig.suptitle("DDPG+HER runs on BiHap/RotateZ-v0 (uniform-goal evaluations); dotted: the bar")
+    fig.suptitle("training runs (periodic evaluations on each run's own env, uniform goals); dotted: the bar")
     fig.tight_layout()
     fig.savefig(png_path, dpi=110)
     plt.close(fig)
