@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 import sys
-import threading
 import time
 
 from geometry_msgs.msg import PoseStamped, WrenchStamped
@@ -47,6 +46,7 @@ from . import protocol as p
 from . import quaternion as qt
 from .bridge_core import BridgeCore
 from .params import BRIDGE_PARAMETERS, bridge_config, check_transport, stock_config
+from .report_pacer import ReportPacer
 from .session import load_key
 from .stock_bridge_core import StockBridgeCore
 
@@ -80,10 +80,7 @@ class DeviceBridgeNode(Node):
         self.create_subscription(FeedbackCommand, "/bihap/feedback/command", self._on_command, 10)
         self.create_service(Trigger, "/bihap/device/recentre", self._on_recentre)
         # DeviceState rides on the device's own reports (no 100 Hz timer waking the executor)
-        self._state_period = 1.0 / float(self._values["state_rate"])
-        self._state_lock = threading.Lock()
-        self._last_state_pub = float("-inf")  # monotonic s of the last DeviceState
-        self._next_state_due = float("-inf")  # host time of the next report-driven one
+        self._state_pacer = ReportPacer(float(self._values["state_rate"]), 1.0 / STATE_KEEPALIVE_HZ)
         if self.transport == "stock":
             self.core = StockBridgeCore(stock_config(self._values), on_imu=self._on_stock_imu, on_link=self._on_link)
         else:
@@ -169,7 +166,7 @@ class DeviceBridgeNode(Node):
         self._publish_state(at=host_time)
 
     def _state_keepalive(self) -> None:
-        if time.monotonic() - self._last_state_pub >= 1.0 / STATE_KEEPALIVE_HZ:
+        if self._state_pacer.keepalive_due(time.monotonic()):
             self._publish_state()
 
     def _on_torque(self, sample: p.TorqueSensorSample, host_time: float) -> None:
@@ -191,17 +188,13 @@ class DeviceBridgeNode(Node):
 
     def _publish_state(self, at: float | None = None) -> None:
         """Publish /bihap/device/state (from any thread). ``at``: the host time of the device
-        report that drives it (s, monotonic; device spacing kept): published when due, i.e. at
-        most state_rate Hz on average (a report up to a tenth of a period early counts: device
-        reports at exactly state_rate all pass). None: now, unconditionally (keep-alive, link change)."""
-        period = self._state_period
-        with self._state_lock:
-            if at is not None:
-                if at < self._next_state_due - 0.1 * period:
-                    return
-                due = self._next_state_due + period
-                self._next_state_due = due if due > at - period else at + period  # resync after a gap
-            self._last_state_pub = time.monotonic()
+        report that drives it (s, monotonic): only when the pacer says it is due (at most
+        state_rate Hz). None: now, unconditionally (keep-alive, link change)."""
+        now = time.monotonic()
+        if at is None:
+            self._state_pacer.sent(now)
+        elif not self._state_pacer.report(at, now):
+            return
         s = self.core.snapshot()
         msg = DeviceState()
         msg.header.stamp = self.get_clock().now().to_msg()

@@ -1,6 +1,7 @@
 """Checkpoints: full training state (resume) and the small inference file (shipping)."""
 from __future__ import annotations
 
+import csv
 import json
 import os
 import platform
@@ -85,6 +86,17 @@ def log_session(run_dir: Path, env_steps: int) -> None:
             "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     with open(Path(run_dir) / SESSIONS_FILE, "a") as f:
         f.write(json.dumps(line) + "\n")
+
+
+def append_metrics_row(path: Path, fields: list[str], row: dict[str, Any]) -> None:
+    """Append one evaluation row to a run's ``metrics.csv`` (the header first when it is new)."""
+    path = Path(path)
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        if new:
+            w.writeheader()
+        w.writerow(row)
 
 
 def read_sessions(run_dir: Path) -> list[dict[str, Any]]:

@@ -11,7 +11,6 @@ Metrics go to ``DIR/metrics.csv`` and ``DIR/progress.png`` (success vs env steps
 from __future__ import annotations
 
 import argparse
-import csv
 import hashlib
 import json
 import multiprocessing as mp
@@ -27,6 +26,7 @@ import torch
 from bihap_policy.agent import DDPGAgent
 from bihap_policy.checkpoint import (
     CONFIG_CHANGES_FILE,
+    append_metrics_row,
     atomic_save,
     log_session,
     package_versions,
@@ -224,13 +224,7 @@ class Trainer:
         for k, v in self._losses.items():
             row[k] = float(np.mean(v[-200:])) if v else float("nan")
         self.evals.append(row)
-        path = self.run_dir / "metrics.csv"
-        new = not path.exists()
-        with path.open("a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
-            if new:
-                w.writeheader()
-            w.writerow(row)
+        append_metrics_row(self.run_dir / "metrics.csv", CSV_FIELDS, row)
         # best = mean of the last 3 evaluations (20 episodes each is noisy)
         recent = self.evals[-3:]
         score = float(np.mean([r["success_rate_0.05"] + r["success_rate_0.1"] for r in recent])) / 2

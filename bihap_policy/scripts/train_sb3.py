@@ -65,7 +65,7 @@ from stable_baselines3 import TD3, HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import NormalActionNoise
 
-from bihap_policy.checkpoint import code_revision, package_versions
+from bihap_policy.checkpoint import append_metrics_row, code_revision, package_versions
 from bihap_policy.evaluation import ENVS, evaluate_standard_task
 from bihap_policy.rollout import make_env
 from bihap_policy.seeds import PERIODIC_EVAL_BASE, TRAIN_MAX
@@ -360,13 +360,7 @@ class Session(BaseCallback):
                "drop_rate": stats["drop_rate"], "hold_fraction": stats["hold_fraction"], "eval_s": round(eval_s, 1)}
         for k, v in self.losses.items():
             row[k] = float(np.mean(v)) if v else float("nan")
-        path = self.run_dir / "metrics.csv"
-        new = not path.exists()
-        with path.open("a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
-            if new:
-                w.writeheader()
-            w.writerow(row)
+        append_metrics_row(self.run_dir / "metrics.csv", CSV_FIELDS, row)
         self.last_eval = (st["wall_time_s"], st["env_steps"], st["updates"])
         every = self.cfg["eval_every_steps"]
         self.state["next_eval_at"] = (st["env_steps"] // every + 1) * every
