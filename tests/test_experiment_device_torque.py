@@ -35,6 +35,10 @@ def test_device_torque_quick_over_the_graph_from_the_bags(tmp_path: Path):
         lo, hi = t["window_s"]
         assert t["samples"] >= 0.5 * 500 * (hi - lo), t
         assert t["commands_in_window"] >= 0.3 * 200 * (hi - lo), t
+        # a window the host stalled in was repeated (at most 3 attempts), and the rejected ones are kept
+        assert 1 <= t["attempts"] <= 3 and len(t["rejected"]) == t["attempts"] - 1, t
+        if not t["host_stall"]:
+            assert t["max_sensor_lag_s"] <= 0.05 and t["max_command_gap_s"] <= 0.05, t
     for row in r["rows"]:
         o = row["ours"]
         keys = ("rmse", "latency") if row["signal"] == "sine" else ("rmse", "overshoot", "rise_time")
@@ -43,7 +47,11 @@ def test_device_torque_quick_over_the_graph_from_the_bags(tmp_path: Path):
         # the fastest period (0.2 s at 16 rad/s: an inverted or stale stream would show there); a loaded
         # host delays its commands by some tens of ms
         assert 0.0 < o["rmse"] < 2 * row["amplitude"], row  # the paper-mode square rings past A
-        assert abs(o["latency"]) < 0.15, row
+        stalled = [t for t in r["per_test"] if t["host_stall"] and (t["mode"], t["signal"], t["amplitude"],
+                                                                    t["omega"]) == (row["mode"], row["signal"],
+                                                                                    row["amplitude"], row["omega"])]
+        if not stalled:  # (a window stalled in all three attempts measures the host, not the device)
+            assert abs(o["latency"]) < 0.15, row
         assert row["ratio"]["rmse"] == pytest.approx(o["rmse"] / row["paper"]["rmse"])
         if row["signal"] == "square":
             assert math.isfinite(o["rise_time"]) and 0.0 <= o["rise_time"] < 0.2, row

@@ -81,3 +81,27 @@ def test_feedforward_mode_tracks_a_sine_better_than_the_paper_pid():
 
     assert rmse(ff) < rmse(pid)
     assert rmse(ff) < 0.003
+
+
+def test_a_test_window_the_host_stalled_in_is_named_for_a_repeat():
+    plan = te.TorqueTestPlan("velocity_pid", "sine", 0.015, 8.0, 0, 3.0)
+    lo, hi = plan.window
+    plan.live_samples = int(500 * (hi - lo))
+    plan.max_gap_s, plan.max_sensor_lag_s = 0.006, 0.004
+    assert plan.stall() == ""  # a clean 200 Hz stream with every sensor sample on time
+    plan.max_gap_s = te.STALL_RETRY_S + 0.01
+    assert "command gap" in plan.stall()
+    plan.max_gap_s, plan.max_sensor_lag_s = 0.006, 0.5  # the link went silent: samples arrive late
+    assert "late" in plan.stall()
+    plan.max_sensor_lag_s, plan.live_samples = 0.004, 127  # the bridge dropped the link: samples lost
+    assert "sensor samples" in plan.stall()
+    assert te.MAX_ATTEMPTS >= 2
+    # all attempts stalled: the one with enough samples and the shortest stall is analysed
+    plan.t0_ns = 1
+    plan.reject_attempt(plan.stall())
+    plan.t0_ns, plan.live_samples, plan.max_sensor_lag_s = 2, int(500 * (hi - lo)), 0.08
+    plan.reject_attempt(plan.stall())
+    plan.t0_ns, plan.live_samples, plan.max_sensor_lag_s = 3, int(500 * (hi - lo)), 0.3
+    plan.keep_least_stalled()
+    assert plan.t0_ns == 2 and plan.max_sensor_lag_s == 0.08 and "late" in plan.stall()
+    assert sorted(a["t0_ns"] for a in plan.rejected) == [1, 3]

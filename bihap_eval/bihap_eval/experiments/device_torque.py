@@ -29,6 +29,14 @@ it, ``step_overshoot`` (per step, relative to the step's size: the square swings
 +A, i.e. 2A, so this is exactly half of Eq. 9's number for a symmetric response);
 rise time (edge -> 90 % of the step, mean over edges).
 
+A test is checked live before the next one starts: when the host stalled in its analysis
+window (a command gap, or a sensor sample reaching the experiment process, over
+:data:`STALL_RETRY_S` late, or under :data:`MIN_SAMPLE_SHARE` of the sensor samples) the
+test is repeated, up to :data:`MAX_ATTEMPTS` attempts; the rejected attempts stay in the bag
+and in the JSON (``per_test[].rejected``, ``rows[].repeated_for_host_stall``). When every
+attempt stalled, the least stalled one is analysed and its stall is named in ``host_stall``. Gaps over 20 ms are flagged
+(``command_gap_flag``) either way.
+
 The host-side slew limit of the bridge is raised to 1000 N·m/s for this experiment
 (the default 5 N·m/s would turn each 2A square edge into a 4-8 ms ramp, a property of
 the bridge's safety limit, not of the device); the |torque| limit stays 0.05 N·m.
@@ -79,6 +87,14 @@ ZERO_HOLD_S = 0.25
 HOST_RATE_LIMIT = 1000.0
 FLYWHEEL_J = 4.8e-5  # kg·m², the paper's flywheel (same as the emulator)
 MODES = ("velocity_pid", "feedforward")
+#: A test is repeated (up to MAX_ATTEMPTS in all) when the host stalled during its analysis window:
+#: a command gap or a sensor sample that reached the experiment process later than STALL_RETRY_S
+#: after its stamp, or fewer than MIN_SAMPLE_SHARE of the 500 Hz sensor samples. Such a window
+#: measures the host's scheduler (a stalled pump renders late commands as phase lag), not the
+#: device. Every rejected attempt is kept in the JSON (``rejected``) and in the bag.
+STALL_RETRY_S = 0.05
+MIN_SAMPLE_SHARE = 0.8
+MAX_ATTEMPTS = 3
 
 
 def _in_process_requested(opts: Options) -> bool:
@@ -107,6 +123,44 @@ class TorqueTestPlan:
     t0_ns: int = 0
     commands: int = 0
     max_gap_s: float = 0.0
+    #: live check of the accepted attempt (see :class:`_SensorWatch`)
+    live_samples: int = 0
+    max_sensor_lag_s: float = 0.0
+    attempts: int = 0
+    rejected: list[dict] = field(default_factory=list)
+
+    def stall(self) -> str:
+        """Why this attempt measures the host rather than the device ('' when it does not)."""
+        lo, hi = self.window
+        why = []
+        if self.max_gap_s > STALL_RETRY_S:
+            why.append(f"command gap {self.max_gap_s * 1e3:.0f} ms")
+        if self.max_sensor_lag_s > STALL_RETRY_S:
+            why.append(f"sensor sample {self.max_sensor_lag_s * 1e3:.0f} ms late")
+        if self.live_samples < MIN_SAMPLE_SHARE * 500.0 * (hi - lo):
+            why.append(f"{self.live_samples} sensor samples (expected ~{500.0 * (hi - lo):.0f})")
+        return ", ".join(why)
+
+    _ATTEMPT_FIELDS = ("t0_ns", "commands", "max_gap_s", "live_samples", "max_sensor_lag_s")
+
+    def reject_attempt(self, why: str) -> None:
+        """File the current attempt under ``rejected`` (its facts and why) before a repeat."""
+        rec: dict[str, Any] = {k: getattr(self, k) for k in self._ATTEMPT_FIELDS}
+        rec["why"] = why
+        self.rejected.append(rec)
+
+    def keep_least_stalled(self) -> None:
+        """After the last attempt: analyse the attempt the host stalled least in (enough samples
+        first, then the smallest command gap / sensor lag); the others stay ``rejected``."""
+        lo, hi = self.window
+        need = MIN_SAMPLE_SHARE * 500.0 * (hi - lo)
+        cur: dict[str, Any] = {k: getattr(self, k) for k in self._ATTEMPT_FIELDS}
+        cur["why"] = self.stall()
+        allx = [*self.rejected, cur]
+        best = min(allx, key=lambda a: (a["live_samples"] < need, max(a["max_gap_s"], a["max_sensor_lag_s"])))
+        for k in self._ATTEMPT_FIELDS:
+            setattr(self, k, best[k])
+        self.rejected = [a for a in allx if a is not best]
 
     @property
     def window(self) -> tuple[float, float]:
@@ -170,10 +224,45 @@ class _DeviceWatch:
             self.watchdog_trips = int(msg.watchdog_trips)
 
 
+class _SensorWatch:
+    """Counts /bihap/device/torque_sensor samples stamped inside an armed window and their worst
+    delivery lag (receipt ROS time minus header stamp, s): a stalled emulator, bridge or experiment
+    process shows here as a late sample, whatever stalled."""
+
+    def __init__(self, clock: Any) -> None:
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._lo = self._hi = 0
+        self.count = 0
+        self.max_lag_s = 0.0
+        self.last_stamp_ns = 0
+
+    def arm(self, lo_ns: int, hi_ns: int) -> None:
+        """Start counting samples stamped in [lo_ns, hi_ns) (ROS time, ns)."""
+        with self._lock:
+            self._lo, self._hi, self.count, self.max_lag_s = int(lo_ns), int(hi_ns), 0, 0.0
+
+    def on_sample(self, msg: Any) -> None:
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        now = self._clock.now().nanoseconds
+        with self._lock:
+            self.last_stamp_ns = max(self.last_stamp_ns, stamp)
+            if self._lo <= stamp < self._hi:
+                self.count += 1
+                self.max_lag_s = max(self.max_lag_s, (now - stamp) * 1e-9)
+
+    def read(self) -> tuple[int, float]:
+        """(samples in the window, worst lag s)."""
+        with self._lock:
+            return self.count, self.max_lag_s
+
+
 class ReferencePublisher:
     """Publishes FeedbackCommand on /bihap/feedback/command from the experiment process."""
 
     def __init__(self, client: GraphClient, watch: _DeviceWatch) -> None:
+        from geometry_msgs.msg import WrenchStamped  # noqa: PLC0415 - lazy: rclpy-free at import time
+
         from bihap_msgs.msg import DeviceState, FeedbackCommand  # noqa: PLC0415 - lazy: rclpy-free at import time
 
         self.client = client
@@ -181,7 +270,23 @@ class ReferencePublisher:
         self._Msg = FeedbackCommand
         self.pub = client.node.create_publisher(FeedbackCommand, "/bihap/feedback/command", 10)
         client.node.create_subscription(DeviceState, "/bihap/device/state", watch.on_state, 10)
+        self.sensor = _SensorWatch(client.node.get_clock())
+        client.node.create_subscription(WrenchStamped, "/bihap/device/torque_sensor", self.sensor.on_sample, 50)
         self._wake = threading.Event()
+
+    def run_test(self, plan: TorqueTestPlan, graph: Graph) -> None:
+        """Stream one test (t0 = now) and check it live: fills the plan's t0, counts and stall facts."""
+        lo, hi = plan.window
+        t0 = self.now_ns()
+        self.sensor.arm(t0 + int(lo * 1e9), t0 + int(hi * 1e9))
+        value = (lambda t, pl=plan: reference(pl.signal, pl.amplitude, pl.omega, t))
+        plan.t0_ns, plan.commands, plan.max_gap_s = self.stream(value, plan.duration_s, t0_ns=t0, graph=graph)
+        # the window's last samples are in flight: wait for a sample stamped past it (bounded)
+        end = time.monotonic() + 1.0
+        while self.sensor.last_stamp_ns < t0 + int(hi * 1e9) and time.monotonic() < end:
+            self._wake.wait(0.01)
+        plan.live_samples, plan.max_sensor_lag_s = self.sensor.read()
+        plan.attempts += 1
 
     def now_ns(self) -> int:
         """ROS time (system clock), ns."""
@@ -268,9 +373,21 @@ def run_mode(mode: str, plans: list[TorqueTestPlan], work: Path, bag: Path, seed
                 rec.wait_for_output(rf"recording {topic} ", timeout=60.0)
             startup = time.monotonic() - t_start
             for n, plan in enumerate(plans):
-                ref.recentre_wheel(graph)
-                value = (lambda t, pl=plan: reference(pl.signal, pl.amplitude, pl.omega, t))
-                plan.t0_ns, plan.commands, plan.max_gap_s = ref.stream(value, plan.duration_s, graph=graph)
+                while True:
+                    graph.wait_until(ready, 60.0, f"device_bridge lost the device in mode {mode}")
+                    ref.recentre_wheel(graph)
+                    ref.run_test(plan, graph)
+                    why = plan.stall()
+                    if not why:
+                        break
+                    if plan.attempts >= MAX_ATTEMPTS:
+                        plan.keep_least_stalled()
+                        break
+                    plan.reject_attempt(why)
+                    if not quiet:
+                        print(f"[{NAME}] {mode} {plan.signal} A={plan.amplitude} ω={plan.omega} test "
+                              f"{plan.index + 1}: host stall ({why}); repeating "
+                              f"(attempt {plan.attempts + 1} of {MAX_ATTEMPTS})", flush=True)
                 prog.update(done0 + n + 1, f"{mode} {plan.signal} A={plan.amplitude} ω={plan.omega} "
                             f"test {plan.index + 1}")
             ref.stream(lambda _t: 0.0, 0.3, graph=graph)  # end on zero
@@ -315,6 +432,14 @@ def torque_rows_from_bag(bag: Path, plans: list[TorqueTestPlan]) -> list[dict]:
                                # a gap in the 200 Hz command stream over 20 ms excites the PID: flagged
                                "command_gap_flag": bool(plan.max_gap_s > COMMAND_GAP_FLAG_S),
                                "command_rate_hz": round(plan.commands / plan.duration_s, 1),
+                               "max_sensor_lag_s": round(plan.max_sensor_lag_s, 4),
+                               # attempts that the host stalled in (kept in the bag, not in the metrics)
+                               "attempts": plan.attempts,
+                               "rejected": [{"t0": a["t0_ns"] * 1e-9, "why": a["why"],
+                                             "max_command_gap_s": round(a["max_gap_s"], 4),
+                                             "max_sensor_lag_s": round(a["max_sensor_lag_s"], 4),
+                                             "live_samples": a["live_samples"]} for a in plan.rejected],
+                               "host_stall": plan.stall(),
                                "window_s": [lo, hi], "t0": t0}
         expected = (hi - lo) * 500.0
         if tm.size < 0.5 * expected or np.count_nonzero(wd) < 8:
@@ -361,6 +486,8 @@ def summarize(per_test: list[dict]) -> list[dict]:
                 # what the row measures besides tracking: stalled command streams (over the graph) and
                 # the wheel's budget (in-process: share of status periods speed-limited / voltage-saturated)
                 "command_gap_flagged": int(sum(bool(r.get("command_gap_flag")) for r in rs)),
+                "repeated_for_host_stall": int(sum(len(r.get("rejected", ())) for r in rs)),
+                "host_stall_left": int(sum(bool(r.get("host_stall")) for r in rs)),
                 "speed_limited_share": _mean_of(rs, "speed_limited_share"),
                 "voltage_saturated_share": _mean_of(rs, "voltage_saturated_share"),
                 "ratio": {k: (mean[k] / v if k in mean and v and math.isfinite(mean[k]) else None)
