@@ -45,10 +45,12 @@ from bihap_common.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import run_node
 from bihap_common.params import allowed_texts, declare_parameters, exit_bad_parameters
 
+from . import calibration
 from .emulator import DeviceEmulator, EmulatorOptions
 from .emulator_server import EmulatorServer, PtyTransport, TcpTransport
 from .firmware import FirmwareConfig
-from .params import _DESCRIPTIONS, EMULATOR_PARAMETERS, EmulatorSettings, emulator_settings
+from .link_model import LinkDelay
+from .params import _DESCRIPTIONS, EMULATOR_PARAMETERS, PLANTS, EmulatorSettings, emulator_settings
 from .sensors import ImuParams
 from .session import load_key
 
@@ -58,11 +60,10 @@ __all__ = ["EmulatorNode", "EmulatorSettings", "build", "main"]
 def build(settings: EmulatorSettings) -> tuple[DeviceEmulator, EmulatorServer]:
     """Emulator + transport + server (not started) for ``settings``."""
     settings.validate()
-    options = EmulatorOptions(
-        torque_sensor=settings.torque_sensor,
-        imu=dataclasses.replace(ImuParams(), fused=settings.imu_fused),
-        config=FirmwareConfig.for_mode(settings.rendering_mode),
-    )
+    base = calibration.paper_emulator_options(settings.rendering_mode) if settings.plant == "paper" else \
+        EmulatorOptions(config=FirmwareConfig.for_mode(settings.rendering_mode))
+    options = dataclasses.replace(base, torque_sensor=settings.torque_sensor,
+                                  imu=dataclasses.replace(ImuParams(), fused=settings.imu_fused))
     key = load_key(settings.key_file) if settings.key_file else None  # KeyFileError is a ValueError
     emu = DeviceEmulator(options, seed=settings.seed)
     if settings.transport == "pty":
@@ -78,7 +79,8 @@ def build(settings: EmulatorSettings) -> tuple[DeviceEmulator, EmulatorServer]:
             print(f"device_emulator: warning: TCP without key_file: any local process can connect to "
                   f"{transport.describe()} and command this device", file=sys.stderr, flush=True)
     server = EmulatorServer(emu, transport, lockstep=settings.clock == "lockstep", device_id=settings.device_id,
-                            key=key, session_timeout=settings.session_timeout)
+                            key=key, session_timeout=settings.session_timeout,
+                            link=LinkDelay(settings.link_delay, settings.link_jitter, seed=settings.seed))
     return emu, server
 
 
@@ -97,12 +99,16 @@ def _parse_cli(argv: list[str]) -> EmulatorSettings:
     ap.add_argument("--device-id", default=d.device_id, help=_DESCRIPTIONS["device_id"])
     ap.add_argument("--key-file", default=d.key_file, help=_DESCRIPTIONS["key_file"])
     ap.add_argument("--session-timeout", type=float, default=d.session_timeout, help=_DESCRIPTIONS["session_timeout"])
+    ap.add_argument("--plant", choices=PLANTS, default=d.plant, help=_DESCRIPTIONS["plant"])
+    ap.add_argument("--link-delay", type=float, default=d.link_delay, help=_DESCRIPTIONS["link_delay"])
+    ap.add_argument("--link-jitter", type=float, default=d.link_jitter, help=_DESCRIPTIONS["link_jitter"])
     a = ap.parse_args(argv)
     return EmulatorSettings(transport=a.transport, tcp_host=a.tcp_host, tcp_port=a.tcp_port,
                             pty_link=a.pty_link, pty_path_file=a.pty_path_file, clock="realtime",
                             seed=a.seed, torque_sensor=not a.no_torque_sensor,
                             imu_fused=not a.no_imu_fused, rendering_mode=a.rendering_mode,
-                            device_id=a.device_id, key_file=a.key_file, session_timeout=a.session_timeout)
+                            device_id=a.device_id, key_file=a.key_file, session_timeout=a.session_timeout,
+                            plant=a.plant, link_delay=a.link_delay, link_jitter=a.link_jitter)
 
 
 def _run_plain(settings: EmulatorSettings) -> int:
@@ -188,6 +194,8 @@ class EmulatorNode(Node):
             "auth_failures": link.stats.auth_failures, "rx_unauthenticated": link.stats.rx_unauthenticated,
             "bad_mac": link.stats.bad_mac, "replays": link.stats.replays, "rx_corrupt": link.stats.rx_corrupt,
             "clients": ts.clients, "clients_refused": ts.refused, "hand_rejected": emu.stats.hand_rejected,
+            "plant": self.settings.plant, "link_delay_s": self.settings.link_delay,
+            "link_jitter_s": self.settings.link_jitter,
         }
         self.diagnostics.publish_status("bihap_device: device_emulator", level, message, values,
                                         hardware_id=self.server.transport.describe())

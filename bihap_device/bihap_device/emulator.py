@@ -37,16 +37,21 @@ from .sensors import Encoder, ImuModel, ImuParams, TorqueSensorModel, TorqueSens
 OperatorInput = Callable[[float], "tuple[float, float, float]"]
 
 
-def _default_firmware_model() -> MotorParams:
-    """What the firmware believes about the motor: the plant with calibration error.
+def believed_model(plant: MotorParams) -> MotorParams:
+    """What the firmware believes about ``plant``: the plant with calibration error.
 
     R +10 %, Kt/Ke -5 %, Coulomb friction -30 % (assumed identification errors), so the
     feed-forward mode is not handed a perfect model.
     """
-    plant = MotorParams()
     return MotorParams(resistance=plant.resistance * 1.10, kt=plant.kt * 0.95, ke=plant.ke * 0.95,
                        coulomb=plant.coulomb * 0.7, viscous=plant.viscous,
-                       inductance=plant.inductance, inertia=plant.inertia)
+                       inductance=plant.inductance, inertia=plant.inertia,
+                       coulomb_speed=plant.coulomb_speed, supply_voltage=plant.supply_voltage,
+                       battery_resistance=plant.battery_resistance)
+
+
+def _default_firmware_model() -> MotorParams:
+    return believed_model(MotorParams())
 
 
 @dataclass(frozen=True)

@@ -28,11 +28,13 @@ import socket
 import threading
 import time
 import tty
+from collections import deque
 from dataclasses import dataclass
 from typing import Protocol
 
 from . import protocol as p
 from .emulator import DeviceEmulator
+from .link_model import LinkDelay
 from .session import DeviceSessions
 
 Polled = tuple[list[int], list[int], list[tuple[int, bytes]]]
@@ -299,12 +301,16 @@ class EmulatorServer:
         key: shared key; None = an unauthenticated device (any host that opens the port may
             command it; say so where it matters).
         session_timeout: host silence that ends its session, s (wall clock).
+        link: delay model of the host -> device direction (:mod:`bihap_device.link_model`);
+            None = a wire (bytes act when read).
     """
 
     def __init__(self, emulator: DeviceEmulator, transport: Transport, *, lockstep: bool = False,
                  period: float = 0.001, device_id: str = "bihap-emulator", key: bytes | None = None,
-                 session_timeout: float = 1.0) -> None:
+                 session_timeout: float = 1.0, link: LinkDelay | None = None) -> None:
         self.emulator = emulator
+        self.link = link if link is not None and link.enabled else None
+        self._in_flight: deque[tuple[float, int, bytes]] = deque()  # (device arrival time, peer, bytes)
         self.transport = transport
         self.lockstep = lockstep
         self.period = period
@@ -374,10 +380,18 @@ class EmulatorServer:
                         # before they were sent: a negative-latency artefact)
                         self.emulator.advance_to(now - t0)
                     earlier = self.emulator.pop_messages()  # stamped before this data acted
-                    for peer, data in chunks:
-                        sessions.receive(peer, data, now)
+                    if self.link is None:
+                        for peer, data in chunks:
+                            sessions.receive(peer, data, now)
+                    else:  # the link model: each chunk acts at its arrival time (device clock)
+                        for peer, data in chunks:
+                            self._in_flight.append((self.link.arrival(self.emulator.time), peer, data))
                     sessions.poll(now)
                     target = self._target_time if self.lockstep else time.monotonic() - t0
+                    while self._in_flight and self._in_flight[0][0] <= target:
+                        due, peer, data = self._in_flight.popleft()
+                        self.emulator.advance_to(due)
+                        sessions.receive(peer, data, now if self.lockstep else t0 + due)
                     self.emulator.advance_to(target)
                     later = self.emulator.pop_messages()
                     replies = {peer: sessions.take_output(peer) for peer in list(sessions.peers)}
@@ -398,7 +412,7 @@ class EmulatorServer:
                     with self._lock:
                         sessions.close(peer)
                 if not chunks:
-                    self._stop.wait(self.period)
+                    self._stop.wait(self.period)  # (in-flight chunks are due at most one period late)
         except BaseException as exc:  # reported by the caller; the device "crashed"
             self.error = exc
             raise

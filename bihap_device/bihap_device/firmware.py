@@ -223,6 +223,10 @@ class FirmwareConstants:
     vibration_voltage: float = 2.0
     vibration_max_frequency: float = 400.0
     max_command_torque: float = 1.0
+    #: slew limit of the commanded torque before it becomes a wheel acceleration (N*m/s; 0 = none),
+    #: in MODE_VELOCITY_PID only: the paper's command path as calibrated (bihap_device.calibration);
+    #: our feed-forward mode, a different firmware path, has none.
+    torque_slew: float = 0.0
 
 
 @dataclass
@@ -259,6 +263,7 @@ class Firmware:
     vib_phase: float = 0.0
     faults_latched: int = 0
     recentre_requested: bool = False
+    _slewed: float = 0.0  # the slew-limited torque request (FirmwareConstants.torque_slew), N*m
     _pid: PIDController = field(init=False, repr=False)
     _lpf: LowPassFilter = field(init=False, repr=False)
     _lpf_ref: LowPassFilter = field(init=False, repr=False)
@@ -348,7 +353,14 @@ class Firmware:
             self.torque_request = 0.0
             self.vibration_amplitude = 0.0
         # 2. torque -> wanted wheel acceleration, 3. desaturation (shared with the host of a stock board)
-        step = speed_target_step(self.speed_target, self.torque_request, dt, inertia=m.inertia,
+        request = self.torque_request
+        if self.constants.torque_slew > 0.0 and c.mode == p.MODE_VELOCITY_PID:
+            # the paper's command path as calibrated (FirmwareConstants.torque_slew): its mode only
+            step_max = self.constants.torque_slew * dt
+            request = self._slewed = self._slewed + constrain(request - self._slewed, -step_max, step_max)
+        else:
+            self._slewed = request
+        step = speed_target_step(self.speed_target, request, dt, inertia=m.inertia,
                                  torque_limit=c.torque_limit, speed_limit=c.speed_limit,
                                  washout_tau=c.washout_tau, washout_deadband=c.washout_deadband)
         self.torque_command = step.torque

@@ -205,6 +205,9 @@ class EmulatorSettings:
     device_id: str = "bihap-emulator"
     key_file: str = ""
     session_timeout: float = 1.0
+    plant: str = "default"
+    link_delay: float = 0.0
+    link_jitter: float = 0.0
 
     def validate(self) -> None:
         """Raise ValueError on an invalid setting (the message names it, its value, what is allowed)."""
@@ -218,6 +221,12 @@ class EmulatorSettings:
             raise ValueError(f"rendering_mode = {self.rendering_mode}: allowed 0 or 1")
         if not (math.isfinite(self.session_timeout) and 0.1 <= self.session_timeout <= 60.0):
             raise ValueError(f"session_timeout = {self.session_timeout}: outside the allowed range [0.1, 60] s")
+        if self.plant not in PLANTS:
+            raise ValueError(f"plant = {self.plant!r}: allowed {' or '.join(map(repr, PLANTS))}")
+        for name in ("link_delay", "link_jitter"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+                raise ValueError(f"{name} = {v}: outside the allowed range [0, 1] s")
         try:
             p.encode_device_id(self.device_id)
         except p.ProtocolError as exc:
@@ -250,7 +259,14 @@ _DESCRIPTIONS = {
     "device_id": "the id this device answers the handshake with (printable ASCII, <= 16 bytes)",
     "key_file": "shared key file (hex or raw, chmod 600); '' = an unauthenticated device (loopback TCP or pty)",
     "session_timeout": "host silence that ends its session (s)",
+    "plant": "emulated motor: 'default' (assumed 2804 gimbal motor) or 'paper' (fitted to the paper's Tables IV/V, "
+             "bihap_device.calibration)",
+    "link_delay": "one-way host -> device delay of the emulated link (s; 0 = a wire; the paper's Wi-Fi: "
+                  "bihap_device.calibration.WIFI_DELAY_S)",
+    "link_jitter": "mean exponential extra delay of the emulated link, in order (s)",
 }
+#: emulated plants (EmulatorSettings.plant)
+PLANTS = ("default", "paper")
 
 
 
@@ -258,7 +274,9 @@ EMULATOR_PARAMETERS: tuple[Param, ...] = tuple(
     Param(name, getattr(EmulatorSettings(), name), text, read_only=True,
           **({"min": 0, "max": 65535} if name == "tcp_port" else
              {"min": 0, "max": 1} if name == "rendering_mode" else
-             {"min": 0.1, "max": 60.0, "allowed": "[0.1, 60.0]"} if name == "session_timeout" else {}))
+             {"min": 0.1, "max": 60.0, "allowed": "[0.1, 60.0]"} if name == "session_timeout" else
+             {"min": 0.0, "max": 1.0} if name in ("link_delay", "link_jitter") else
+             {"allowed": " or ".join(PLANTS)} if name == "plant" else {}))
     for name, text in _DESCRIPTIONS.items())
 
 

@@ -13,3 +13,6 @@ device_emulator:
     seed: 0
     torque_sensor: true       # 500 Hz torque-sensor samples (test rig)
     imu_fused: true           # on-board orientation fusion like the GY-95T
+    plant: default            # default (assumed 2804 gimbal motor) | paper (fitted to the paper's Tables IV/V)
+    link_delay: 0.0           # one-way host -> device delay, s (0: a wire; the paper's Wi-Fi: see bihap_device/README.md)
+    link_jitter: 0.0          # mean exponential extra delay, s (in order)

@@ -26,7 +26,8 @@ Definitions (``PAPER.md``):
   (:func:`rise_time`); :func:`rise_time_summary` adds the censored mean (a step never
   reached counts as the time to the next edge) and the steps reached / total. Steps are
   detected on the desired signal (:func:`detect_steps`). :func:`edge_delays`: the pure delay
-  from each edge to the 10 % and 50 % crossings.
+  from each edge to the 10 % and 50 % crossings. :func:`crossing_delay`: the pure delay of a
+  sine, from each zero crossing of the desired signal to the measured one's.
 - Eq. 10 fit count FC = number of samples with |e| <= tolerance (default 1.6 deg),
   and :func:`count_completions`, targets held within tolerance for a hold time.
 - Uncertainty of a table row: :func:`mean_interval`, the mean over its tests with a 95 %
@@ -48,6 +49,7 @@ __all__ = [
     'PhaseLag',
     'Step',
     'count_completions',
+    'crossing_delay',
     'detect_steps',
     'dominant_frequency',
     'fit_count',
@@ -428,6 +430,36 @@ def edge_delays(
         r = _rise_times(tt, m, steps, f)
         out[f"delay_{round(100 * f)}"] = float(np.mean(r[np.isfinite(r)])) if np.isfinite(r).any() else math.nan
     return out
+
+
+def _zero_crossings(tt: NDArray[np.float64], x: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.int8]]:
+    """Times (linear interpolation) and directions (+1 up, -1 down) of the sign changes of ``x``."""
+    s = np.sign(x)
+    i = np.nonzero((s[:-1] != 0) & (s[1:] != 0) & (s[:-1] != s[1:]))[0]
+    frac = x[i] / (x[i] - x[i + 1])
+    return tt[i] + frac * (tt[i + 1] - tt[i]), np.sign(x[i + 1] - x[i]).astype(np.int8)
+
+
+def crossing_delay(t: ArrayLike, measured: ArrayLike, desired: ArrayLike) -> float:
+    """Pure delay of a periodic response (unit of ``t``): from each zero crossing of ``desired`` to
+    the nearest crossing of ``measured`` in the same direction within a quarter period (the period
+    from the desired crossings), averaged over the crossings matched; NaN when none match.
+
+    Beside Eq. 8's phase lag, which a leading controller can make zero or negative: this is when the
+    response actually changes sign. Pass a low-passed ``measured`` (noise adds crossings)."""
+    m, d = _pair(measured, desired)
+    tt = _time(t, m.size)
+    td, sd = _zero_crossings(tt, d)
+    tm, sm = _zero_crossings(tt, m)
+    if td.size < 2 or tm.size == 0:
+        return math.nan
+    quarter = float(np.median(np.diff(td))) / 2.0  # crossings are half a period apart
+    delays = []
+    for t0, s0 in zip(td, sd):
+        cand = tm[(sm == s0) & (np.abs(tm - t0) <= quarter)]
+        if cand.size:
+            delays.append(float(cand[np.argmin(np.abs(cand - t0))] - t0))
+    return float(np.mean(delays)) if delays else math.nan
 
 
 def overshoot(measured: ArrayLike, amplitude: float, *, reference: float = 0.0) -> float:

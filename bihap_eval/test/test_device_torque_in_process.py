@@ -105,3 +105,12 @@ def test_a_test_window_the_host_stalled_in_is_named_for_a_repeat():
     plan.keep_least_stalled()
     assert plan.t0_ns == 2 and plan.max_sensor_lag_s == 0.08 and "late" in plan.stall()
     assert sorted(a["t0_ns"] for a in plan.rejected) == [1, 3]
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.00525, 0.0123])
+def test_a_link_delay_off_the_firmware_tick_delays_the_rendered_torque(delay_s):
+    # a frame acts at the first firmware tick at or after its arrival: any delay ends, and shows as lag
+    tr = te.run_trial("sine", 0.015, 8.0, p.MODE_VELOCITY_PID, duration_s=2.0, link_delay_s=delay_s)
+    base = te.run_trial("sine", 0.015, 8.0, p.MODE_VELOCITY_PID, duration_s=2.0)
+    lag = m.latency(tr.t, tr.measured, tr.desired) - m.latency(base.t, base.measured, base.desired)
+    assert lag == pytest.approx(delay_s, abs=0.0015)

@@ -272,3 +272,11 @@ def test_edge_delays_measure_the_pure_delay_of_a_step_response() -> None:
     d = mt.edge_delays(t, measured, desired)
     assert d["delay_10"] == pytest.approx(0.03, abs=0.002) and d["delay_50"] == pytest.approx(0.07, abs=0.002)
     assert math.isnan(mt.edge_delays(t, np.zeros_like(t), desired)["delay_50"])  # never reached
+
+
+def test_crossing_delay_is_the_shift_of_a_delayed_sine_and_negative_for_a_lead():
+    t = np.arange(0.0, 4.0, 0.002)
+    d = np.sin(8.0 * t)
+    assert mt.crossing_delay(t, np.sin(8.0 * (t - 0.013)), d) == pytest.approx(0.013, abs=2e-4)
+    assert mt.crossing_delay(t, 0.5 * np.sin(8.0 * (t + 0.004)), d) == pytest.approx(-0.004, abs=2e-4)
+    assert math.isnan(mt.crossing_delay(t, np.ones_like(t), d))  # a response that never changes sign

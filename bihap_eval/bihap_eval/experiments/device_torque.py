@@ -1,7 +1,9 @@
 """Experiment ``device-torque``: the paper's Tables IV and V, both rendering modes, over the ROS graph.
 
 Graph, per rendering mode (``velocity_pid`` = the paper's loop, ``feedforward`` = ours),
-in real time (wall clock; every node on system time)::
+in real time (wall clock; every node on system time), on the **paper-calibrated emulated device**
+(``device_emulator plant:=paper`` behind the paper's Wi-Fi link delay and jitter,
+:mod:`bihap_device.calibration`; the bridge sends that device's voltage and speed limits)::
 
     experiment process --/bihap/feedback/command (200 Hz)--> device_bridge
         --TorqueCommand frames over a pty--> device_emulator (firmware + flywheel physics,
@@ -11,10 +13,12 @@ in real time (wall clock; every node on system time)::
 The reference publisher lives in the experiment process (a :class:`GraphClient` node):
 every 5 ms it publishes ``FeedbackCommand.torque`` = reference(t_stamp - t0) with the
 header stamped at that instant ``t_stamp``, so every commanded sample in the bag is
-exact at its stamp whatever the scheduling jitter. Between tests it brings the
-flywheel's speed target back to zero (``tau = J k w_t`` from ``/bihap/device/state``,
-k = 10/s, plus a short zero hold), so every test starts with the wheel at rest as in
-the in-process experiment; those commands lie outside every analysis window.
+exact at its stamp whatever the scheduling jitter. Before each test it brings the
+flywheel's speed target to the centre of the test's speed swing (:func:`swing_centre`;
+``tau = J k (w_t - w0)`` from ``/bihap/device/state``, k = 10/s, plus a short zero hold), so
+the wheel's speed stays within ±(the swing / 2) as in the in-process experiment (from rest the
+A = 0.02 N·m square would need 262 rad/s, beyond any budget); those commands lie outside every
+analysis window.
 
 Metrics come **only from the bag** (:mod:`bihap_eval.bags.signals`, header stamps:
 ``/bihap/feedback/command`` vs ``/bihap/device/torque_sensor``, the bridge's sensor
@@ -34,8 +38,8 @@ window (a command gap, or a sensor sample reaching the experiment process, over
 :data:`STALL_RETRY_S` late, or under :data:`MIN_SAMPLE_SHARE` of the sensor samples) the
 test is repeated, up to :data:`MAX_ATTEMPTS` attempts; the rejected attempts stay in the bag
 and in the JSON (``per_test[].rejected``, ``rows[].repeated_for_host_stall``). When every
-attempt stalled, the least stalled one is analysed and its stall is named in ``host_stall``. Gaps over 20 ms are flagged
-(``command_gap_flag``) either way.
+attempt stalled, the least stalled one is analysed and its stall is named in ``host_stall``.
+Gaps over 20 ms are flagged (``command_gap_flag``) either way.
 
 The host-side slew limit of the bridge is raised to 1000 N·m/s for this experiment
 (the default 5 N·m/s would turn each 2A square edge into a 4-8 ms ramp, a property of
@@ -64,9 +68,11 @@ from typing import Any
 
 import numpy as np
 
+from bihap_device import calibration
 from bihap_device import protocol as p
 from bihap_device.emulator import DeviceEmulator, EmulatorOptions
 from bihap_device.firmware import FirmwareConfig
+from bihap_device.link_model import LinkDelay
 from bihap_eval import metrics, paper
 from bihap_eval.bags.signals import extract_signals, tracking_pairs
 from bihap_eval.experiments.cli import Options
@@ -82,6 +88,9 @@ SETTLE_PERIODS = 1
 #: wheel re-centring between tests: gain (1/s), duration (s), then a zero hold (s)
 RECENTRE_GAIN = 10.0
 RECENTRE_S = 0.6
+RECENTRE_MAX_S = 3.0
+WHEEL_START = "each test starts with the wheel at the centre of its speed swing (swing_centre)"
+RECENTRE_DONE = 2.0
 ZERO_HOLD_S = 0.25
 #: host-side slew limit of the bridge in this experiment (N·m/s), see the module docstring
 HOST_RATE_LIMIT = 1000.0
@@ -195,10 +204,13 @@ def graph_specs(bag: Path, pty_link: Path, mode_id: int, seed: int) -> list:
                        "/diagnostics"]}),
         NodeSpec("bihap_device", "device_emulator", params={
             "transport": "pty", "pty_link": str(pty_link), "clock": "realtime", "seed": int(seed),
-            "torque_sensor": True, "imu_fused": True, "rendering_mode": int(mode_id)}),
+            "torque_sensor": True, "imu_fused": True, "rendering_mode": int(mode_id),
+            # the paper-calibrated device behind the paper's Wi-Fi link (bihap_device.calibration)
+            "plant": "paper", "link_delay": calibration.WIFI_DELAY_S, "link_jitter": calibration.WIFI_JITTER_S}),
         NodeSpec("bihap_device", "device_bridge", params={
             "url": str(pty_link), "rendering_mode": int(mode_id), "send_config": True,
-            "torque_rate_limit": HOST_RATE_LIMIT}),
+            "torque_rate_limit": HOST_RATE_LIMIT, "voltage_limit": calibration.PAPER_VOLTAGE_LIMIT,
+            "speed_limit": calibration.PAPER_SPEED_LIMIT, "washout_deadband": calibration.PAPER_WASHOUT_DEADBAND}),
     ]
 
 
@@ -301,8 +313,9 @@ class ReferencePublisher:
         self.pub.publish(msg)
 
     def stream(self, value_at: Any, duration_s: float, t0_ns: int | None = None,
-               graph: Graph = None) -> tuple[int, int, float]:
-        """Publish ``value_at(t)`` (t s since t0) at COMMAND_RATE_HZ for ``duration_s``.
+               graph: Graph = None, until: Any = None, max_s: float = 0.0) -> tuple[int, int, float]:
+        """Publish ``value_at(t)`` (t s since t0) at COMMAND_RATE_HZ for ``duration_s``
+        (with ``until``: then on until ``until()`` is true, at most ``max_s`` in all).
 
         Returns (t0_ns, commands published, longest gap between commands, s)."""
         period = 1.0 / COMMAND_RATE_HZ
@@ -313,7 +326,7 @@ class ReferencePublisher:
         while True:
             now = self.now_ns()
             t = (now - t0) * 1e-9
-            if t >= duration_s:
+            if t >= duration_s and (until is None or t >= max_s or until()):
                 break
             self.publish(now, value_at(t))
             n += 1
@@ -331,14 +344,19 @@ class ReferencePublisher:
                 check = time.monotonic()
         return t0, n, max_gap
 
-    def recentre_wheel(self, graph: Graph) -> None:
-        """Drive the firmware's speed target to 0 (tau = J k w_t), then hold zero torque."""
-        def value(_t: float) -> float:
+    def recentre_wheel(self, graph: Graph, speed_rad_s: float = 0.0) -> None:
+        """Drive the firmware's speed target to ``speed_rad_s`` (tau = J k (w_t - w0); at least
+        RECENTRE_S, on until |w_t - w0| < RECENTRE_DONE rad/s, at most RECENTRE_MAX_S: the paper
+        device slews its torque), then hold zero torque."""
+        def error() -> float:
             with self.watch.lock:
-                w = self.watch.speed_target
-            return max(-0.04, min(0.04, FLYWHEEL_J * RECENTRE_GAIN * w))
+                return self.watch.speed_target - speed_rad_s
 
-        self.stream(value, RECENTRE_S, graph=graph)
+        def value(_t: float) -> float:
+            return max(-0.04, min(0.04, FLYWHEEL_J * RECENTRE_GAIN * error()))
+
+        self.stream(value, RECENTRE_S, graph=graph, until=lambda: abs(error()) < RECENTRE_DONE,
+                    max_s=RECENTRE_MAX_S)
         self.stream(lambda _t: 0.0, ZERO_HOLD_S, graph=graph)
 
 
@@ -375,7 +393,7 @@ def run_mode(mode: str, plans: list[TorqueTestPlan], work: Path, bag: Path, seed
             for n, plan in enumerate(plans):
                 while True:
                     graph.wait_until(ready, 60.0, f"device_bridge lost the device in mode {mode}")
-                    ref.recentre_wheel(graph)
+                    ref.recentre_wheel(graph, swing_centre(plan.signal, plan.amplitude, plan.omega))
                     ref.run_test(plan, graph)
                     why = plan.stall()
                     if not why:
@@ -536,7 +554,8 @@ def run_graph(opts: Options) -> dict:
         "bags": {m: facts[m]["bag"] for m in MODES},
         "graph": {m: {k: v for k, v in facts[m].items() if k != "exit_codes"} for m in MODES},
         "exit_codes": {f"{m}/{k}": v for m in MODES for k, v in facts[m]["exit_codes"].items()},
-        "host_torque_rate_limit": HOST_RATE_LIMIT, "command_rate_hz": COMMAND_RATE_HZ,
+        "device": calibration.describe(), "wheel_start": WHEEL_START, "host_torque_rate_limit": HOST_RATE_LIMIT,
+        "command_rate_hz": COMMAND_RATE_HZ,
         "duration_s": duration, "settle_periods": SETTLE_PERIODS,
         "seed": seed, "quick": bool(opts.quick), "tests_per_row": tests,
         "run_s": round(time.monotonic() - t0, 2),
@@ -558,12 +577,14 @@ def _plot(bag: Path, row: dict) -> dict:
 # ------------------------------------------------------------------ in-process core (the emulator, no ROS)
 # Reference torque (host) -> TorqueCommand frames (encoded, through the wire protocol) ->
 # bihap_device.emulator.DeviceEmulator -> rig torque-sensor frames (500 Hz) -> metrics against
-# the reference sampled at the sensor's time stamps. Each test starts with the wheel at rest at
-# t = 0; the metrics window is a whole number of reference periods (the dominant frequency falls
+# the reference sampled at the sensor's time stamps. Each test starts with the wheel at the centre
+# of its speed swing (``start_speed``, brought there by the host's re-centring loop; the test's
+# t = 0 follows a zero hold); the metrics window is a whole number of reference periods (the dominant frequency falls
 # on an FFT bin) after ``settle_periods`` periods of settling, the run lasting at most
 # ``duration_s``. The host streams commands at ``command_rate_hz`` (zero-order hold), optionally
-# delayed by ``link_delay_s`` (one-way). Each square row also has ``overshoot_filtered`` (%), the
-# overshoot after a zero-phase 50 Hz low-pass: the raw peak of a noisy 500 Hz signal is partly noise.
+# delayed by the link model (``link_delay_s``, ``link_jitter_s``). Each square row also has
+# ``overshoot_filtered`` (%), the overshoot after a zero-phase 50 Hz low-pass: the raw peak of a
+# noisy 500 Hz signal is partly noise.
 MODE_NAMES = {p.MODE_VELOCITY_PID: "velocity_pid", p.MODE_FEEDFORWARD: "feedforward"}
 
 SINE_CONDITIONS: tuple[tuple[float, float], ...] = ((0.015, 8.0), (0.015, 16.0), (0.030, 8.0), (0.030, 16.0))
@@ -604,11 +625,29 @@ def analysis_window(omega: float, duration_s: float, settle_periods: int) -> tup
     return settle_periods * period, (settle_periods + n) * period
 
 
+def swing_centre(kind: str, amplitude: float, omega: float, inertia: float = FLYWHEEL_J) -> float:
+    """Wheel speed (rad/s) at which a test's speed swing is symmetric about zero.
+
+    The body feels tau = -J dw/dt, so a test that starts with +A drives the wheel negative: a sine
+    swings it by 2A/(J ω) (start at +A/(J ω)), a square by A π/(J ω) (start at +A π/(2 J ω)). From
+    rest the wheel would need twice the speed (and back-EMF) the test itself asks for."""
+    if kind == "sine":
+        return amplitude / (inertia * omega)
+    return amplitude * math.pi / (2.0 * inertia * omega)
+
+
 def run_trial(kind: str, amplitude: float, omega: float, mode: int, *, seed: int = 0,
               duration_s: float = 5.0, settle_periods: int = 1, command_rate_hz: float = 200.0,
-              link_delay_s: float = 0.0, options: EmulatorOptions | None = None) -> TrialResult:
+              link_delay_s: float = 0.0, link_jitter_s: float = 0.0, start_speed: float | None = None,
+              options: EmulatorOptions | None = None) -> TrialResult:
     """One test: stream the reference to a fresh emulator and record its torque sensor
-    over the analysis window (see :func:`analysis_window`)."""
+    over the analysis window (see :func:`analysis_window`). Commands reach the device through
+    :class:`bihap_device.link_model.LinkDelay` (``link_delay_s``, ``link_jitter_s``; seeded by ``seed``).
+
+    ``start_speed`` (rad/s): first bring the wheel's speed target there with the host's
+    re-centring loop (tau = J k (w_t - w0) from the device's MotorState, as over the graph),
+    hold zero torque for ZERO_HOLD_S, then start the test (its t = 0); None: the test starts at
+    device time 0 with the wheel at rest."""
     start, duration_s = analysis_window(omega, duration_s, settle_periods)
     if options is None:  # the mode's own default gains
         base = EmulatorOptions(config=FirmwareConfig.for_mode(mode))
@@ -618,45 +657,65 @@ def run_trial(kind: str, amplitude: float, omega: float, mode: int, *, seed: int
         config = dataclasses.replace(base.config, mode=mode)
     emu = DeviceEmulator(dataclasses.replace(base, config=config, torque_sensor=True), seed=seed)
     sequencer = p.Sequencer()
+    link = LinkDelay(link_delay_s, link_jitter_s, seed=seed)
     decoder = p.StreamDecoder(accept=p.DEVICE_TO_HOST)
     period = 1.0 / command_rate_hz
-    n_cmd = int(math.ceil(duration_s / period))
     pending: list[tuple[float, bytes]] = []  # (arrival time, frame)
     ts: list[float] = []
     meas: list[float] = []
     max_speed = 0.0
     saturated = False
     statuses = speed_limited = voltage_saturated = 0
-    for k in range(n_cmd + 1):
+    # host phases: "centre" (re-centring loop), "hold" (zero torque), "test" (the reference from t0)
+    phase, t0, phase_start, w_target = ("test", 0.0, 0.0, 0.0) if start_speed is None else ("centre", 0.0, 0.0, 0.0)
+    k = 0
+    while True:
         t_send = k * period
-        if k < n_cmd:
-            tau = reference(kind, amplitude, omega, t_send)
-            frame = p.encode(sequencer.stamp(p.TorqueCommand(torque=tau), t_send * 1e6))
-            pending.append((t_send + link_delay_s, frame))
-        t_next = min((k + 1) * period, duration_s)
+        if phase == "centre" and t_send - phase_start >= RECENTRE_S and \
+                (abs(w_target - start_speed) < RECENTRE_DONE or t_send - phase_start >= RECENTRE_MAX_S):
+            phase, phase_start = "hold", t_send
+        if phase == "hold" and t_send - phase_start >= ZERO_HOLD_S:
+            phase, t0 = "test", t_send
+        if phase == "test" and t_send - t0 >= duration_s:
+            break
+        if phase == "centre":
+            tau = max(-0.04, min(0.04, FLYWHEEL_J * RECENTRE_GAIN * (w_target - start_speed)))
+        elif phase == "hold":
+            tau = 0.0
+        else:
+            tau = reference(kind, amplitude, omega, t_send - t0)
+        frame = p.encode(sequencer.stamp(p.TorqueCommand(torque=tau), t_send * 1e6))
+        pending.append((link.arrival(t_send), frame))
+        t_next = (k + 1) * period
+        k += 1
         while True:
-            due = [f for f in pending if f[0] <= emu.time + 1e-12]
+            # a frame acts at the first firmware tick at or after its arrival
+            tick = round(emu.time / emu.dt)
+            due = [f for f in pending if math.ceil(f[0] / emu.dt - 1e-6) <= tick]
             for f in due:
                 emu.receive(f[1])
                 pending.remove(f)
-            upcoming = [f[0] for f in pending if f[0] < t_next]
+            upcoming = [math.ceil(f[0] / emu.dt - 1e-6) * emu.dt for f in pending]
+            upcoming = [x for x in upcoming if x < t_next]
             stop = min(upcoming) if upcoming else t_next
             emu.advance_to(stop)
             if stop >= t_next - 1e-12:
                 break
+        in_test = phase == "test"
         for msg in decoder.feed(emu.read()):
             if isinstance(msg, p.TorqueSensorSample):
-                ts.append(msg.stamp)
-                meas.append(msg.torque_z)
+                if in_test:  # (stamps before t0 fall out of the window below)
+                    ts.append(msg.stamp - t0)
+                    meas.append(msg.torque_z)
             elif isinstance(msg, p.MotorState):
-                max_speed = max(max_speed, abs(msg.speed))
-            elif isinstance(msg, p.Status):
+                w_target = msg.speed_target
+                if in_test:
+                    max_speed = max(max_speed, abs(msg.speed))
+            elif isinstance(msg, p.Status) and in_test:
                 saturated |= bool(msg.faults & (p.FAULT_BITS["SPEED_LIMIT"] | p.FAULT_BITS["VOLTAGE_SAT"]))
                 statuses += 1
                 speed_limited += bool(msg.faults & p.FAULT_BITS["SPEED_LIMIT"])
                 voltage_saturated += bool(msg.faults & p.FAULT_BITS["VOLTAGE_SAT"])
-        if t_next >= duration_s:
-            break
     t = np.asarray(ts)
     keep = (t >= start - 1e-9) & (t < duration_s - 1e-9)
     t = t[keep]
@@ -671,13 +730,17 @@ def trial_metrics(kind: str, amplitude: float, trial: TrialResult) -> dict[str, 
 
     The one estimator of every metric, in-process and over the graph: ``trial.desired`` is the
     continuous reference at the sensor's sample times; RMSE (Eq. 7), latency = the phase lag at
-    the dominant frequency (Eq. 8), and for squares Eq. 9's overshoot on the whole record, the
-    per-step overshoot relative to each step's size, and the rise time from the reference edges.
+    the dominant frequency (Eq. 8), for sines the zero-crossing pure delay, and for squares Eq. 9's
+    overshoot on the whole record, the per-step overshoot relative to each step's size, the rise
+    time and the 10 % / 50 % pure delays from the reference edges.
     """
     out = {
         "rmse": metrics.rmse(trial.measured, trial.desired),
         "latency": metrics.latency(trial.t, trial.measured, trial.desired),
     }
+    if kind == "sine":  # the pure delay beside Eq. 8's phase lag, on the 50 Hz zero-phase low-passed signal
+        out["crossing_delay"] = metrics.crossing_delay(trial.t, _zero_phase_lowpass(trial.t, trial.measured),
+                                                       trial.desired)
     if kind == "square":
         out["overshoot"] = metrics.overshoot(trial.measured, amplitude)
         out["step_overshoot"] = metrics.step_overshoot(trial.measured, trial.desired)
@@ -699,7 +762,8 @@ def _zero_phase_lowpass(t: np.ndarray, x: np.ndarray, cutoff_hz: float = 50.0) -
 def run_device_torque(modes: Iterable[int] = (p.MODE_VELOCITY_PID, p.MODE_FEEDFORWARD), tests: int = 5,
                       seed: int = 0, *, duration_s: float = 5.0, settle_periods: int = 1,
                       command_rate_hz: float = 200.0,
-                      link_delay_s: float = 0.0, options: EmulatorOptions | None = None,
+                      link_delay_s: float = 0.0, link_jitter_s: float = 0.0, centre_wheel: bool = True,
+                      options: EmulatorOptions | None = None,
                       conditions: Iterable[tuple[str, float, float]] | None = None) -> list[dict]:
     """Run every condition x mode x test; one dict per test (JSON-ready).
 
@@ -720,8 +784,9 @@ def run_device_torque(modes: Iterable[int] = (p.MODE_VELOCITY_PID, p.MODE_FEEDFO
             for test in range(tests):
                 s = seed * 1000 + test
                 trial = run_trial(kind, amplitude, omega, mode, seed=s, duration_s=duration_s,
+                                  start_speed=swing_centre(kind, amplitude, omega) if centre_wheel else None,
                                   settle_periods=settle_periods, command_rate_hz=command_rate_hz,
-                                  link_delay_s=link_delay_s, options=options)
+                                  link_delay_s=link_delay_s, link_jitter_s=link_jitter_s, options=options)
                 if kind == "sine":
                     ref = PAPER_TABLE_IV.get((amplitude, omega))
                     paper_row = None if ref is None else {"rmse": ref[0], "latency": ref[1]}
@@ -739,7 +804,7 @@ def run_device_torque(modes: Iterable[int] = (p.MODE_VELOCITY_PID, p.MODE_FEEDFO
                     "samples": int(trial.t.size), "duration_s": duration_s,
                     "window_s": [float(trial.t[0]), float(trial.t[-1])] if trial.t.size else None,
                     "settle_periods": settle_periods,
-                    "command_rate_hz": command_rate_hz, "link_delay_s": link_delay_s,
+                    "command_rate_hz": command_rate_hz, "link_delay_s": link_delay_s, "link_jitter_s": link_jitter_s,
                     "metrics_source": METRICS_SOURCE,
                 })
     return rows
@@ -758,14 +823,19 @@ def run_in_process(opts: Options) -> dict:
     done = 0
     for mode in modes:
         for cond in conditions():
-            per_test += run_device_torque((mode,), tests, seed, conditions=[cond])
+            per_test += run_device_torque((mode,), tests, seed, conditions=[cond],
+                                          options=calibration.paper_emulator_options(mode),
+                                          link_delay_s=calibration.WIFI_DELAY_S,
+                                          link_jitter_s=calibration.WIFI_JITTER_S)
             done += tests
             prog.update(done, f"{MODE_NAMES[mode]} {cond[0]} A={cond[1]} ω={cond[2]}")
     prog.update(done, "done", force=True)
     rows = summarize(per_test)  # the same table rows as over the graph
     plots = {}
     for kind, a, w in (("sine", 0.015, 8.0), ("square", 0.010, 5.0)):
-        tr = run_trial(kind, a, w, p.MODE_VELOCITY_PID, seed=seed * 1000)
+        tr = run_trial(kind, a, w, p.MODE_VELOCITY_PID, seed=seed * 1000, start_speed=swing_centre(kind, a, w),
+                       options=calibration.paper_emulator_options(p.MODE_VELOCITY_PID),
+                       link_delay_s=calibration.WIFI_DELAY_S, link_jitter_s=calibration.WIFI_JITTER_S)
         n = min(tr.t.size, 1500)
         plots[f"{kind} A={a} ω={w}"] = {"t": [round(float(x), 4) for x in tr.t[:n]],
                                         "desired": [round(float(x), 6) for x in tr.desired[:n]],
@@ -776,7 +846,7 @@ def run_in_process(opts: Options) -> dict:
         "how": "in-process: bihap_eval.experiments.device_torque.run_device_torque (emulator firmware + physics "
                "through the wire protocol; 500 Hz torque sensor); no bag",
         "metrics_source": METRICS_SOURCE, "seed": seed, "quick": bool(opts.quick), "tests_per_row": tests,
-        "run_s": round(time.monotonic() - t0, 2),
+        "device": calibration.describe(), "wheel_start": WHEEL_START, "run_s": round(time.monotonic() - t0, 2),
     }
 
 
@@ -787,33 +857,41 @@ def _budget(row: dict) -> str:
 
 
 def table_lines(result: dict) -> list[str]:
-    """Markdown tables per mode."""
+    """Markdown tables per mode (emulated device: the JSON's ``device`` says which)."""
     lines = []
+    dev = result.get("device") or {}
+    names = {"rmse": "RMSE (N·m)", "latency": "phase lag, Eq. 8 (s)", "overshoot": "overshoot, Eq. 9 (%)",
+             "rise_time": "rise time (s)"}
     for table, keys in (("IV", ("rmse", "latency")), ("V", ("rmse", "overshoot", "rise_time"))):
         rows = [r for r in result["rows"] if r["table"] == table]
         if not rows:
             continue
-        head = " | ".join(f"{k} ours [95 % CI] | paper | ratio" for k in keys)
-        extra = " step OS ours | pure delay 10 / 50 % (s) |" if table == "V" else ""
-        lines += [f"Table {table} ({rows[0]['signal']}; emulated device; over the ROS graph: "
-                  f"{result['over_ros_graph']}; budget: share of the device's status periods speed-limited / "
-                  "voltage-saturated; gaps: tests whose command stream paused > 20 ms)", "",
-                  f"| mode | A (N·m) | ω (rad/s) | {head} |{extra} tests | budget | gaps |",
-                  "|---|---|---|" + "---|" * (3 * len(keys)) + ("---|---|" if extra else "") + "---|---|---|"]
+        head = " | ".join(f"{names[k]} ours [95 % CI] | paper | ratio" for k in keys)
+        extra = (" step OS ours (%) | pure delay 10 / 50 % (s) |" if table == "V"
+                 else " pure delay, zero crossings (s) |")
+        lines += [f"Table {table} ({rows[0]['signal']}; **emulated device**"
+                  + (f", {dev['plant']}" if dev.get("plant") else "")
+                  + f"; over the ROS graph: {result['over_ros_graph']}; budget: share of the device's status "
+                  "periods speed-limited / voltage-saturated; gaps: tests whose command stream paused > 20 ms; "
+                  "repeats: tests repeated for a host stall)", "",
+                  f"| mode | A (N·m) | ω (rad/s) | {head} |{extra} tests | budget | gaps | repeats |",
+                  "|---|---|---|" + "---|" * (3 * len(keys)) + ("---|---|" if table == "V" else "---|")
+                  + "---|---|---|---|"]
         for r in rows:
             cells = []
             for k in keys:
                 cells += [with_interval(r["ours"].get(k), (r.get("ci95") or {}).get(k)), fmt_cell(r["paper"].get(k)),
                           fmt_cell(r["ratio"].get(k), 2)]
-            if extra:
+            if table == "V":
                 cells += [fmt_cell(r["ours"].get("step_overshoot"), 2),
                           f"{fmt_cell(r['ours'].get('delay_10'))} / {fmt_cell(r['ours'].get('delay_50'))}"]
+            else:
+                cells += [with_interval(r["ours"].get("crossing_delay"), (r.get("ci95") or {}).get("crossing_delay"))]
             lines.append(f"| {r['mode']} | {r['amplitude']:g} | {r['omega']:g} | " + " | ".join(cells)
-                         + f" | {r['tests']} | {_budget(r)} | {r.get('command_gap_flagged', '–')} |")
+                         + f" | {r['tests']} | {_budget(r)} | {r.get('command_gap_flagged', '–')} |"
+                         + f" {r.get('repeated_for_host_stall', '–')} |")
         lines.append("")
     return lines
-
-
 
 
 __all__ = ["MODE_NAMES", "NAME", "PAPER_TABLE_IV", "PAPER_TABLE_V", "SINE_CONDITIONS", "SQUARE_CONDITIONS",
