@@ -1,8 +1,8 @@
 """`./bihap experiment device-torque --quick --json`: Tables IV/V over the ROS graph, from the bags.
 
-Reference publisher -> device_bridge -> pty -> device_emulator (real time) -> torque
-sensor -> device_bridge -> recorder, one graph per rendering mode; the metrics must come
-from the bags. About a minute (2 x 6 tests of 3 s + start-up).
+Reference publisher -> device_bridge -> pty -> device_emulator (real time, the paper-calibrated
+device behind the emulated Wi-Fi link) -> torque sensor -> device_bridge -> recorder, one graph per
+rendering mode; the metrics must come from the bags. About a minute (2 x 6 tests of 3 s + start-up).
 """
 from __future__ import annotations
 
@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 from cli_runner import run_json
+
+from bihap_device import calibration
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -38,27 +40,32 @@ def test_device_torque_quick_over_the_graph_from_the_bags(tmp_path: Path):
         # a window the host stalled in was repeated (at most 3 attempts), and the rejected ones are kept
         assert 1 <= t["attempts"] <= 3 and len(t["rejected"]) == t["attempts"] - 1, t
         if not t["host_stall"]:
-            assert t["max_sensor_lag_s"] <= 0.05 and t["max_command_gap_s"] <= 0.05, t
+            assert t["max_sensor_lag_s"] <= 0.15 and t["max_command_gap_s"] <= 0.05, t
+    by = {(x["mode"], x["signal"], x["amplitude"], x["omega"]): x["ours"] for x in r["rows"]}
+    stalled = {(t["mode"], t["signal"], t["amplitude"], t["omega"]) for t in r["per_test"] if t["host_stall"]}
+    assert r["device"]["emulated"] and r["device"]["plant"].startswith("paper")
     for row in r["rows"]:
-        o = row["ours"]
+        key = (row["mode"], row["signal"], row["amplitude"], row["omega"])
+        o, a = row["ours"], row["amplitude"]
         keys = ("rmse", "latency") if row["signal"] == "sine" else ("rmse", "overshoot", "rise_time")
         assert set(keys) == set(row["paper"]) and set(keys) <= set(o)
-        # the device renders the command: error below twice the amplitude, and the lag well below half
-        # the fastest period (0.2 s at 16 rad/s: an inverted or stale stream would show there); a loaded
-        # host delays its commands by some tens of ms
-        assert 0.0 < o["rmse"] < 2 * row["amplitude"], row  # the paper-mode square rings past A
-        stalled = [t for t in r["per_test"] if t["host_stall"] and (t["mode"], t["signal"], t["amplitude"],
-                                                                    t["omega"]) == (row["mode"], row["signal"],
-                                                                                    row["amplitude"], row["omega"])]
-        if not stalled:  # (a window stalled in all three attempts measures the host, not the device)
-            assert abs(o["latency"]) < 0.15, row
         assert row["ratio"]["rmse"] == pytest.approx(o["rmse"] / row["paper"]["rmse"])
-        if row["signal"] == "square":
-            assert math.isfinite(o["rise_time"]) and 0.0 <= o["rise_time"] < 0.2, row
-            # Eq. 9 (p_d = A) on a -A -> +A swing vs the per-step overshoot (relative to 2A)
-            assert o["overshoot"] > 0.0 and o["step_overshoot"] == pytest.approx(o["overshoot"] / 2, rel=0.35)
-    by = {(x["mode"], x["signal"], x["amplitude"]): x["ours"] for x in r["rows"]}
-    # the paper's velocity loop rings on square edges far more than the feed-forward mode
-    for a in (0.01, 0.02):
-        assert by[("velocity_pid", "square", a)]["overshoot"] > by[("feedforward", "square", a)]["overshoot"]
+        if row["signal"] == "sine":
+            # the device renders the command: better than a motionless wheel (RMSE A/sqrt 2) where it can
+            # (our mode; the paper's where the sine's slope A ω stays within its torque slew), and never
+            # inverted (RMSE sqrt 2 A) even where the slew flattens the sine
+            unslewed = row["mode"] == "feedforward" or a * row["omega"] <= calibration.PAPER_TORQUE_SLEW
+            assert 0.0 < o["rmse"] < (a / math.sqrt(2) if unslewed else math.sqrt(2) * a), row
+            if key not in stalled:  # (a window stalled in all three attempts measures the host)
+                assert 0.0 < o["latency"] < 0.15, row
+                if row["mode"] == "feedforward":  # the emulated Wi-Fi link delays every sign change
+                    assert calibration.WIFI_DELAY_S <= o["crossing_delay"] < 0.05, row
+        else:
+            assert 0.0 < o["rmse"] < 2 * a and math.isfinite(o["rise_time"]), row
+    # the paper's mode slews its torque (rise time in proportion to the step); ours does not
+    sq = [(m, "square", a, 5.0) for m in ("velocity_pid", "feedforward") for a in (0.01, 0.02)]
+    if not stalled & set(sq):
+        pid = [by[("velocity_pid", "square", a, 5.0)]["rise_time"] for a in (0.01, 0.02)]
+        ff = [by[("feedforward", "square", a, 5.0)]["rise_time"] for a in (0.01, 0.02)]
+        assert pid[1] > 1.5 * pid[0] and all(f < 0.05 and 2 * f < p_ for f, p_ in zip(ff, pid)), (pid, ff)
     assert json.loads((tmp_path / "device_torque.json").read_text())["rows"][0]["ours"] == r["rows"][0]["ours"]

@@ -15,8 +15,9 @@ residuals, validation on a disjoint seed block and the sensitivity, is
   V's rise time grows in proportion to the step; our feed-forward mode is another firmware path
   and has none), the firmware's speed limit at its hard limit and no momentum washout.
 - :data:`PAPER_SENSOR_NOISE` (N·m rms): the rig torque sensor's noise (Eq. 9 takes the raw peak).
-- :data:`WIFI_DELAY_S`, the one-way host -> device delay of the paper's link, and
-  :data:`WIFI_JITTER_S` (an assumption: a quarter of the delay; the paper reports no spread).
+- :data:`WIFI_MEAN_DELAY_S`, the mean one-way host -> device delay of the paper's link (fitted
+  as a constant delay), emulated as :data:`WIFI_DELAY_S` + an exponential jitter of mean
+  :data:`WIFI_JITTER_S` (an assumption: a quarter of the mean; the paper reports no spread).
 """
 
 from __future__ import annotations
@@ -29,15 +30,18 @@ from .physics import MotorParams
 from .sensors import TorqueSensorParams
 
 # fitted (doc/calibration/device_calibration.json, "fitted"); test_calibration checks they agree
-PAPER_RESISTANCE = 0.0
-PAPER_KT = 0.0
-PAPER_COULOMB = 0.0
-PAPER_VOLTAGE_LIMIT = 0.0
-PAPER_TORQUE_SLEW = 0.0
-WIFI_DELAY_S = 0.0
-PAPER_SENSOR_NOISE = 0.0
+PAPER_RESISTANCE = 0.9999888248954568
+PAPER_KT = 0.09265601174532047
+PAPER_COULOMB = 0.0010573743206571506
+PAPER_VOLTAGE_LIMIT = 12.0
+PAPER_TORQUE_SLEW = 0.1716784779907787
+WIFI_MEAN_DELAY_S = 0.01013622232628084
+PAPER_SENSOR_NOISE = 0.0006402046590405975
 
-WIFI_JITTER_S = WIFI_DELAY_S / 4.0
+WIFI_JITTER_S = WIFI_MEAN_DELAY_S / 4.0
+"""s: mean of the link's exponential extra delay (an assumption: the paper reports no spread)."""
+WIFI_DELAY_S = WIFI_MEAN_DELAY_S - WIFI_JITTER_S
+"""s: the link's constant part, so that its mean one-way delay is the fitted WIFI_MEAN_DELAY_S."""
 PAPER_SPEED_LIMIT = 250.0
 """rad/s: the firmware's hard limit (the A = 0.02 N·m square swings the wheel by 262 rad/s)."""
 PAPER_WASHOUT_DEADBAND = 250.0
@@ -71,5 +75,6 @@ def describe() -> dict:
             "resistance_ohm": PAPER_RESISTANCE, "kt_nm_per_a": PAPER_KT, "coulomb_nm": PAPER_COULOMB,
             "voltage_limit_v": PAPER_VOLTAGE_LIMIT, "torque_slew_nm_per_s": PAPER_TORQUE_SLEW,
             "speed_limit_rad_s": PAPER_SPEED_LIMIT, "washout_deadband_rad_s": PAPER_WASHOUT_DEADBAND,
-            "sensor_noise_nm": PAPER_SENSOR_NOISE, "link_delay_s": WIFI_DELAY_S, "link_jitter_s": WIFI_JITTER_S,
+            "sensor_noise_nm": PAPER_SENSOR_NOISE, "link_mean_delay_s": WIFI_MEAN_DELAY_S,
+            "link_delay_s": WIFI_DELAY_S, "link_jitter_s": WIFI_JITTER_S,
             "calibration_record": "doc/calibration/device_calibration.json"}

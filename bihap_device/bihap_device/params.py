@@ -262,7 +262,7 @@ _DESCRIPTIONS = {
     "plant": "emulated motor: 'default' (assumed 2804 gimbal motor) or 'paper' (fitted to the paper's Tables IV/V, "
              "bihap_device.calibration)",
     "link_delay": "one-way host -> device delay of the emulated link (s; 0 = a wire; the paper's Wi-Fi: "
-                  "bihap_device.calibration.WIFI_DELAY_S)",
+                  "bihap_device.calibration.WIFI_DELAY_S + WIFI_JITTER_S)",
     "link_jitter": "mean exponential extra delay of the emulated link, in order (s)",
 }
 #: emulated plants (EmulatorSettings.plant)

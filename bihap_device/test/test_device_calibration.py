@@ -31,7 +31,8 @@ def test_the_fitted_values_are_the_committed_record_s():
     assert fitted["coulomb"] == calibration.PAPER_COULOMB
     assert fitted["voltage_limit"] == calibration.PAPER_VOLTAGE_LIMIT
     assert fitted["torque_slew"] == calibration.PAPER_TORQUE_SLEW
-    assert fitted["link_delay_s"] == calibration.WIFI_DELAY_S
+    assert fitted["link_delay_s"] == calibration.WIFI_MEAN_DELAY_S
+    assert calibration.WIFI_DELAY_S + calibration.WIFI_JITTER_S == pytest.approx(calibration.WIFI_MEAN_DELAY_S)
     assert fitted["sensor_noise"] == calibration.PAPER_SENSOR_NOISE
     assert rec["validation"]["residuals"] and rec["sensitivity"]
 

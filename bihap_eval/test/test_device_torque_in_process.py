@@ -91,6 +91,8 @@ def test_a_test_window_the_host_stalled_in_is_named_for_a_repeat():
     assert plan.stall() == ""  # a clean 200 Hz stream with every sensor sample on time
     plan.max_gap_s = te.STALL_RETRY_S + 0.01
     assert "command gap" in plan.stall()
+    plan.max_gap_s, plan.max_sensor_lag_s = 0.006, te.LAG_RETRY_S - 0.01  # read bursts: not a stall
+    assert plan.stall() == ""
     plan.max_gap_s, plan.max_sensor_lag_s = 0.006, 0.5  # the link went silent: samples arrive late
     assert "late" in plan.stall()
     plan.max_sensor_lag_s, plan.live_samples = 0.004, 127  # the bridge dropped the link: samples lost

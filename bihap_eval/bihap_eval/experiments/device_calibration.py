@@ -244,9 +244,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-sensitivity", action="store_true")
     a = ap.parse_args(argv)
     start = PlantFit.from_vector(a.start) if a.start else START
-    began = {"command": " ".join(["./bihap python -m bihap_eval.experiments.device_calibration", *(argv or sys.argv[1:])]),
-             "code": code_state(Path(__file__).resolve().parent), "date": time.strftime("%Y-%m-%d %H:%M:%S UTC",
-                                                                                         time.gmtime())}
+    command = " ".join(["./bihap python -m bihap_eval.experiments.device_calibration", *(argv or sys.argv[1:])])
+    began = {"command": command, "code": code_state(Path(__file__).resolve().parent),
+             "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}
     rec = {"provenance": began, **fit(start, max_evals=a.max_evals)}
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(rec, indent=1))  # the fit itself first: validation and sensitivity follow

@@ -34,8 +34,8 @@ it, ``step_overshoot`` (per step, relative to the step's size: the square swings
 rise time (edge -> 90 % of the step, mean over edges).
 
 A test is checked live before the next one starts: when the host stalled in its analysis
-window (a command gap, or a sensor sample reaching the experiment process, over
-:data:`STALL_RETRY_S` late, or under :data:`MIN_SAMPLE_SHARE` of the sensor samples) the
+window (a command gap over :data:`STALL_RETRY_S`, a sensor sample reaching the experiment
+process over :data:`LAG_RETRY_S` late, or under :data:`MIN_SAMPLE_SHARE` of the sensor samples) the
 test is repeated, up to :data:`MAX_ATTEMPTS` attempts; the rejected attempts stay in the bag
 and in the JSON (``per_test[].rejected``, ``rows[].repeated_for_host_stall``). When every
 attempt stalled, the least stalled one is analysed and its stall is named in ``host_stall``.
@@ -97,11 +97,14 @@ HOST_RATE_LIMIT = 1000.0
 FLYWHEEL_J = 4.8e-5  # kg·m², the paper's flywheel (same as the emulator)
 MODES = ("velocity_pid", "feedforward")
 #: A test is repeated (up to MAX_ATTEMPTS in all) when the host stalled during its analysis window:
-#: a command gap or a sensor sample that reached the experiment process later than STALL_RETRY_S
-#: after its stamp, or fewer than MIN_SAMPLE_SHARE of the 500 Hz sensor samples. Such a window
-#: measures the host's scheduler (a stalled pump renders late commands as phase lag), not the
-#: device. Every rejected attempt is kept in the JSON (``rejected``) and in the bag.
+#: a command gap over STALL_RETRY_S, a sensor sample that reached the experiment process later than
+#: LAG_RETRY_S after its stamp (a stalled emulator or bridge; the bridge's read bursts and the
+#: experiment's own executor add ~20 ms on an idle 2-core machine), or fewer than MIN_SAMPLE_SHARE
+#: of the 500 Hz sensor samples. Such a window measures the host's scheduler (a stalled pump
+#: renders late commands as phase lag), not the device. Every rejected attempt is kept in the JSON
+#: (``rejected``) and in the bag.
 STALL_RETRY_S = 0.05
+LAG_RETRY_S = 0.15
 MIN_SAMPLE_SHARE = 0.8
 MAX_ATTEMPTS = 3
 
@@ -144,7 +147,7 @@ class TorqueTestPlan:
         why = []
         if self.max_gap_s > STALL_RETRY_S:
             why.append(f"command gap {self.max_gap_s * 1e3:.0f} ms")
-        if self.max_sensor_lag_s > STALL_RETRY_S:
+        if self.max_sensor_lag_s > LAG_RETRY_S:
             why.append(f"sensor sample {self.max_sensor_lag_s * 1e3:.0f} ms late")
         if self.live_samples < MIN_SAMPLE_SHARE * 500.0 * (hi - lo):
             why.append(f"{self.live_samples} sensor samples (expected ~{500.0 * (hi - lo):.0f})")
