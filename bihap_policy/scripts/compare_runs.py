@@ -1,20 +1,49 @@
-"""Plot several training runs' learning curves side by side (success vs env steps and wall time).
+"""Plot several training runs' learning curves side by side (success vs env steps and wall time),
+and optionally write them as one CSV with a 95 % interval on every point.
 
     ./bihap python bihap_policy/scripts/compare_runs.py bihap_policy/runs/A bihap_policy/runs/B \
-        --out bihap_policy/doc/runs.png
+        --out bihap_policy/doc/runs.png [--csv bihap_policy/doc/runs.csv]
+
+CSV columns: run, learner, env_steps, wall_time_s, episodes (of that periodic evaluation),
+success_0.1 with its 95 % Wilson interval (lo/hi), the same at 0.05 rad. ``learner`` comes from the
+run's ``config.json`` (SB3 runs name theirs; our trainer's runs are "bihap_policy DDPG+HER").
 """
 from __future__ import annotations
 
 import argparse
+import csv
+import json
 from pathlib import Path
 
+from bihap_policy.evaluation import rate_interval
 from bihap_policy.plots import plot_runs
+
+CSV_FIELDS = ["run", "learner", "env_steps", "wall_time_s", "episodes", "success_0.1", "success_0.1_lo",
+              "success_0.1_hi", "success_0.05", "success_0.05_lo", "success_0.05_hi"]
+
+
+def curve_rows(run: Path) -> list[dict]:
+    """One CSV row per periodic evaluation of ``run``."""
+    config = json.loads((run / "config.json").read_text())
+    learner = config.get("learner") or "bihap_policy DDPG+HER"
+    n = int(config.get("eval_episodes") or 0)
+    out = []
+    for r in csv.DictReader((run / "metrics.csv").open()):
+        row = {"run": run.name, "learner": learner, "env_steps": int(float(r["env_steps"])),
+               "wall_time_s": float(r["wall_time_s"]), "episodes": n}
+        for thr in ("0.1", "0.05"):
+            rate = float(r[f"success_rate_{thr}"])
+            lo, hi = rate_interval(round(rate * n), n) if n else (float("nan"), float("nan"))
+            row.update({f"success_{thr}": rate, f"success_{thr}_lo": round(lo, 4), f"success_{thr}_hi": round(hi, 4)})
+        out.append(row)
+    return out
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("runs", nargs="+", type=Path, help="run directories (each with metrics.csv)")
+    p.add_argument("runs", nargs="+", type=Path, help="run directories (each with metrics.csv and config.json)")
     p.add_argument("--out", type=Path, default=Path("bihap_policy/doc/runs.png"))
+    p.add_argument("--csv", type=Path, help="also write the curves as one CSV with 95 % intervals")
     p.add_argument("--window", type=int, default=5, help="trailing-mean window, in evaluations")
     args = p.parse_args()
     missing = [str(r) for r in args.runs if not (r / "metrics.csv").exists()]
@@ -23,6 +52,14 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     plot_runs(args.runs, args.out, args.window)
     print(f"wrote {args.out}")
+    if args.csv:
+        rows = [row for run in args.runs for row in curve_rows(run)]
+        args.csv.parent.mkdir(parents=True, exist_ok=True)
+        with args.csv.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=CSV_FIELDS)
+            w.writeheader()
+            w.writerows(rows)
+        print(f"wrote {args.csv} ({len(rows)} evaluations)")
 
 
 if __name__ == "__main__":
