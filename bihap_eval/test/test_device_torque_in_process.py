@@ -101,11 +101,11 @@ def test_a_test_window_the_host_stalled_in_is_named_for_a_repeat():
     # all attempts stalled: the one with enough samples and the shortest stall is analysed
     plan.t0_ns = 1
     plan.reject_attempt(plan.stall())
-    plan.t0_ns, plan.live_samples, plan.max_sensor_lag_s = 2, int(500 * (hi - lo)), 0.08
+    plan.t0_ns, plan.live_samples, plan.max_sensor_lag_s = 2, int(500 * (hi - lo)), te.LAG_RETRY_S + 0.03
     plan.reject_attempt(plan.stall())
     plan.t0_ns, plan.live_samples, plan.max_sensor_lag_s = 3, int(500 * (hi - lo)), 0.3
     plan.keep_least_stalled()
-    assert plan.t0_ns == 2 and plan.max_sensor_lag_s == 0.08 and "late" in plan.stall()
+    assert plan.t0_ns == 2 and plan.max_sensor_lag_s == te.LAG_RETRY_S + 0.03 and "late" in plan.stall()
     assert sorted(a["t0_ns"] for a in plan.rejected) == [1, 3]
 
 
