@@ -167,9 +167,21 @@ def build_report(d: Path) -> Path:
         lines += provenance_lines(r) + [""]
     if "device-torque" in results:
         r = results["device-torque"]
-        lines += ["## Device torque on the emulated device (Tables IV and V)", "",
-                  "**These numbers come from the emulated device (bihap_device.emulator: assumed motor and "
-                  "flywheel parameters, see bihap_device/README.md), not from the paper's hardware.**", ""]
+        dev = r.get("device") or {}
+        lines += ["## Device torque on the emulated device (Tables IV and V)", ""]
+        if str(dev.get("plant", "")).startswith("paper"):
+            lines += ["**These numbers come from the emulated device calibrated to the paper's hardware "
+                      "(bihap_device.calibration: motor, torque slew of the paper's mode, Wi-Fi delay and sensor "
+                      "noise fitted so that the paper's gains reproduce its velocity-PID rows; record: "
+                      f"{dev.get('calibration_record')}), not from the paper's hardware.** The calibration "
+                      "reproduces Table V (overshoot, rise time, RMSE within 4–28 %) but not Table IV (2 of "
+                      "its 8 values within ±30 %; bihap_device/README.md says why), so the velocity_pid rows "
+                      "are the paper's device only for squares. "
+                      + (r["wheel_start"][:1].upper() + r["wheel_start"][1:] + "." if r.get("wheel_start") else ""),
+                      ""]
+        else:
+            lines += ["**These numbers come from the emulated device (bihap_device.emulator: assumed motor and "
+                      "flywheel parameters, see bihap_device/README.md), not from the paper's hardware.**", ""]
         lines += device_torque.table_lines(r)
         name = plot_torque(r, d)
         if name:

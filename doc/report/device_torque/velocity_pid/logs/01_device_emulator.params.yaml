@@ -2,6 +2,9 @@
   ros__parameters:
     clock: realtime
     imu_fused: true
+    link_delay: 0.00760216674471063
+    link_jitter: 0.00253405558157021
+    plant: paper
     pty_link: /work/main/doc/report/device_torque/velocity_pid/device.pty
     rendering_mode: 0
     seed: 0
