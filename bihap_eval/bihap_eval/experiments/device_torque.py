@@ -356,7 +356,7 @@ class ReferencePublisher:
                 return self.watch.speed_target - speed_rad_s
 
         def value(_t: float) -> float:
-            return max(-0.04, min(0.04, FLYWHEEL_J * RECENTRE_GAIN * error()))
+            return recentre_torque(error())
 
         self.stream(value, RECENTRE_S, graph=graph, until=lambda: abs(error()) < RECENTRE_DONE,
                     max_s=RECENTRE_MAX_S)
@@ -628,6 +628,12 @@ def analysis_window(omega: float, duration_s: float, settle_periods: int) -> tup
     return settle_periods * period, (settle_periods + n) * period
 
 
+def recentre_torque(speed_error: float) -> float:
+    """The host's re-centring law (N·m): tau = J k (w_t - w0), clamped to ±0.04 N·m (the body feels
+    -J dw/dt, so a positive torque lowers the wheel's speed target)."""
+    return max(-0.04, min(0.04, FLYWHEEL_J * RECENTRE_GAIN * speed_error))
+
+
 def swing_centre(kind: str, amplitude: float, omega: float, inertia: float = FLYWHEEL_J) -> float:
     """Wheel speed (rad/s) at which a test's speed swing is symmetric about zero.
 
@@ -682,7 +688,7 @@ def run_trial(kind: str, amplitude: float, omega: float, mode: int, *, seed: int
         if phase == "test" and t_send - t0 >= duration_s:
             break
         if phase == "centre":
-            tau = max(-0.04, min(0.04, FLYWHEEL_J * RECENTRE_GAIN * (w_target - start_speed)))
+            tau = recentre_torque(w_target - start_speed)
         elif phase == "hold":
             tau = 0.0
         else:
