@@ -33,6 +33,7 @@ import time
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
@@ -57,6 +58,15 @@ __all__ = ["DeviceBridgeNode", "main", "STATE_KEEPALIVE_HZ"]
 STATE_KEEPALIVE_HZ = 20.0
 
 
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+"""The feedback command: reliable, only the newest kept. Each command holds the whole state
+(torque, vibration, task state), so one that a newer one overtook is worth nothing; with a
+deeper queue a bridge that fell behind a 200 Hz stream would render every torque up to
+depth x 5 ms late instead of catching up at once (the likely cause of a feed-forward rise time
+of 59 ms instead of ~18 ms in one device-torque test run on a loaded machine)."""
+
+
 class DeviceBridgeNode(Node):
     """ROS shell: parameters <-> BridgeConfig, messages <-> core hooks."""
 
@@ -77,7 +87,7 @@ class DeviceBridgeNode(Node):
         where = (f"GY-95T {self._values['imu_url']} + SimpleFOC {self._values['motor_url']}"
                  if self.transport == "stock" else str(self._values["url"]))
         self.diagnostics = DiagnosticsPublisher(self, where)
-        self.create_subscription(FeedbackCommand, "/bihap/feedback/command", self._on_command, 10)
+        self.create_subscription(FeedbackCommand, "/bihap/feedback/command", self._on_command, COMMAND_QOS)
         self.create_service(Trigger, "/bihap/device/recentre", self._on_recentre)
         # DeviceState rides on the device's own reports (no 100 Hz timer waking the executor)
         self._state_pacer = ReportPacer(float(self._values["state_rate"]), 1.0 / STATE_KEEPALIVE_HZ)

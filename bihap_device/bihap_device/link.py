@@ -90,17 +90,50 @@ def stale_link(path: str) -> bool:
     return True
 
 
-def _read(port: serial.SerialBase, waiting: int, limit: int = 65536) -> bytes:
-    """Up to ``limit`` bytes: what is there, else what arrives within the port's timeout."""
-    sock = _socket_of(port)
-    if sock is None:
-        return port.read(max(1, min(waiting, limit)))
-    if not waiting and not select.select([sock], [], [], port.timeout)[0]:
-        return b""
-    data = sock.recv(limit)
-    if not data:
-        raise serial.SerialException("socket disconnected")
-    return data
+READ_CHUNK = 65536
+"""Most bytes one read takes (one read takes everything that is there, up to this)."""
+
+
+class _Reader:
+    """One wake and one system call per read burst on a port's file descriptor.
+
+    pyserial's ``read`` is a Python loop (a ``select`` on the port and an abort pipe, a
+    ``Timeout`` object, ``os.read`` until ``size`` bytes), and asking ``in_waiting`` first is an
+    ``ioctl`` more: on an idle machine, with the device's ~600 separate writes a second, that was
+    most of the bridge's link thread. Here a ``poll`` registered once waits for input and one
+    ``os.read`` / ``recv`` takes all of it. Ports without a file descriptor (``loop://``) fall
+    back to pyserial's ``read``.
+    """
+
+    def __init__(self, port: serial.SerialBase) -> None:
+        self.port = port
+        self.sock = _socket_of(port)
+        fd = self.sock.fileno() if self.sock is not None else getattr(port, "fd", None)
+        self.fd: int | None = fd if isinstance(fd, int) and fd >= 0 else None
+        self.timeout_ms = int(1000 * (port.timeout if port.timeout is not None else 0.02))
+        self._poll = None
+        if self.fd is not None:
+            self._poll = select.poll()
+            self._poll.register(self.fd, select.POLLIN | select.POLLPRI)
+
+    def read(self, limit: int = READ_CHUNK) -> bytes:
+        """Up to ``limit`` bytes: what is there, else what arrives within the port's timeout
+        (b"" when nothing did). Raises ``serial.SerialException`` / ``OSError`` on a lost port."""
+        if self._poll is None:
+            return self.port.read(max(1, min(self.port.in_waiting, limit)))
+        if not self._poll.poll(self.timeout_ms):
+            return b""
+        try:
+            data = self.sock.recv(limit) if self.sock is not None else os.read(self.fd, limit)
+        except BlockingIOError:
+            return b""  # woken without data (a signal, a spurious wake)
+        if not data:
+            raise serial.SerialException("the other end closed the link (EOF)")
+        return data
+
+    def waiting(self) -> int:
+        """Bytes still unread."""
+        return _waiting(self.port)
 
 
 class SerialLink:
@@ -267,29 +300,36 @@ class SerialLink:
                 self._stop.wait(self.backoff_initial if wait is None else wait)
 
     def _read_until_lost(self, port: serial.SerialBase) -> None:
+        reader = _Reader(port)
         while not (self._stop.is_set() or self._drop.is_set()):
             try:
-                waiting = _waiting(port)
-                if self.max_backlog is not None and waiting > self.max_backlog:
-                    skipped = 0
-                    while skipped < waiting - self.keep_backlog:  # read to discard: the oldest part
-                        rest = waiting - self.keep_backlog - skipped
-                        got = len(_read(port, rest, rest))
-                        if not got:
-                            break
-                        skipped += got
-                    self.stats.bytes_skipped += skipped
-                    self.stats.skips += 1
-                    if self._on_skip is not None:
-                        self._safe(self._on_skip, skipped)
-                    waiting = _waiting(port)
-                data = _read(port, waiting)
+                data = reader.read()
+                if data and self.max_backlog is not None and len(data) > self.max_backlog:
+                    data = self._skip_backlog(reader, data)
             except (serial.SerialException, OSError, TypeError, ValueError) as exc:
                 self._error(f"read from {self.resolved}: {exc}")
                 return
             if data:
                 self.stats.bytes_rx += len(data)
                 self._safe(self._on_bytes, data)
+
+    def _skip_backlog(self, reader: _Reader, data: bytes) -> bytes:
+        """The reader fell behind (one read took more than ``max_backlog`` bytes): discard all
+        but the newest ``keep_backlog`` bytes, reading on while more is queued; returns them."""
+        total, tail = len(data), data[-self.keep_backlog:] if self.keep_backlog > 0 else b""
+        for _ in range(64):  # more came meanwhile: it is newer, read on (bounded: a live stream)
+            waiting = reader.waiting()
+            if waiting <= 0:
+                break
+            chunk = reader.read(max(waiting, READ_CHUNK))
+            total += len(chunk)
+            tail = (tail + chunk)[-self.keep_backlog:] if self.keep_backlog > 0 else b""
+        skipped = total - len(tail)
+        self.stats.bytes_skipped += skipped
+        self.stats.skips += 1
+        if self._on_skip is not None:
+            self._safe(self._on_skip, skipped)
+        return tail
 
     def _safe(self, fn: Callable, *args):
         try:

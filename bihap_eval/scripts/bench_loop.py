@@ -13,8 +13,11 @@ writes. All times are ``time.monotonic()`` of this machine (one clock for every 
 
 Paths (p50 / p99 over the samples, ms, and as a ratio to the bare hop's p50 / p99):
 
-1. ``bare hop``: one rclpy publish -> receive between two processes (an echo process;
-   round trip / 2), same QoS as the loop's streams.
+1. ``bare hop``: one rclpy publish -> receive between two processes (an echo process spinning
+   ``rclpy.spin``'s ``SingleThreadedExecutor``; round trip / 2), same QoS as the loop's streams:
+   the reference of every ratio. ``bare hop (events executor)``: the same through an echo on
+   rclpy's ``EventsExecutor``, which the nodes spin by default (``BIHAP_EXECUTOR``), so a reader
+   can tell what the executor gives from what the nodes' own code does.
 2. ``command -> frame``: a FeedbackCommand published -> the TorqueCommand frame on the link
    (the bridge alone; torque reversals +-0.02 N*m at 50 Hz).
 3. ``pose -> torque frame``: an object pose published -> the first torque frame on the link
@@ -50,6 +53,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from bihap_common.node_main import executor_kind
 from bihap_device import protocol as p
 from bihap_device.emulator_server import PtyTransport
 from bihap_device.session import DeviceSessions
@@ -66,14 +70,19 @@ ECHO = r'''
 import sys, rclpy
 from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy
 from geometry_msgs.msg import PoseStamped
+from bihap_common.node_main import make_executor
 qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
                  durability=DurabilityPolicy.VOLATILE)
+kind = sys.argv[1]
 rclpy.init()
-n = rclpy.create_node("bench_echo")
-pub = n.create_publisher(PoseStamped, "/bench/pong", qos)
-n.create_subscription(PoseStamped, "/bench/ping", pub.publish, qos)
+n = rclpy.create_node("bench_echo_" + kind)
+pub = n.create_publisher(PoseStamped, "/bench/pong_" + kind, qos)
+n.create_subscription(PoseStamped, "/bench/ping_" + kind, pub.publish, qos)
+ex = make_executor(kind)
+ex.add_node(n)
 try:
-    rclpy.spin(n)
+    while rclpy.ok():
+        ex.spin_once(timeout_sec=0.1)  # (EventsExecutor.spin() hangs in these rclpy wheels)
 except BaseException:
     pass
 '''
@@ -212,9 +221,10 @@ class Graph:
                                             stderr=subprocess.DEVNULL)
         return self.procs[name]
 
-    def start_echo(self) -> None:
-        self.procs["echo"] = subprocess.Popen([sys.executable, "-c", ECHO], env=self.env,
-                                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    def start_echo(self, kind: str) -> None:
+        """An echo process spinning ``kind`` (``single``: rclpy.spin's executor; ``events``)."""
+        self.procs[f"echo_{kind}"] = subprocess.Popen([sys.executable, "-c", ECHO, kind], env=self.env,
+                                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
     def stop(self) -> None:
         for proc in self.procs.values():
@@ -256,26 +266,13 @@ def main(argv: list[str] | None = None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench_loop_"))
     device = BenchDevice(str(tmp / "device"))
     device.start()
-    results: dict = {"domain": domain, "event_driven": args.event_driven == "true", "rate_hz": args.rate_hz}
+    results: dict = {"domain": domain, "event_driven": args.event_driven == "true", "rate_hz": args.rate_hz,
+                     "node_executor": executor_kind()}
     try:
-        # 1. bare hop ---------------------------------------------------------------
-        graph.start_echo()
-        pongs: dict[int, float] = {}
-        ping = node.create_publisher(PoseStamped, "/bench/ping", STREAM_QOS)
-        node.create_subscription(PoseStamped, "/bench/pong",
-                                 lambda m: pongs.setdefault(m.header.stamp.nanosec, time.monotonic()), STREAM_QOS)
-        _wait(lambda: node.count_subscribers("/bench/ping") and node.count_publishers("/bench/pong"), 30, "echo discovery")
-        sent: dict[int, float] = {}
-        for i in range(1, args.reversals + 50):
-            m = _pose(0.0)
-            m.header.stamp.nanosec = i
-            sent[i] = time.monotonic()
-            ping.publish(m)
-            time.sleep(0.01)
-        time.sleep(0.2)
-        hops = [(pongs[i] - sent[i]) / 2 for i in sent if i in pongs and i > 50]
-        results["bare_hop"] = _pct(hops)
-        print(f"[bench] bare hop: {results['bare_hop']}", flush=True)
+        # 1. bare hops: rclpy.spin's executor (the reference of every ratio), then the events one
+        for kind, key in (("single", "bare_hop"), ("events", "bare_hop_events_executor")):
+            results[key] = _pct(_bare_hops(node, graph, kind, args.reversals))
+            print(f"[bench] {key}: {results[key]}", flush=True)
 
         # 2. bridge only: command -> frame ------------------------------------------------
         bridge_params = {"url": str(tmp / "device"), "device_id": DEVICE_ID, "send_config": False}
@@ -360,6 +357,26 @@ def main(argv: list[str] | None = None) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(results, indent=2) + "\n")
     return 0
+
+
+def _bare_hops(node, graph: Graph, kind: str, n: int) -> list[float]:
+    """One-way hops (round trip / 2, s) through an echo process spinning ``kind``."""
+    graph.start_echo(kind)
+    pongs: dict[int, float] = {}
+    ping = node.create_publisher(PoseStamped, f"/bench/ping_{kind}", STREAM_QOS)
+    node.create_subscription(PoseStamped, f"/bench/pong_{kind}",
+                             lambda m: pongs.setdefault(m.header.stamp.nanosec, time.monotonic()), STREAM_QOS)
+    _wait(lambda: node.count_subscribers(f"/bench/ping_{kind}") and node.count_publishers(f"/bench/pong_{kind}"),
+          30, f"echo ({kind}) discovery")
+    sent: dict[int, float] = {}
+    for i in range(1, n + 50):
+        m = _pose(0.0)
+        m.header.stamp.nanosec = i
+        sent[i] = time.monotonic()
+        ping.publish(m)
+        time.sleep(0.01)
+    time.sleep(0.2)
+    return [(pongs[i] - sent[i]) / 2 for i in sent if i in pongs and i > 50]
 
 
 def _first_change_latencies(events: list[float], frames: list[tuple[float, float]]) -> tuple[list[float], list[float]]:

@@ -16,12 +16,24 @@ What it does:
 2. Constructs the node with ``make_node()``. A ``ValueError`` or
    ``rclpy.exceptions.ParameterException`` raised *while constructing* is a bad parameter: one
    line on stderr (``<name>: invalid parameters: ...``) and exit code 2.
-3. Spins a ``SingleThreadedExecutor`` with ``spin_once(timeout_sec=spin_timeout_s)`` while the
+3. Spins an executor (:func:`make_executor`: rclpy's ``EventsExecutor`` unless the environment
+   says ``BIHAP_EXECUTOR=single``) with ``spin_once(timeout_sec=spin_timeout_s)`` while the
    context is ok. The wall-clock timeout (0.2 s) lets Python run the signal handler even when
    nothing wakes the wait (a node on sim time whose /clock stopped).
 4. SIGINT, SIGTERM or an external shutdown (``ExternalShutdownException``, context shut down
    elsewhere): destroys the node (``node.destroy_node()``; a node with threads stops them there
    before the publishers go), shuts the context down and returns 0.
+
+Why the events executor: rclpy's ``SingleThreadedExecutor`` rebuilds its wait set in Python on
+every wake (each subscription, timer, service, guard condition and QoS event handler of the
+node, ~0.2-0.5 ms on this machine), which was most of a node's time per message in the haptic
+loop (``bihap_eval/scripts/bench_loop.py``: the feedback node's CPU fell from 12 to 5 % of a
+core, the bridge's command path by about half). rclpy's ``EventsExecutor`` (C++, in rclpy 7.1
+as ``rclpy.experimental``) queues middleware events instead and runs timers on the node's
+clock, sim time included (its timers manager follows ``/clock`` jumps). It is still marked
+experimental upstream, so ``BIHAP_EXECUTOR=single`` (an environment variable, read once per
+process like ``RMW_IMPLEMENTATION``) brings the classic executor back for every node of a
+launch; any other value is a bad parameter (exit 2).
 
 Exit codes: 0 clean stop, 1 a crash (an exception from a callback while running: traceback
 on stderr), 2 bad parameters.
@@ -39,6 +51,7 @@ context went down) counts as part of the stop, exit 0.
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import sys
 import traceback
@@ -46,10 +59,37 @@ from collections.abc import Callable, Iterator, Mapping
 
 from .params import EXIT_BAD_PARAMETERS, exit_bad_parameters
 
-__all__ = ["run_node", "ros_context", "EXIT_OK", "EXIT_CRASH", "EXIT_BAD_PARAMETERS"]
+__all__ = ["run_node", "ros_context", "make_executor", "executor_kind", "EXIT_OK", "EXIT_CRASH",
+           "EXIT_BAD_PARAMETERS", "EXECUTOR_ENV", "EXECUTORS"]
 
 EXIT_OK = 0
 EXIT_CRASH = 1
+
+EXECUTOR_ENV = "BIHAP_EXECUTOR"
+"""The environment variable that picks every node's executor (see :func:`make_executor`)."""
+EXECUTORS = ("events", "single")
+"""Its values: rclpy's ``EventsExecutor`` (the default) or ``SingleThreadedExecutor``."""
+
+
+def executor_kind(environ: Mapping[str, str] | None = None) -> str:
+    """The executor this process uses: ``$BIHAP_EXECUTOR`` (default ``events``); a
+    ``ValueError`` naming the allowed values for anything else."""
+    value = (os.environ if environ is None else environ).get(EXECUTOR_ENV, EXECUTORS[0]).strip().lower()
+    if value not in EXECUTORS:
+        raise ValueError(f"{EXECUTOR_ENV}={value!r}: use one of {', '.join(EXECUTORS)}")
+    return value
+
+
+def make_executor(kind: str | None = None) -> object:
+    """A new executor of ``kind`` (None: :func:`executor_kind`) on the default context."""
+    kind = executor_kind() if kind is None else kind
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor  # noqa: PLC0415 - lazy: rclpy-free at import time
+        return EventsExecutor()
+    if kind == "single":
+        from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415 - lazy: rclpy-free at import time
+        return SingleThreadedExecutor()
+    raise ValueError(f"executor {kind!r}: use one of {', '.join(EXECUTORS)}")
 
 
 @contextlib.contextmanager
@@ -98,7 +138,12 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
         0 after a clean stop, 1 after a crash (traceback printed), 2 for bad parameters.
     """
     from rclpy.exceptions import ParameterException  # noqa: PLC0415 - lazy: rclpy-free at import time
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: PLC0415 - lazy: rclpy-free at import time
+    from rclpy.executors import ExternalShutdownException  # noqa: PLC0415 - lazy: rclpy-free at import time
+
+    try:
+        kind = executor_kind()
+    except ValueError as exc:
+        return exit_bad_parameters(name, exc, allowed)
 
     stop = _Stop()
     previous = {sig: signal.signal(sig, stop.handler) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -112,7 +157,7 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
                 if stop.signalled is None:
                     return exit_bad_parameters(name, exc, allowed)
                 return EXIT_OK  # interrupted during start-up
-            executor = SingleThreadedExecutor()
+            executor = make_executor(kind)
             try:
                 executor.add_node(node)
                 while context.ok():

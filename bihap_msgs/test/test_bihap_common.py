@@ -13,6 +13,7 @@ import time
 import pytest
 
 from bihap_common.angles import unwrap, wrap_angle, yaw_from_quaternion, yaw_to_quaternion
+from bihap_common.node_main import EXECUTOR_ENV, EXECUTORS, executor_kind
 from bihap_common.params import Param, allowed_texts, exit_bad_parameters, parameter_error_line
 
 # ------------------------------------------------------------------ params: the error lines
@@ -120,11 +121,11 @@ NODE_SCRIPT = textwrap.dedent("""
 """)
 
 
-def _start(tmp_path, mode: str, *ros_args: str) -> subprocess.Popen:
+def _start(tmp_path, mode: str, *ros_args: str, executor: str = "events") -> subprocess.Popen:
     script = tmp_path / "probe_node.py"
     script.write_text(NODE_SCRIPT)
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "ROS_DOMAIN_ID": str(100 + os.getpid() % 100),
-           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", EXECUTOR_ENV: executor}
     # restore_signals (default) + no preexec: the child starts with the default SIGINT disposition
     return subprocess.Popen([sys.executable, str(script), mode, *ros_args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
@@ -142,9 +143,10 @@ def _wait_ready(proc: subprocess.Popen, timeout: float = 60.0) -> None:
     pytest.fail(f"probe node never ready: {proc.communicate()}")
 
 
+@pytest.mark.parametrize("executor", EXECUTORS)
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_signal_stops_cleanly_with_exit_0(tmp_path, sig) -> None:
-    proc = _start(tmp_path, "run", "-p", "period:=0.001")  # a busy timer: the signal lands in callbacks too
+def test_signal_stops_cleanly_with_exit_0(tmp_path, sig, executor) -> None:
+    proc = _start(tmp_path, "run", "-p", "period:=0.001", executor=executor)  # a busy timer: signals land in callbacks too
     _wait_ready(proc)
     time.sleep(0.5)
     proc.send_signal(sig)
@@ -169,13 +171,29 @@ def test_value_error_at_construction_exits_2(tmp_path) -> None:
                                         "allowed: nothing"]
 
 
+@pytest.mark.parametrize("executor", EXECUTORS)
 @pytest.mark.parametrize("mode", ["crash", "callback_value_error"])
-def test_exception_in_a_callback_is_a_crash_exit_1(tmp_path, mode) -> None:
+def test_exception_in_a_callback_is_a_crash_exit_1(tmp_path, mode, executor) -> None:
     """Only construction-time errors are bad parameters; a ValueError from a callback is a bug."""
-    proc = _start(tmp_path, mode)
+    proc = _start(tmp_path, mode, executor=executor)
     _out, err = proc.communicate(timeout=60)
     assert proc.returncode == 1, err
     assert "Traceback" in err and "invalid parameters" not in err, err
+
+
+def test_an_unknown_executor_is_a_bad_parameter_exit_2(tmp_path) -> None:
+    proc = _start(tmp_path, "run", executor="multi")
+    _out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2, err
+    assert err.strip().splitlines() == ["probe_node: invalid parameters: BIHAP_EXECUTOR='multi': use one of "
+                                        "events, single"]
+
+
+def test_executor_kind_reads_the_environment() -> None:
+    assert executor_kind({}) == "events"
+    assert executor_kind({EXECUTOR_ENV: " Single "}) == "single"
+    with pytest.raises(ValueError, match="use one of events, single"):
+        executor_kind({EXECUTOR_ENV: "multi"})
 
 
 # ------------------------------------------------------------------ diagnostics
