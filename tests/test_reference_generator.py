@@ -110,6 +110,33 @@ def test_sim_time_one_target_per_control_step(launch_node: NodeLauncher, probe: 
         assert yaw_of(m) == pytest.approx(0.25 * math.sin(0.1 * k), abs=1e-9), k
 
 
+def test_lead_periods_publish_the_next_step_s_target_at_this_step_s_tick(launch_node: NodeLauncher,
+                                                                          probe: GraphProbe):
+    """lead_periods = 1: at the tick of step k the node publishes θ(k + 1), stamped step k + 1; a
+    tick it never saw (step 6 here) is caught up at the next one, so no step lacks its target."""
+    from rosgraph_msgs.msg import Clock
+
+    log = probe.subscribe(TOPIC, _pose())
+    launch_node("bihap_eval", "reference_generator", params={
+        "use_sim_time": True, "waveform": "sine", "amplitude": 0.25, "omega": 0.1,
+        "time_base": "step", "rate": 25.0, "time_origin": 0.0, "lead_periods": 1})
+    probe.wait_for_subscription_match(log, timeout=20.0)
+    clock = probe.publisher("/clock", Clock, wait_for_subscribers=1, timeout=20.0)
+    for k in (1, 2, 3, 4, 5, 7, 8, 9, 10, 11):
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(k * 40_000_000, 1_000_000_000)
+        clock.publish(msg)
+        if k == 1:  # (tick 1 may publish nothing: see the test above)
+            probe.get_parameters("reference_generator", ["rate"], timeout=30.0)
+        else:  # the answer to tick k is stamped k + 1 (nothing of step k + 1 exists yet)
+            log.wait_for(1, 30.0, predicate=lambda m, k=k: round(stamp_to_seconds(m.header.stamp) / 0.04) == k + 1)
+    msgs = log.snapshot()
+    steps = [round(stamp_to_seconds(m.header.stamp) / 0.04) for m in msgs]
+    assert steps and steps[0] in (2, 3) and steps == list(range(steps[0], 13)), steps
+    for k, m in zip(steps, msgs):
+        assert yaw_of(m) == pytest.approx(0.25 * math.sin(0.1 * k), abs=1e-9), k
+
+
 def test_parameters_change_and_invalid_values_are_rejected(launch_node: NodeLauncher,
                                                             probe: GraphProbe):
     launch_node("bihap_eval", "reference_generator", params={"rate": 50.0, "time_origin": 0.0})

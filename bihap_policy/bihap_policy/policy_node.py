@@ -6,10 +6,12 @@ Subscribes ``/bihap/hand/observation`` (bihap_msgs/HandObservation) and
 ``/diagnostics``. The 68 inputs are built exactly as in training (bihap_policy.obs_builder,
 bihap_policy.features).
 
-Goal choice per observation: the newest EF_t target whose stamp is not older than
-``target_timeout`` s before the observation's stamp; with ``wait_for_target`` (lockstep
-experiments) an observation waits up to ``target_wait`` s (wall clock) for a target stamped at
-or after it, so goal timing is deterministic. Without a fresh target the sim's own goal in the
+Goal choice per observation (:class:`bihap_policy.target_buffer.TargetBuffer`): the newest EF_t
+target whose stamp is not older than ``target_timeout`` s before the observation's stamp; with
+``wait_for_target`` (lockstep experiments) an observation waits up to ``target_wait`` s (wall
+clock) for a target stamped at or after it, and takes the newest target stamped at or before it
+(never one from its future: a generator may publish a step ahead), so goal timing is
+deterministic. Without a fresh target the sim's own goal in the
 observation is used and the stale target is counted (diagnostics WARN). Malformed
 observations get no command (counted); a command is never NaN and always within [-1, 1].
 An EF_t target whose quaternion has no finite, non-zero norm (NaN/Inf, or squares that overflow
@@ -36,6 +38,7 @@ from bihap_msgs.msg import HandCommand, HandObservation
 from bihap_policy.obs_builder import ObservationError, build_goal, build_observation
 from bihap_policy.params import PARAMETERS, policy_node_config
 from bihap_policy.policy import Policy, PolicyLoadError
+from bihap_policy.target_buffer import TargetBuffer
 
 __all__ = ["PolicyNode", "main"]
 
@@ -43,8 +46,8 @@ __all__ = ["PolicyNode", "main"]
 _MIN_NORM_SQ = 1e-18
 
 
-def _secs(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
+def _ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def _yaw(x: float, y: float, z: float, w: float) -> float:
@@ -69,7 +72,7 @@ class PolicyNode(Node):
         self.counters = {"observations": 0, "commands": 0, "malformed": 0, "stale_target": 0,
                          "no_target": 0, "targets_rejected": 0, "nonfinite_action": 0}
         self._last_error = ""
-        self._target: tuple[float, float] | None = None  # (stamp s, yaw rad)
+        self._targets = TargetBuffer()
         self._held: tuple[HandObservation, float] | None = None  # observation waiting for its target
         self._latency_ms: list[float] = []
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -90,20 +93,19 @@ class PolicyNode(Node):
         if math.isnan(yaw):
             self.counters["targets_rejected"] += 1
             return
-        self._target = (_secs(msg.header.stamp), yaw)
-        if self._held is not None and self._target[0] >= _secs(self._held[0].header.stamp):
+        self._targets.add(_ns(msg.header.stamp), yaw)
+        if self._held is not None and self._targets.ready_for(_ns(self._held[0].header.stamp)):
             obs, _ = self._held
             self._held = None
-            self._answer(obs, yaw)
+            self._answer(obs)
 
     def _on_obs(self, msg: HandObservation) -> None:
         self.counters["observations"] += 1
         if self._held is not None:  # a newer observation supersedes one still waiting
             self._answer(self._held[0])
             self._held = None
-        t_obs = _secs(msg.header.stamp)
-        if bool(self.get_parameter("wait_for_target").value) and self.count_publishers("/bihap/end_effect_target"):
-            if self._target is None or self._target[0] < t_obs:
+        if self._lockstep() and self.count_publishers("/bihap/end_effect_target"):
+            if not self._targets.ready_for(_ns(msg.header.stamp)):
                 self._held = (msg, time.monotonic())
                 return
         self._answer(msg)
@@ -117,26 +119,29 @@ class PolicyNode(Node):
             self._answer(obs)
 
     # ------------------------------------------------------------- policy
+    def _lockstep(self) -> bool:
+        return bool(self.get_parameter("wait_for_target").value)
+
     def _goal_for(self, msg: HandObservation) -> float:
         """Goal yaw (rad) for ``msg``: the fresh EF_t target, else the sim's goal."""
-        t_obs = _secs(msg.header.stamp)
-        timeout = float(self.get_parameter("target_timeout").value)
-        if self._target is not None and t_obs - self._target[0] <= timeout:
-            return self._target[1]
-        self.counters["stale_target" if self._target is not None else "no_target"] += 1
+        timeout_ns = int(round(float(self.get_parameter("target_timeout").value) * 1e9))
+        choice = self._targets.choose(_ns(msg.header.stamp), timeout_ns, causal=self._lockstep())
+        if choice.yaw is not None:
+            return choice.yaw
+        self.counters["stale_target" if choice.why == "stale" else "no_target"] += 1
         g = msg.goal_orientation
         yaw = _yaw(g[0], g[1], g[2], g[3]) if len(g) == 4 else math.nan
         if math.isnan(yaw):
             raise ObservationError("goal_orientation has no finite, non-zero norm")
         return yaw
 
-    def _answer(self, msg: HandObservation, goal_yaw: float | None = None) -> None:
-        """Validate, pick the goal (unless given), run the policy and publish the command."""
+    def _answer(self, msg: HandObservation) -> None:
+        """Validate, pick the goal, run the policy and publish the command."""
         t0 = time.perf_counter()
         try:
             obs = build_observation(msg.joint_position, msg.joint_velocity, msg.object_linear_velocity,
                                     msg.object_angular_velocity, msg.object_position, msg.object_orientation)
-            goal = build_goal(msg.goal_position, self._goal_for(msg) if goal_yaw is None else goal_yaw)
+            goal = build_goal(msg.goal_position, self._goal_for(msg))
         except ObservationError as exc:
             self.counters["malformed"] += 1
             self._last_error = str(exc)

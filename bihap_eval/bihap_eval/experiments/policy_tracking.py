@@ -15,7 +15,9 @@ sim time) through its parameter service. While no target is relayed the lockstep
 waits (the policy holds its observation, ``target_wait``), so every test starts from the
 same state and the run is deterministic for a seed. The generator cannot publish at the
 reset instant itself (its clock does not advance there), so the conductor publishes the
-test's first target θ(0) with the same formula (:func:`bihap_eval.reference.waveforms.reference_yaw`).
+test's first targets θ(0) .. θ(LEAD_STEPS) with the same formula
+(:func:`bihap_eval.reference.waveforms.reference_yaw`); from then on the generator publishes each
+step's target one step ahead of the clock (:data:`LEAD_STEPS`).
 
 Test j of row i: seed = base + 1000 i + j, centre c ~ U(-π, π) from that seed (the same
 convention as the in-process :func:`run_tracking_test`), goal θ(k) = c + A sin(ω k)
@@ -57,6 +59,11 @@ from bihap_sim.hand_sim import CONTROL_DT
 
 NAME = "policy-tracking"
 RAW_TOPIC = "/bihap/experiment/reference"
+LEAD_STEPS = 1
+"""The generator publishes each step's target this many steps ahead (``lead_periods``): it
+travels generator -> conductor -> policy while the simulator computes the step before, so
+those two hops leave every step's critical path (the policy still uses it only from its stamp
+on). The conductor itself publishes the first ``LEAD_STEPS + 1`` targets of a test."""
 TARGET_TOPIC = "/bihap/end_effect_target"
 FULL = {"tests": 20, "steps": 250}
 QUICK = {"tests": 2, "steps": 250}
@@ -211,9 +218,13 @@ class Conductor:
             "offset": cfg.offset, "time_origin": t0 * 1e-9})
         plan.episode, plan.t0_ns = episode, t0
         hi = t0 + int(round(steps * CONTROL_DT * 1e9)) + 1000
+        dt_ns = int(round(CONTROL_DT * 1e9))
+        # the generator's answers to the reset's tick (stamped t0 + LEAD_STEPS dt) may have been
+        # computed before its new parameters: the conductor publishes the targets up to there
         with self._cond:
-            self.window = (t0, hi)
-        self.publish_target(t0, float(reference_yaw(0.0, cfg)))
+            self.window = (t0 + LEAD_STEPS * dt_ns, hi)
+        for k in range(LEAD_STEPS + 1):
+            self.publish_target(t0 + k * dt_ns, float(reference_yaw(k * CONTROL_DT, cfg)))
         def tick() -> None:
             if on_step is not None:
                 on_step(max(self.obs.step, 0) if self.obs.episode == episode else 0)
@@ -535,7 +546,8 @@ def graph_specs(bag: Path, checkpoint: str, seed: int) -> list:
             "checkpoint": checkpoint, "wait_for_target": True, "target_wait": 10.0,
             "target_timeout": 0.5, "torch_threads": 1}),
         NodeSpec("bihap_eval", "reference_generator", use_sim_time=True,
-                 params={"rate": 1.0 / CONTROL_DT, "time_base": "step", "control_period": CONTROL_DT},
+                 params={"rate": 1.0 / CONTROL_DT, "time_base": "step", "control_period": CONTROL_DT,
+                         "lead_periods": LEAD_STEPS},
                  remaps={TARGET_TOPIC: RAW_TOPIC}),
     ]
 

@@ -31,6 +31,8 @@ PARAMETERS: tuple[Param, ...] = (
     Param("rate", 25.0, "publishing rate (Hz), on the node clock", 0.1, MAX_RATE),
     Param("frame_id", "world", "header.frame_id of the published pose"),
     Param("time_origin", -1.0, "node-clock time of t = 0 (s); < 0: first tick with a valid clock"),
+    Param("lead_periods", 0, "publish θ this many timer periods ahead of the clock, stamped with that time "
+          "(lockstep: step k + 1's target waits when its observation arrives)", 0, 100),
 )
 
 
@@ -42,6 +44,7 @@ class ReferenceNodeConfig:
     rate: float = 25.0
     frame_id: str = "world"
     time_origin: float = -1.0
+    lead_periods: int = 0
 
 
 def reference_node_config(values: Mapping[str, Any]) -> ReferenceNodeConfig:
@@ -57,5 +60,8 @@ def reference_node_config(values: Mapping[str, Any]) -> ReferenceNodeConfig:
         raise ValueError("frame_id must be a non-empty string")
     if not math.isfinite(values["time_origin"]):
         raise ValueError(f"time_origin must be finite, got {values['time_origin']!r}")
+    lead = values.get("lead_periods", 0)
+    if isinstance(lead, bool) or not isinstance(lead, int) or not 0 <= lead <= 100:
+        raise ValueError(f"lead_periods must be an integer in [0, 100], got {lead!r}")
     return ReferenceNodeConfig(reference=reference, rate=float(rate), frame_id=values["frame_id"],
-                               time_origin=float(values["time_origin"]))
+                               time_origin=float(values["time_origin"]), lead_periods=int(lead))

@@ -21,6 +21,11 @@ Parameters (all can be changed at run time; invalid values are rejected):
 ``time_origin`` (s)      node-clock time of t = 0; < 0: the first tick with a valid clock
                          (with use_sim_time: the first /clock received; re-anchored
                          when sim time jumps backwards, e.g. after a reset)
+``lead_periods`` (int)   publish θ(t + n/rate) at the tick of t, stamped t + n/rate (0: θ(t)).
+                         In a lockstep graph the target of step k + 1 then travels while the
+                         simulator computes step k, instead of after it (two hops off every
+                         step); a policy on ``wait_for_target`` still uses each target only
+                         from its own stamp on
 
 The table is :data:`bihap_eval.reference.params.PARAMETERS`, validated by the pure
 :func:`bihap_eval.reference.params.reference_node_config`. Bad parameters at start-up: one line
@@ -62,6 +67,7 @@ class ReferenceGeneratorNode(Node):
         self._config = reference_node_config(self._values).reference  # ValueError -> run_node: exit 2
         self._origin_ns: int | None = None
         self._last_ns: int | None = None
+        self._last_at_ns: int | None = None  # stamp of the last message published
         self._published = 0
         self._published_at_last_diag = 0
         self._origin_resets = 0
@@ -114,16 +120,37 @@ class ReferenceGeneratorNode(Node):
         if self._origin_ns is None:
             origin = self._values["time_origin"]
             self._origin_ns = now_ns if origin < 0 else int(round(origin * 1e9))
-        t = (now_ns - self._origin_ns) * 1e-9
+        for at_ns in self._stamps_due(now_ns):
+            self._publish_at(at_ns)
+
+    def _stamps_due(self, now_ns: int) -> list[int]:
+        """Stamps (ns) to publish at a tick of ``now_ns``: ``now_ns`` itself without a lead.
+        With ``lead_periods`` n: now + n periods, and first every period since the last one
+        published that this tick skipped (at most n + 1 stamps). Without a lead the lockstep
+        graph waits for each target, so no tick is missed; with one it does not, and a
+        generator that fell behind (two /clock ticks taken as one) must not leave a step
+        without its target."""
+        lead = self._values["lead_periods"]
+        if lead == 0:
+            return [now_ns]
+        period_ns = int(round(1e9 / self._values["rate"]))
+        at_ns, last = now_ns + lead * period_ns, self._last_at_ns
+        if last is not None and 0 <= at_ns - last <= (lead + 1) * period_ns:
+            return list(range(last + period_ns, at_ns + 1, period_ns))  # empty: this stamp is out
+        return [at_ns]
+
+    def _publish_at(self, at_ns: int) -> None:
+        t = (at_ns - self._origin_ns) * 1e-9
         yaw = reference_yaw(t, self._config)
         msg = PoseStamped()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now_ns, 1_000_000_000)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(at_ns, 1_000_000_000)
         msg.header.frame_id = self._values["frame_id"]
         q = yaw_to_quaternion(yaw)
         msg.pose.orientation.x, msg.pose.orientation.y = q[0], q[1]
         msg.pose.orientation.z, msg.pose.orientation.w = q[2], q[3]
         self._pub.publish(msg)
         self._published += 1
+        self._last_at_ns = at_ns
 
     def _diagnostics(self) -> None:
         now_ns = self._steady.now().nanoseconds
