@@ -21,8 +21,10 @@ What it does:
    context is ok. The wall-clock timeout (0.2 s) lets Python run the signal handler even when
    nothing wakes the wait (a node on sim time whose /clock stopped).
 4. SIGINT, SIGTERM or an external shutdown (``ExternalShutdownException``, context shut down
-   elsewhere): destroys the node (``node.destroy_node()``; a node with threads stops them there
-   before the publishers go), shuts the context down and returns 0.
+   elsewhere): the spin loop ends after the running callback (a signal while spinning is only
+   recorded; before the spin it raises ``KeyboardInterrupt``), then it destroys the node
+   (``node.destroy_node()``; a node with threads stops them there before the publishers go),
+   shuts the context down and returns 0.
 
 Why the events executor: rclpy's ``SingleThreadedExecutor`` rebuilds its wait set in Python on
 every wake (each subscription, timer, service, guard condition and QoS event handler of the
@@ -42,8 +44,9 @@ Why not rclpy's signal handlers: on SIGINT they shut the context down from a thr
 own while the main thread may be inside a callback or ``destroy_node``: a publish then raises
 ``RCLError`` (publisher's context is invalid), and a ``try_shutdown`` in a ``finally`` can race
 the handler's own shutdown (``rcl_shutdown already called``), so a Ctrl-C could end with a
-traceback and exit 1. Here a signal only raises ``KeyboardInterrupt`` in the main thread (once:
-a second signal during the stop is ignored) and the context is shut down by this function
+traceback and exit 1. Here a signal only raises ``KeyboardInterrupt`` in the main thread before
+the spin, or ends the spin loop after the callback that runs (once: a second signal during the
+stop is ignored), and the context is shut down by this function
 after the node is destroyed; an exception that still surfaces after a signal (or after the
 context went down) counts as part of the stop, exit 0.
 """
@@ -107,21 +110,30 @@ def ros_context(args: list[str] | None = None) -> Iterator[object]:
 
 
 class _Stop:
-    """The signal state of one :func:`run_node` call."""
+    """The signal state of one :func:`run_node` call.
+
+    Before the spin (init, construction) a signal raises ``KeyboardInterrupt`` at once. While
+    spinning it is only recorded: the spin loop ends after the callback that runs (or the
+    ``spin_once`` timeout). An exception raised inside a callback would reach the executor
+    instead of this loop: the events executor logs it as a FATAL "Exception in callback"
+    before passing it on, a clean Ctrl-C must not.
+    """
 
     def __init__(self) -> None:
         self.signalled: int | None = None
+        self.spinning = False
 
     def handler(self, signum: int, _frame: object) -> None:
         if self.signalled is not None:
             return  # already stopping: let the clean-up finish
         self.signalled = signum
-        raise KeyboardInterrupt
+        if not self.spinning:
+            raise KeyboardInterrupt
 
 
 def run_node(make_node: Callable[[], object], name: str, args: list[str] | None = None, *,
              spin_timeout_s: float | None = 0.2, allowed: Mapping[str, str] | None = None,
-             bad_parameter_errors: tuple[type[BaseException], ...] = ()) -> int:
+             bad_parameter_errors: tuple[type[BaseException], ...] = (), executor: str | None = None) -> int:
     """Run one node until SIGINT/SIGTERM/external shutdown; the process exit code.
 
     Args:
@@ -133,6 +145,10 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
         allowed: name -> allowed-values text, completing rclpy's type-error line.
         bad_parameter_errors: more exception types that count as bad parameters when raised
             by ``make_node`` (besides ``ValueError`` and ``ParameterException``).
+        executor: the executor this node needs (one of :data:`EXECUTORS`), whatever the
+            environment says; None: :func:`executor_kind` (e.g. ``single`` for a node that
+            wakes its executor with a guard condition, which the events executor of this
+            rclpy does not support).
 
     Returns:
         0 after a clean stop, 1 after a crash (traceback printed), 2 for bad parameters.
@@ -141,7 +157,9 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
     from rclpy.executors import ExternalShutdownException  # noqa: PLC0415 - lazy: rclpy-free at import time
 
     try:
-        kind = executor_kind()
+        kind = executor_kind() if executor is None else executor
+        if kind not in EXECUTORS:
+            raise ValueError(f"executor {kind!r}: use one of {', '.join(EXECUTORS)}")
     except ValueError as exc:
         return exit_bad_parameters(name, exc, allowed)
 
@@ -160,7 +178,10 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
             executor = make_executor(kind)
             try:
                 executor.add_node(node)
-                while context.ok():
+                stop.spinning = True  # a signal from here on ends the loop, not a callback
+                if stop.signalled is not None:
+                    raise KeyboardInterrupt  # (it came before the spin)
+                while context.ok() and stop.signalled is None:
                     executor.spin_once(timeout_sec=spin_timeout_s)
             except (KeyboardInterrupt, ExternalShutdownException):
                 pass

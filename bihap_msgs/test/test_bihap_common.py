@@ -152,7 +152,7 @@ def test_signal_stops_cleanly_with_exit_0(tmp_path, sig, executor) -> None:
     proc.send_signal(sig)
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
-    assert "Traceback" not in err, err
+    assert "Traceback" not in err and "FATAL" not in err, err  # (no "Exception in 'timers' callback")
 
 
 def test_range_error_at_construction_exits_2_with_one_line(tmp_path) -> None:

@@ -645,7 +645,9 @@ def main(args: list[str] | None = None) -> int:
     """Executable entry point (``ros2 run bihap_eval operator_station``): serve until SIGINT/SIGTERM
     (exit 0); exit 2 for bad parameters, 1 when the address cannot be bound or for a crash."""
     try:
-        return run_node(_serving_station, NODE_NAME, args)
+        # (the web server's thread wakes the executor with a guard condition, which rclpy 7.1's
+        # events executor does not support: "Guard conditions not supported")
+        return run_node(_serving_station, NODE_NAME, args, executor="single")
     except CannotServe:
         return 1
 
