@@ -59,11 +59,14 @@ from bihap_sim.hand_sim import CONTROL_DT
 
 NAME = "policy-tracking"
 RAW_TOPIC = "/bihap/experiment/reference"
-LEAD_STEPS = 1
-"""The generator publishes each step's target this many steps ahead (``lead_periods``): it
-travels generator -> conductor -> policy while the simulator computes the step before, so
-those two hops leave every step's critical path (the policy still uses it only from its stamp
-on). The conductor itself publishes the first ``LEAD_STEPS + 1`` targets of a test."""
+LEAD_STEPS = 0
+"""Steps the generator publishes each target ahead of the clock (``lead_periods``). With 1, a
+step's target travels generator -> conductor -> policy while the simulator computes the step
+before (two hops off every step's critical path; the policy still uses it only from its stamp
+on; the conductor publishes the first ``LEAD_STEPS + 1`` targets of a test itself), and the
+quick tables came out identical. It is 0 because one stressed full-suite run (of five) had a
+quick run in which the conductor never saw a test's first observation while the sim stepped
+on, a failure not understood yet (issue 18's note)."""
 TARGET_TOPIC = "/bihap/end_effect_target"
 FULL = {"tests": 20, "steps": 250}
 QUICK = {"tests": 2, "steps": 250}

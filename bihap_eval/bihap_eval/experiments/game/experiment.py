@@ -235,7 +235,8 @@ def run_over_graph(opts: Options) -> dict:
         "trials_per_cell": trials, "seed": seed, "quick": bool(opts.quick), "checkpoint": opts.checkpoint,
         "plant": "MuJoCo hand (sim_node) + policy (policy_node)", "plot": plot,
         "startup_s": info.get("startup_s"), "run_s": info.get("run_s"), "steps_per_s": info.get("steps_per_s"),
-        "step_wall_ms_median": info.get("step_wall_ms_median"), "barrier_misses": info.get("barrier_misses"),
+        "step_wall_ms_median": info.get("step_wall_ms_median"), "barrier_part_ms": info.get("barrier_part_ms"),
+        "barrier_misses": info.get("barrier_misses"),
         "warm_up_misses": info.get("warm_up_misses"), "exit_codes": info.get("exit_codes"),
         "total_s": round(time.monotonic() - t0, 1),
     }

@@ -129,6 +129,10 @@ class _Barrier:
     pending: tuple[int, int, int] | None = None     # (episode, step, stamp ns) waiting
     pending_since: float = 0.0
     misses: dict[str, int] = field(default_factory=lambda: {"ef": 0, "score": 0, "feedback": 0, "hand": 0})
+    part_at: dict[str, float] = field(default_factory=dict)  # part -> s after the pending observation
+    part_ms: dict[str, list[float]] = field(default_factory=lambda: {
+        "ef": [], "score": [], "feedback": [], "hand": [], "release_to_next_obs": []})
+    released_at: float | None = None
 
 
 class GameConductor:
@@ -184,7 +188,11 @@ class GameConductor:
             if msg.object_dropped:
                 self.dropped_episodes.add(int(msg.episode))
             self.b.pending = self.last_obs
-            self.b.pending_since = time.monotonic()
+            self.b.pending_since = now = time.monotonic()
+            if self.b.released_at is not None:  # policy + sim: the release to this observation
+                self.b.part_ms["release_to_next_obs"].append(1e3 * (now - self.b.released_at))
+                self.b.released_at = None
+            self.b.part_at = {}
             self._try_release()
             self._cond.notify_all()
 
@@ -240,6 +248,10 @@ class GameConductor:
             return
         episode, _step, ns = b.pending
         missing = self._missing(ns)
+        now = time.monotonic()
+        for part in ("ef", "score", "feedback", "hand"):
+            if part not in missing and part not in b.part_at:
+                b.part_at[part] = now - b.pending_since
         timed_out = check_timeout and time.monotonic() - b.pending_since > self.barrier_timeout
         if missing and not timed_out:
             return
@@ -262,7 +274,10 @@ class GameConductor:
         b.ef_base, b.hand_base = b.ef_count, b.hand_count
         b.pending = None
         self.released += 1
-        self.step_wall.append(time.monotonic())
+        self.step_wall.append(now)
+        b.released_at = now
+        for part, at in b.part_at.items():
+            b.part_ms[part].append(1e3 * at)
 
     def _publish(self, stamp_ns: int, yaw: float) -> None:
         self.pub.publish(fill_yaw_pose(self._PoseStamped(), stamp_ns, yaw, "bihap_device_origin"))
@@ -435,6 +450,12 @@ def run_graph(opts: Options, plans: list[TrialPlan], duration: float | None, war
             info["barrier_misses"] = dict(cond.b.misses)
             w = np.diff(np.asarray(cond.step_wall[released0:]))
             info["step_wall_ms_median"] = round(float(np.median(w)) * 1e3, 1) if w.size else None
+            # where a step's wall time goes: each part's arrival after the step's observation
+            # (ef: the 8 EF_t samples of the step; score: the game; feedback: its command for the
+            # step; hand: the operator), and policy + sim from the release to the next observation
+            info["barrier_part_ms"] = {
+                part: {"p50": round(float(np.percentile(v, 50)), 2), "p90": round(float(np.percentile(v, 90)), 2),
+                       "n": len(v)} for part, v in cond.b.part_ms.items() if v}
         finally:
             client.close()
         info["exit_codes"] = graph.stop()
