@@ -34,7 +34,6 @@ from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.time import Time
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
@@ -125,11 +124,19 @@ class DeviceBridgeNode(Node):
 
     # ------------------------------------------------------------------ time
 
-    def _stamp(self, host_time: float):
-        """ROS time of a host-monotonic instant."""
-        now = self.get_clock().now()
-        age_ns = int((time.monotonic() - host_time) * 1e9)
-        return Time(nanoseconds=max(0, now.nanoseconds - age_ns), clock_type=now.clock_type).to_msg()
+    def _stamp(self, host_time: float, stamp) -> None:
+        """Set ``stamp`` (builtin_interfaces/Time) to the ROS time of a host-monotonic instant.
+
+        On the system clock (no sim time) that is ``time.time_ns()`` less the instant's age, with
+        no rclpy Clock or Time object on the way (they were ~15 % of the link thread's Python time
+        at the device's 800 samples/s); under sim time the node clock's now, less the age."""
+        clock = self.get_clock()
+        if getattr(clock, "ros_time_is_active", False):
+            now_ns = clock.now().nanoseconds
+        else:
+            now_ns = time.time_ns()
+        ns = max(0, now_ns - int((time.monotonic() - host_time) * 1e9))
+        stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
 
     # ------------------------------------------------------------------ device -> ROS
 
@@ -148,9 +155,9 @@ class DeviceBridgeNode(Node):
         self._torque_msg.header.frame_id = self.frame_id
 
     def _on_imu(self, est, sample: p.ImuSample, host_time: float) -> None:
-        stamp = self._stamp(host_time)
         msg = self._imu_msg
-        msg.header.stamp = stamp
+        self._stamp(host_time, msg.header.stamp)
+        stamp = msg.header.stamp
         q = est.orientation
         msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = q
         cov = msg.orientation_covariance
@@ -160,10 +167,12 @@ class DeviceBridgeNode(Node):
         msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = w
         a = est.linear_acceleration
         msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = a
-        self.pub_imu.publish(msg)
+        if self.pub_imu.get_subscription_count():  # (2 us; a publish with nobody listening is 20 us)
+            self.pub_imu.publish(msg)
         if est.calibrated:
             target = self._target_msg
-            target.header.stamp = stamp
+            ts = target.header.stamp
+            ts.sec, ts.nanosec = stamp.sec, stamp.nanosec
             o = target.pose.orientation
             o.x, o.y, o.z, o.w = qt.from_euler(est.yaw)
             self.pub_target.publish(target)
@@ -181,7 +190,9 @@ class DeviceBridgeNode(Node):
 
     def _on_torque(self, sample: p.TorqueSensorSample, host_time: float) -> None:
         msg = self._torque_msg
-        msg.header.stamp = self._stamp(host_time)
+        if not self.pub_torque.get_subscription_count():
+            return  # 500 samples/s that nobody reads (a recorder or the torque experiment does)
+        self._stamp(host_time, msg.header.stamp)
         msg.wrench.torque.z = float(sample.torque_z)
         self.pub_torque.publish(msg)
 

@@ -57,6 +57,7 @@ from bihap_common.node_main import executor_kind
 from bihap_device import protocol as p
 from bihap_device.emulator_server import PtyTransport
 from bihap_device.session import DeviceSessions
+from bihap_eval.workspace import git_revision
 from bihap_msgs.msg import FeedbackCommand
 
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -251,6 +252,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--event-driven", choices=("true", "false"), default="true", help="feedback_node event_driven")
     ap.add_argument("--rate-hz", type=float, default=25.0, help="feedback_node rate_hz")
     ap.add_argument("--torque-rate-limit", type=float, default=None, help="device_bridge torque_rate_limit (N*m/s)")
+    ap.add_argument("--subscribe-all", action="store_true",
+                    help="also subscribe the bridge's IMU, torque-sensor and state topics, as a recorder does "
+                         "(the bridge skips the IMU and torque-sensor publishes nobody reads)")
     ap.add_argument("--json", type=Path, help="write the results here")
     args = ap.parse_args(argv)
     domain = random.Random(os.getpid()).randrange(120, 200)
@@ -267,12 +271,23 @@ def main(argv: list[str] | None = None) -> int:
     device = BenchDevice(str(tmp / "device"))
     device.start()
     results: dict = {"domain": domain, "event_driven": args.event_driven == "true", "rate_hz": args.rate_hz,
-                     "node_executor": executor_kind()}
+                     "node_executor": executor_kind(), "revision": git_revision(),
+                     "command": " ".join(["bihap_eval/scripts/bench_loop.py", *(argv if argv is not None else sys.argv[1:])])}
     try:
         # 1. bare hops: rclpy.spin's executor (the reference of every ratio), then the events one
         for kind, key in (("single", "bare_hop"), ("events", "bare_hop_events_executor")):
             results[key] = _pct(_bare_hops(node, graph, kind, args.reversals))
             print(f"[bench] {key}: {results[key]}", flush=True)
+
+        results["subscribe_all"] = bool(args.subscribe_all)
+        if args.subscribe_all:
+            from geometry_msgs.msg import WrenchStamped  # noqa: PLC0415 - only for this option
+            from sensor_msgs.msg import Imu  # noqa: PLC0415
+
+            from bihap_msgs.msg import DeviceState  # noqa: PLC0415
+            for topic, typ in (("/bihap/device/imu", Imu), ("/bihap/device/torque_sensor", WrenchStamped),
+                               ("/bihap/device/state", DeviceState)):
+                node.create_subscription(typ, topic, lambda _m: None, 10)
 
         # 2. bridge only: command -> frame ------------------------------------------------
         bridge_params = {"url": str(tmp / "device"), "device_id": DEVICE_ID, "send_config": False}
