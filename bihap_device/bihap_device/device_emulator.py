@@ -116,10 +116,10 @@ def _run_plain(settings: EmulatorSettings) -> int:
         emu, server = build(settings)
     except (ValueError, OSError) as exc:
         return exit_bad_parameters("device_emulator", exc)
-    print(server.transport.describe(), flush=True)
     stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
+    for sig in (signal.SIGINT, signal.SIGTERM):  # before the line a supervisor waits for
         signal.signal(sig, lambda *_: stop.set())
+    print(server.transport.describe(), flush=True)
     server.start()
     try:
         while not stop.wait(0.2):
