@@ -170,11 +170,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"stock_emulator: {exc}", file=sys.stderr)
         return 2
     atexit.register(emu.close)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):  # before the lines a supervisor waits for
+        signal.signal(sig, lambda *_: stop.set())
     print(f"GY95T {emu.imu_pty.describe()}", flush=True)
     print(f"SIMPLEFOC {emu.foc_pty.describe()}", flush=True)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
     emu.start()
     try:
         while not stop.wait(0.2):
