@@ -243,9 +243,15 @@ class GraphClient:
         return {n: parameter_value_to_python(v) for n, v in zip(names, res.values)}
 
     def close(self) -> None:
-        """Stop spinning, shut the context down."""
+        """Stop spinning, then destroy the node, then shut the context down.
+
+        The spin thread is joined *before* the node's handles go: ``executor.shutdown`` only
+        waits for running callbacks, not for the spin thread to leave its wait set, and a node
+        destroyed under that wait is a segfault of this process (seen once in a stressed suite
+        run, in the wait's exit)."""
         try:
             self.executor.shutdown(timeout_sec=5.0)
+            self._thread.join(timeout=5.0)  # (spin() returns once the executor is shut down)
             self.node.destroy_node()
         finally:
             self._rclpy.try_shutdown(context=self.context)
