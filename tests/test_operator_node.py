@@ -61,7 +61,9 @@ class Lockstep:
                                     timeout=20.0)
         self.torque = probe.publisher("/bihap/device/torque_sensor", WrenchStamped, _reliable(),
                                       wait_for_subscribers=n, timeout=20.0)
-        self.clock = probe.publisher("/clock", Clock, _reliable(), wait_for_subscribers=n, timeout=20.0)
+        # every operator has two /clock readers (its lockstep subscription and, with use_sim_time,
+        # rclpy's time source): wait for both of each, or a first tick reaches only the time source
+        self.clock = probe.publisher("/clock", Clock, _reliable(), wait_for_subscribers=2 * n, timeout=20.0)
         self.k = 0
 
     def tick(self, cube_yaw: float, torque: float | None = None) -> dict[str, float]:

@@ -16,8 +16,9 @@ What it does:
 2. Constructs the node with ``make_node()``. A ``ValueError`` or
    ``rclpy.exceptions.ParameterException`` raised *while constructing* is a bad parameter: one
    line on stderr (``<name>: invalid parameters: ...``) and exit code 2.
-3. Spins an executor (:func:`make_executor`: rclpy's ``EventsExecutor`` unless the environment
-   says ``BIHAP_EXECUTOR=single``) with ``spin_once(timeout_sec=spin_timeout_s)`` while the
+3. Spins an executor (:func:`make_executor`: rclpy's ``EventsExecutor`` for a node on the system
+   clock, ``SingleThreadedExecutor`` for one with ``use_sim_time``; ``BIHAP_EXECUTOR=events`` or
+   ``single`` forces one for every node) with ``spin_once(timeout_sec=spin_timeout_s)`` while the
    context is ok. The wall-clock timeout (0.2 s) lets Python run the signal handler even when
    nothing wakes the wait (a node on sim time whose /clock stopped).
 4. SIGINT, SIGTERM or an external shutdown (``ExternalShutdownException``, context shut down
@@ -33,9 +34,13 @@ loop (``bihap_eval/scripts/bench_loop.py``: the feedback node's CPU fell from 12
 core, the bridge's command path by about half). rclpy's ``EventsExecutor`` (C++, in rclpy 7.1
 as ``rclpy.experimental``) queues middleware events instead and runs timers on the node's
 clock, sim time included (its timers manager follows ``/clock`` jumps). It is still marked
-experimental upstream, so ``BIHAP_EXECUTOR=single`` (an environment variable, read once per
-process like ``RMW_IMPLEMENTATION``) brings the classic executor back for every node of a
-launch; any other value is a bad parameter (exit 2).
+experimental upstream, and under sim time it was not reliable enough here: in stressed suite
+runs a node on ``/clock`` (the game's sim-time timer, the simulated operator's lockstep clock)
+missed its first ticks under it, which it never did under the classic executor; so ``auto``
+(the default) keeps sim-time nodes (the lockstep graphs) on ``SingleThreadedExecutor``.
+``BIHAP_EXECUTOR`` (an environment variable, read once per process like ``RMW_IMPLEMENTATION``)
+= ``events`` / ``single`` forces one executor for every node of a launch; any other value is a
+bad parameter (exit 2).
 
 Exit codes: 0 clean stop, 1 a crash (an exception from a callback while running: traceback
 on stderr), 2 bad parameters.
@@ -70,12 +75,13 @@ EXIT_CRASH = 1
 
 EXECUTOR_ENV = "BIHAP_EXECUTOR"
 """The environment variable that picks every node's executor (see :func:`make_executor`)."""
-EXECUTORS = ("events", "single")
-"""Its values: rclpy's ``EventsExecutor`` (the default) or ``SingleThreadedExecutor``."""
+EXECUTORS = ("auto", "events", "single")
+"""Its values: ``auto`` (the default: ``events`` for a node on the system clock, ``single`` for a
+node with ``use_sim_time``), rclpy's ``EventsExecutor`` or ``SingleThreadedExecutor``."""
 
 
 def executor_kind(environ: Mapping[str, str] | None = None) -> str:
-    """The executor this process uses: ``$BIHAP_EXECUTOR`` (default ``events``); a
+    """The executor this process asks for: ``$BIHAP_EXECUTOR`` (default ``auto``); a
     ``ValueError`` naming the allowed values for anything else."""
     value = (os.environ if environ is None else environ).get(EXECUTOR_ENV, EXECUTORS[0]).strip().lower()
     if value not in EXECUTORS:
@@ -83,9 +89,12 @@ def executor_kind(environ: Mapping[str, str] | None = None) -> str:
     return value
 
 
-def make_executor(kind: str | None = None) -> object:
-    """A new executor of ``kind`` (None: :func:`executor_kind`) on the default context."""
+def make_executor(kind: str | None = None, node: object | None = None) -> object:
+    """A new executor of ``kind`` (None: :func:`executor_kind`) on the default context;
+    ``auto`` picks by ``node``'s ``use_sim_time`` (no node: ``events``)."""
     kind = executor_kind() if kind is None else kind
+    if kind == "auto":
+        kind = "single" if node is not None and _uses_sim_time(node) else "events"
     if kind == "events":
         from rclpy.experimental import EventsExecutor  # noqa: PLC0415 - lazy: rclpy-free at import time
         return EventsExecutor()
@@ -175,7 +184,7 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
                 if stop.signalled is None:
                     return exit_bad_parameters(name, exc, allowed)
                 return EXIT_OK  # interrupted during start-up
-            executor = make_executor(kind)
+            executor = make_executor(kind, node)
             try:
                 executor.add_node(node)
                 stop.spinning = True  # a signal from here on ends the loop, not a callback
@@ -202,6 +211,13 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return code
+
+
+def _uses_sim_time(node: object) -> bool:
+    try:
+        return bool(node.get_parameter("use_sim_time").value)  # type: ignore[attr-defined]
+    except Exception:  # noqa: BLE001 - not an rclpy node, or the parameter is missing
+        return False
 
 
 def _close(node: object, executor: object) -> None:

@@ -186,14 +186,37 @@ def test_an_unknown_executor_is_a_bad_parameter_exit_2(tmp_path) -> None:
     _out, err = proc.communicate(timeout=60)
     assert proc.returncode == 2, err
     assert err.strip().splitlines() == ["probe_node: invalid parameters: BIHAP_EXECUTOR='multi': use one of "
-                                        "events, single"]
+                                        "auto, events, single"]
 
 
 def test_executor_kind_reads_the_environment() -> None:
-    assert executor_kind({}) == "events"
+    assert executor_kind({}) == "auto"
     assert executor_kind({EXECUTOR_ENV: " Single "}) == "single"
-    with pytest.raises(ValueError, match="use one of events, single"):
+    with pytest.raises(ValueError, match="use one of auto, events, single"):
         executor_kind({EXECUTOR_ENV: "multi"})
+
+
+def test_auto_executor_is_the_classic_one_for_a_node_on_sim_time() -> None:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from bihap_common.node_main import make_executor
+
+    class FakeNode:
+        def __init__(self, sim: bool) -> None:
+            self.sim = sim
+
+        def get_parameter(self, _name: str):
+            return type("P", (), {"value": self.sim})()
+
+    rclpy.init(args=[])
+    try:
+        assert isinstance(make_executor("auto", FakeNode(True)), SingleThreadedExecutor)
+        assert not isinstance(make_executor("auto", FakeNode(False)), SingleThreadedExecutor)
+        assert not isinstance(make_executor("auto", object()), SingleThreadedExecutor)  # (no parameter)
+        assert isinstance(make_executor("single", FakeNode(False)), SingleThreadedExecutor)
+    finally:
+        rclpy.try_shutdown()
 
 
 # ------------------------------------------------------------------ diagnostics
