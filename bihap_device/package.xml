@@ -19,7 +19,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-serial</exec_depend>
   <!-- From pip (no rosdep key, or a version the distro does not ship):
-       cobs, crc
+       cobs, google-crc32c (crc: tests only)
        (see requirements.in and the README "Full ROS 2 installs" section) -->
 
   <test_depend>python3-pytest</test_depend>

@@ -224,6 +224,9 @@ class BridgeCore:
         """Why the device refused the last Config ('' when it applied it)."""
         self._stopping = False
         self._stop = threading.Event()
+        # set to wake the supervisor early: a partial slew step finishes at _slew_deadline
+        self._wake = threading.Event()
+        self._slew_deadline: float | None = None
         self._thread: threading.Thread | None = None
         self.link = SerialLink(config.url, on_bytes=self._on_bytes, on_state=self._on_state,
                                baudrate=config.baudrate, backoff_initial=config.backoff_initial,
@@ -238,6 +241,7 @@ class BridgeCore:
         self.link.start()
         if self._thread is None or not self._thread.is_alive():
             self._stop.clear()
+            self._wake.clear()
             self._thread = threading.Thread(target=self._supervise, name="bihap-bridge", daemon=True)
             self._thread.start()
 
@@ -249,6 +253,7 @@ class BridgeCore:
             if self._state == UP:
                 self._send(p.TorqueCommand(torque=0.0))
         self._stop.set()
+        self._wake.set()
         if self._thread is not None:
             self._thread.join(2.0)
         self.link.stop()
@@ -285,6 +290,8 @@ class BridgeCore:
             self._target = target
             self._target_time = self.clock()
             self._forward(self._target_time, force=True)
+            if self._slew_deadline is not None:
+                self._wake.set()  # the supervisor re-plans its next wake
             return True
 
     def recentre(self) -> None:
@@ -366,6 +373,10 @@ class BridgeCore:
         if target is None or now - self._target_time > self.config.command_timeout:
             target = LimitedCommand(0.0, 0.0, 0.0)
         cmd = self.limiter.slew(target, now)
+        # a partial slew step (the rate limit): the supervisor sends the rest when it is due, not
+        # on its next period, so a reversal's sign reaches the device within the slew time
+        self._slew_deadline = None if cmd.torque == target.torque else \
+            now + self.limiter.seconds_to_target(target)
         if force or cmd != self.last_command or now - self._last_command_tx >= self.config.keepalive_period:
             if self._send(p.TorqueCommand(torque=cmd.torque, vibration_amplitude=cmd.vibration_amplitude,
                                           vibration_frequency=cmd.vibration_frequency)):
@@ -491,8 +502,34 @@ class BridgeCore:
                 return
 
     def _supervise(self) -> None:
+        """Every supervisor period: handshake and silence timeouts, the slewed command, keep-alive
+        pings. Between periods it wakes when a partial slew step is due (``_slew_deadline``,
+        in ``clock`` time; the waits themselves are on the monotonic clock)."""
         period = 1.0 / self.config.supervisor_rate
-        while not self._stop.wait(period):
+        next_tick = time.monotonic() + period
+        while True:
+            with self._lock:
+                slew_in = None if self._slew_deadline is None else self._slew_deadline - self.clock()
+            wait = next_tick - time.monotonic()
+            slew_due = slew_in is not None and slew_in < wait
+            if slew_due:
+                wait = max(slew_in, 1e-4)
+            woken = self._wake.wait(max(0.0, wait))
+            if self._stop.is_set():
+                return
+            if woken:  # a new command with a partial slew: plan again
+                self._wake.clear()
+                continue
+            if slew_due:
+                with self._lock:
+                    if self._state == UP:
+                        self._forward(self.clock())
+                    else:
+                        self._slew_deadline = None  # nothing to slew without a session
+                continue
+            next_tick += period
+            if next_tick < time.monotonic():  # fell behind (a stalled host): no catch-up burst
+                next_tick = time.monotonic() + period
             now = self.clock()
             with self._lock:
                 if self._state in (LISTENING, HANDSHAKING) and not self._drop_reason and \

@@ -67,6 +67,10 @@ class CommandLimiter:
         self.last_torque = torque
         return LimitedCommand(torque, target.vibration_amplitude, target.vibration_frequency)
 
+    def seconds_to_target(self, target: LimitedCommand) -> float:
+        """Seconds until :meth:`slew` reaches ``target`` from the last forwarded torque (0: there)."""
+        return abs(target.torque - self.last_torque) / self.torque_rate_limit
+
     def reset(self) -> None:
         """Start again from zero torque (after a link loss the device is at zero)."""
         self.last_torque = 0.0

@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 
+from bihap_device import protocol as p
 from bihap_device.bridge_core import BridgeConfig, BridgeCore
 from bihap_device.emulator import DeviceEmulator
 from bihap_device.emulator_server import EmulatorServer, PtyTransport, TcpTransport
@@ -232,6 +233,42 @@ def test_bad_commands_are_rejected_and_never_sent(link_path):
         dev.close()
 
 
+def test_a_slewed_reversal_finishes_at_its_slew_time_not_at_the_next_supervisor_period(link_path):
+    """A reversal under the host slew limit is sent in steps; the last step goes out when the slew
+    is due (0.06 N*m at 0.6 N*m/s: 100 ms), not on the supervisor's next period (here 0.5 s,
+    so a supervisor that only stepped on its period would finish at a uniform 0..0.5 s)."""
+    dev = Device(link_path)
+    core = _core(link_path, Recorder(), torque_rate_limit=0.6, supervisor_rate=2.0, command_timeout=10.0)
+    sent: list[tuple[float, float]] = []
+    send = core._send
+
+    def recording_send(msg):
+        if isinstance(msg, p.TorqueCommand):
+            sent.append((time.monotonic(), msg.torque))
+        return send(msg)
+
+    core._send = recording_send
+    core.start()
+    try:
+        assert wait_for(lambda: core.connected, 5.0)
+        torque = 0.03
+        core.set_command(torque)
+        assert wait_for(lambda: core.last_command.torque == 0.03, 2.0)
+        finish = []
+        for _ in range(5):
+            core.set_command(torque)  # the limiter's clock starts now: the reversal is a slew
+            torque = -torque
+            t0 = time.monotonic()
+            core.set_command(torque)
+            assert wait_for(lambda want=torque: core.last_command.torque == want, 2.0)
+            finish.append(next(t for t, tau in sent if t >= t0 and tau == torque) - t0)
+        print("reversal finished after", [round(f, 3) for f in finish], "s")
+        assert all(0.08 <= f <= 0.25 for f in finish), finish
+    finally:
+        core.stop()
+        dev.close()
+
+
 def test_stale_feedback_command_is_replaced_by_zero(link_path):
     dev = Device(link_path)
     core = _core(link_path, Recorder(), command_timeout=0.3)
@@ -252,6 +289,7 @@ def test_killed_bridge_process_zeroes_the_device_torque_within_200ms(link_path):
     script = textwrap.dedent(f"""
         import sys, time
         sys.path.insert(0, {PKG_ROOT!r})
+        from bihap_device import protocol as p
         from bihap_device.bridge_core import BridgeConfig, BridgeCore
         core = BridgeCore(BridgeConfig(url={link_path!r}))
         core.start()
