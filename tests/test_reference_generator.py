@@ -113,7 +113,8 @@ def test_sim_time_one_target_per_control_step(launch_node: NodeLauncher, probe: 
 def test_lead_periods_publish_the_next_step_s_target_at_this_step_s_tick(launch_node: NodeLauncher,
                                                                           probe: GraphProbe):
     """lead_periods = 1: at the tick of step k the node publishes θ(k + 1), stamped step k + 1; a
-    tick it never saw (step 6 here) is caught up at the next one, so no step lacks its target."""
+    tick it never saw (step 6 here, then steps 9 and 10 in a row) is caught up at the next one, so no
+    step lacks its target."""
     from rosgraph_msgs.msg import Clock
 
     log = probe.subscribe(TOPIC, _pose())
@@ -122,7 +123,7 @@ def test_lead_periods_publish_the_next_step_s_target_at_this_step_s_tick(launch_
         "time_base": "step", "rate": 25.0, "time_origin": 0.0, "lead_periods": 1})
     probe.wait_for_subscription_match(log, timeout=20.0)
     clock = probe.publisher("/clock", Clock, wait_for_subscribers=1, timeout=20.0)
-    for k in (1, 2, 3, 4, 5, 7, 8, 9, 10, 11):
+    for k in (1, 2, 3, 4, 5, 7, 8, 11, 12, 13):
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(k * 40_000_000, 1_000_000_000)
         clock.publish(msg)
@@ -132,7 +133,7 @@ def test_lead_periods_publish_the_next_step_s_target_at_this_step_s_tick(launch_
             log.wait_for(1, 30.0, predicate=lambda m, k=k: round(stamp_to_seconds(m.header.stamp) / 0.04) == k + 1)
     msgs = log.snapshot()
     steps = [round(stamp_to_seconds(m.header.stamp) / 0.04) for m in msgs]
-    assert steps and steps[0] in (2, 3) and steps == list(range(steps[0], 13)), steps
+    assert steps and steps[0] in (2, 3) and steps == list(range(steps[0], 15)), steps
     for k, m in zip(steps, msgs):
         assert yaw_of(m) == pytest.approx(0.25 * math.sin(0.1 * k), abs=1e-9), k
 

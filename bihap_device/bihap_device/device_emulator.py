@@ -44,6 +44,7 @@ from std_msgs.msg import Float64
 from bihap_common.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import run_node
 from bihap_common.params import allowed_texts, declare_parameters, exit_bad_parameters
+from bihap_common.stamps import stamp_to_seconds
 
 from . import calibration
 from .emulator import DeviceEmulator, EmulatorOptions
@@ -163,7 +164,7 @@ class EmulatorNode(Node):
                                       throttle_duration_sec=1.0)
 
     def _on_clock(self, msg: Clock) -> None:
-        t = msg.clock.sec + msg.clock.nanosec * 1e-9
+        t = stamp_to_seconds(msg.clock)
         if self._clock0 is None:
             self._clock0 = t
         self.server.set_time(t - self._clock0)

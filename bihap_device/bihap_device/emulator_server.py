@@ -323,6 +323,7 @@ class EmulatorServer:
         """Device frames produced while no host held a session (not sent anywhere)."""
         self._target_time = 0.0
         self._stop = threading.Event()
+        self._wake = threading.Event()  # set_time / stop: the pump runs now, not after its period
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
         self.error: BaseException | None = None
@@ -330,8 +331,10 @@ class EmulatorServer:
         """Real time: ``time.monotonic()`` at device time 0 (device time = monotonic - t0)."""
 
     def set_time(self, t: float) -> None:
-        """Lockstep: let the device run up to time ``t`` (s); earlier times are ignored."""
+        """Lockstep: let the device run up to time ``t`` (s); earlier times are ignored. The
+        pump wakes at once (a lockstep step waits on the device's frames up to ``t``)."""
         self._target_time = max(self._target_time, t)
+        self._wake.set()
 
     def call(self, fn, *args):
         """Run ``fn(emulator, *args)`` under the pump's lock (e.g. operator input)."""
@@ -341,12 +344,14 @@ class EmulatorServer:
     def start(self) -> None:
         """Start the pump thread."""
         self._stop.clear()
+        self._wake.clear()
         self._thread = threading.Thread(target=self._run, name="bihap-emulator", daemon=True)
         self._thread.start()
 
     def stop(self) -> None:
         """Stop the pump thread (the transport stays open; close it yourself)."""
         self._stop.set()
+        self._wake.set()
         if self._thread is not None:
             self._thread.join(2.0)
 
@@ -412,7 +417,9 @@ class EmulatorServer:
                     with self._lock:
                         sessions.close(peer)
                 if not chunks:
-                    self._stop.wait(self.period)  # (in-flight chunks are due at most one period late)
+                    # (in-flight chunks are due at most one period late)
+                    self._wake.wait(self.period)
+                    self._wake.clear()
         except BaseException as exc:  # reported by the caller; the device "crashed"
             self.error = exc
             raise

@@ -10,6 +10,7 @@ Modules:
 - :mod:`bihap_common.diagnostics`: :class:`~bihap_common.diagnostics.DiagnosticsPublisher`
   for ``/diagnostics``.
 - :mod:`bihap_common.angles`: yaw <-> quaternion and angle wrapping (pure Python).
+- :mod:`bihap_common.stamps`: message stamps as integer nanoseconds or float seconds.
 - :mod:`bihap_common.param_change`: run-time parameter changes checked against a node's pure
   configuration function (rclpy-free).
 

@@ -68,7 +68,7 @@ from collections.abc import Callable, Iterator, Mapping
 from .params import EXIT_BAD_PARAMETERS, exit_bad_parameters
 
 __all__ = ["run_node", "ros_context", "make_executor", "executor_kind", "EXIT_OK", "EXIT_CRASH",
-           "EXIT_BAD_PARAMETERS", "EXECUTOR_ENV", "EXECUTORS"]
+           "EXIT_BAD_PARAMETERS", "EXECUTOR_ENV", "EXECUTORS", "SIM_TIME_PACED_ATTR"]
 
 EXIT_OK = 0
 EXIT_CRASH = 1
@@ -76,8 +76,15 @@ EXIT_CRASH = 1
 EXECUTOR_ENV = "BIHAP_EXECUTOR"
 """The environment variable that picks every node's executor (see :func:`make_executor`)."""
 EXECUTORS = ("auto", "events", "single")
-"""Its values: ``auto`` (the default: ``events`` for a node on the system clock, ``single`` for a
-node with ``use_sim_time``), rclpy's ``EventsExecutor`` or ``SingleThreadedExecutor``."""
+"""Its values: ``auto`` (the default: ``events``, except ``single`` for a node with
+``use_sim_time`` whose class sets :data:`SIM_TIME_PACED_ATTR`), rclpy's ``EventsExecutor`` or
+``SingleThreadedExecutor``."""
+SIM_TIME_PACED_ATTR = "SIM_TIME_PACED"
+"""A node class attribute: True when the node paces its output with a timer on sim time whose
+every tick counts (the game's scene, a simulated operator). Under rclpy 7.1's events executor
+such a timer once started 0.66 s late on a sim clock; the classic executor never did. Nodes
+that only react to messages (sim, policy) or catch up on missed ticks (the reference
+generator) run the events executor under sim time too: it doubled the lockstep speed."""
 
 
 def executor_kind(environ: Mapping[str, str] | None = None) -> str:
@@ -91,10 +98,12 @@ def executor_kind(environ: Mapping[str, str] | None = None) -> str:
 
 def make_executor(kind: str | None = None, node: object | None = None) -> object:
     """A new executor of ``kind`` (None: :func:`executor_kind`) on the default context;
-    ``auto`` picks by ``node``'s ``use_sim_time`` (no node: ``events``)."""
+    ``auto``: ``single`` for a node on sim time that is paced by sim-time timers
+    (:data:`SIM_TIME_PACED_ATTR`), else ``events``."""
     kind = executor_kind() if kind is None else kind
     if kind == "auto":
-        kind = "single" if node is not None and _uses_sim_time(node) else "events"
+        paced = node is not None and bool(getattr(node, SIM_TIME_PACED_ATTR, False))
+        kind = "single" if paced and _uses_sim_time(node) else "events"
     if kind == "events":
         from rclpy.experimental import EventsExecutor  # noqa: PLC0415 - lazy: rclpy-free at import time
         return EventsExecutor()

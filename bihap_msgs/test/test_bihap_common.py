@@ -196,7 +196,7 @@ def test_executor_kind_reads_the_environment() -> None:
         executor_kind({EXECUTOR_ENV: "multi"})
 
 
-def test_auto_executor_is_the_classic_one_for_a_node_on_sim_time() -> None:
+def test_auto_executor_is_the_classic_one_for_a_node_paced_by_sim_time_timers() -> None:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -209,9 +209,14 @@ def test_auto_executor_is_the_classic_one_for_a_node_on_sim_time() -> None:
         def get_parameter(self, _name: str):
             return type("P", (), {"value": self.sim})()
 
+    class PacedNode(FakeNode):
+        SIM_TIME_PACED = True
+
     rclpy.init(args=[])
     try:
-        assert isinstance(make_executor("auto", FakeNode(True)), SingleThreadedExecutor)
+        assert isinstance(make_executor("auto", PacedNode(True)), SingleThreadedExecutor)
+        assert not isinstance(make_executor("auto", PacedNode(False)), SingleThreadedExecutor)
+        assert not isinstance(make_executor("auto", FakeNode(True)), SingleThreadedExecutor)  # reacts only
         assert not isinstance(make_executor("auto", FakeNode(False)), SingleThreadedExecutor)
         assert not isinstance(make_executor("auto", object()), SingleThreadedExecutor)  # (no parameter)
         assert isinstance(make_executor("single", FakeNode(False)), SingleThreadedExecutor)
@@ -334,3 +339,14 @@ def test_code_state_and_short_revision_see_a_dirty_checkout(tmp_path) -> None:
     assert dirty["dirty"] is True and len(dirty["diff_sha256"]) == 64
     assert short_revision(tmp_path).endswith("-dirty")
     assert len(sha256_file(tmp_path / "a.txt")) == 64
+
+
+def test_stamps_as_integer_nanoseconds_and_float_seconds() -> None:
+    from types import SimpleNamespace
+
+    from bihap_common.stamps import stamp_to_ns, stamp_to_seconds
+
+    stamp = SimpleNamespace(sec=1_700_000_000, nanosec=40_000_001)
+    assert stamp_to_ns(stamp) == 1_700_000_000_040_000_001  # exact: no float on the way
+    assert stamp_to_seconds(stamp) == pytest.approx(1_700_000_000.04, abs=1e-6)
+    assert stamp_to_ns(SimpleNamespace(sec=0, nanosec=999_999_999)) == 999_999_999

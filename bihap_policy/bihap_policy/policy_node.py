@@ -34,6 +34,7 @@ from bihap_common.angles import yaw_from_quaternion
 from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import run_node
 from bihap_common.params import declare_parameters
+from bihap_common.stamps import stamp_to_ns
 from bihap_msgs.msg import HandCommand, HandObservation
 from bihap_policy.obs_builder import ObservationError, build_goal, build_observation
 from bihap_policy.params import PARAMETERS, policy_node_config
@@ -44,10 +45,6 @@ __all__ = ["PolicyNode", "main"]
 
 #: squared norm below which a quaternion has no yaw (norm 1e-9; NaN/Inf and overflowing squares too)
 _MIN_NORM_SQ = 1e-18
-
-
-def _ns(stamp) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 def _yaw(x: float, y: float, z: float, w: float) -> float:
@@ -93,8 +90,8 @@ class PolicyNode(Node):
         if math.isnan(yaw):
             self.counters["targets_rejected"] += 1
             return
-        self._targets.add(_ns(msg.header.stamp), yaw)
-        if self._held is not None and self._targets.ready_for(_ns(self._held[0].header.stamp)):
+        self._targets.add(stamp_to_ns(msg.header.stamp), yaw)
+        if self._held is not None and self._targets.ready_for(stamp_to_ns(self._held[0].header.stamp)):
             obs, _ = self._held
             self._held = None
             self._answer(obs)
@@ -105,7 +102,7 @@ class PolicyNode(Node):
             self._answer(self._held[0])
             self._held = None
         if self._lockstep() and self.count_publishers("/bihap/end_effect_target"):
-            if not self._targets.ready_for(_ns(msg.header.stamp)):
+            if not self._targets.ready_for(stamp_to_ns(msg.header.stamp)):
                 self._held = (msg, time.monotonic())
                 return
         self._answer(msg)
@@ -125,7 +122,7 @@ class PolicyNode(Node):
     def _goal_for(self, msg: HandObservation) -> float:
         """Goal yaw (rad) for ``msg``: the fresh EF_t target, else the sim's goal."""
         timeout_ns = int(round(float(self.get_parameter("target_timeout").value) * 1e9))
-        choice = self._targets.choose(_ns(msg.header.stamp), timeout_ns, causal=self._lockstep())
+        choice = self._targets.choose(stamp_to_ns(msg.header.stamp), timeout_ns, causal=self._lockstep())
         if choice.yaw is not None:
             return choice.yaw
         self.counters["stale_target" if choice.why == "stale" else "no_target"] += 1

@@ -68,6 +68,7 @@ from typing import Any
 
 import numpy as np
 
+from bihap_common.stamps import stamp_to_ns
 from bihap_device import calibration
 from bihap_device import protocol as p
 from bihap_device.emulator import DeviceEmulator, EmulatorOptions
@@ -258,7 +259,7 @@ class _SensorWatch:
             self._lo, self._hi, self.count, self.max_lag_s = int(lo_ns), int(hi_ns), 0, 0.0
 
     def on_sample(self, msg: Any) -> None:
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = stamp_to_ns(msg.header.stamp)
         now = self._clock.now().nanoseconds
         with self._lock:
             self.last_stamp_ns = max(self.last_stamp_ns, stamp)

@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from bihap_common.stamps import stamp_to_ns
 from bihap_eval import metrics, paper
 from bihap_eval.bags.signals import extract_signals
 from bihap_eval.bags.storage import read_bag_decoded
@@ -59,14 +60,14 @@ from bihap_sim.hand_sim import CONTROL_DT
 
 NAME = "policy-tracking"
 RAW_TOPIC = "/bihap/experiment/reference"
-LEAD_STEPS = 0
+LEAD_STEPS = 1
 """Steps the generator publishes each target ahead of the clock (``lead_periods``). With 1, a
 step's target travels generator -> conductor -> policy while the simulator computes the step
 before (two hops off every step's critical path; the policy still uses it only from its stamp
-on; the conductor publishes the first ``LEAD_STEPS + 1`` targets of a test itself), and the
-quick tables came out identical. It is 0 because one stressed full-suite run (of five) had a
-quick run in which the conductor never saw a test's first observation while the sim stepped
-on, a failure not understood yet (issue 18's note)."""
+on; the conductor publishes the first ``LEAD_STEPS + 1`` targets of a test itself). A stressed
+run once saw a test's reset observation replaced before the conductor looked at it; the
+conductor now keeps every episode's step-0 stamp and resets again if the sim stepped on
+(:meth:`Conductor._reset`)."""
 TARGET_TOPIC = "/bihap/end_effect_target"
 FULL = {"tests": 20, "steps": 250}
 QUICK = {"tests": 2, "steps": 250}
@@ -126,16 +127,13 @@ class Conductor:
         node.create_subscription(HandObservation, "/bihap/hand/observation", self._on_obs, qos)
         self._cond = threading.Condition()
         self.obs = _ObsState()
+        self.episode_start: dict[int, int] = {}  # episode -> stamp (ns) of its step-0 observation
         self.window: tuple[int, int] | None = None  # (lo exclusive, hi inclusive) ns
         self.relayed = 0
         self.dropped_outside = 0
 
-    @staticmethod
-    def _ns(stamp: Any) -> int:
-        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
     def _on_reference(self, msg: Any) -> None:
-        s = self._ns(msg.header.stamp)
+        s = stamp_to_ns(msg.header.stamp)
         with self._cond:
             w = self.window
             ok = w is not None and w[0] < s <= w[1]
@@ -147,8 +145,11 @@ class Conductor:
 
     def _on_obs(self, msg: Any) -> None:
         with self._cond:
-            self.obs = _ObsState(int(msg.episode), int(msg.step), self._ns(msg.header.stamp),
+            self.obs = _ObsState(int(msg.episode), int(msg.step), stamp_to_ns(msg.header.stamp),
                                  self.obs.count + 1)
+            if self.obs.step == 0:
+                # kept, not only the latest state: a waiter woken late must still find the reset
+                self.episode_start.setdefault(self.obs.episode, self.obs.stamp_ns)
             self._cond.notify_all()
 
     def wait_obs(self, pred: Callable[[_ObsState], Any], timeout: float, what: str, graph: Graph | None = None,
@@ -195,23 +196,41 @@ class Conductor:
                 continue
         return steps
 
+    def _reset(self, plan: TrackingTestPlan, graph: Graph, attempts: int = 3) -> tuple[int, int]:
+        """Reset the sim to the test's seed and centre; (episode, stamp ns of its step-0 observation).
+
+        The reset observation is held by the policy until the conductor publishes the test's
+        first targets, so the sim must still be at step 0 when the conductor gets there. If it
+        is not (it stepped on without the test's targets: seen once in a stressed run), the test
+        would start from a state no seed reproduces: the sim is reset again, up to ``attempts``."""
+        from bihap_msgs.srv import ResetSim  # noqa: PLC0415 - lazy: rclpy-free at import time
+
+        for attempt in range(1, attempts + 1):
+            with self._cond:
+                self.window = None
+            req = ResetSim.Request()
+            req.seed, req.initial_yaw = int(plan.seed), float(plan.centre)
+            resp = self.client.call(ResetSim, "/bihap/sim/reset", req, timeout=30.0)
+            if not resp.success:
+                raise RuntimeError(f"sim reset refused: {resp.message}")
+            episode = int(resp.episode)
+            wait_on_condition(self._cond, lambda e=episode: e in self.episode_start, 30.0, lambda e=episode: (
+                f"no observation of episode {e} within 30 s (last observation: episode {self.obs.episode}, "
+                f"step {self.obs.step})"), graph)
+            with self._cond:
+                st, t0 = self.obs, self.episode_start[episode]
+            if st.episode == episode and st.step == 0:
+                return episode, t0
+            print(f"[policy-tracking] episode {episode} stepped on to step {st.step} (episode {st.episode}) "
+                  f"before its first targets (attempt {attempt} of {attempts}); resetting again",
+                  file=sys.stderr, flush=True)
+        raise GraphError(f"the sim stepped on after {attempts} resets before the conductor published "
+                         "a test's first targets")
+
     def run_test(self, plan: TrackingTestPlan, row: dict, steps: int, graph: Graph, timeout: float,
                  on_step: Any = None) -> None:
         """Reset, configure, release one test of ``steps`` steps; fills plan.episode/t0_ns."""
-        from bihap_msgs.srv import ResetSim  # noqa: PLC0415 - lazy: rclpy-free at import time
-
-
-        with self._cond:
-            self.window = None
-        req = ResetSim.Request()
-        req.seed, req.initial_yaw = int(plan.seed), float(plan.centre)
-        resp = self.client.call(ResetSim, "/bihap/sim/reset", req, timeout=30.0)
-        if not resp.success:
-            raise RuntimeError(f"sim reset refused: {resp.message}")
-        episode = int(resp.episode)
-        st = self.wait_obs(lambda o: o.episode == episode and o.step == 0, 30.0,
-                           f"no observation of episode {episode}", graph)
-        t0 = st.stamp_ns
+        episode, t0 = self._reset(plan, graph)
         cfg = ReferenceConfig(waveform=row["waveform"], amplitude=float(row["amplitude"]),
                               omega=float(row["omega"]), time_base="step", control_period=CONTROL_DT,
                               offset=float(plan.centre))
@@ -473,7 +492,7 @@ def extract_tests(bag: Path, plans: list[TrackingTestPlan], steps: int) -> list[
         o = m.msg
         if int(o.episode) not in wanted or int(o.step) > steps:
             continue
-        ns = int(o.header.stamp.sec) * 1_000_000_000 + int(o.header.stamp.nanosec)
+        ns = stamp_to_ns(o.header.stamp)
         by_episode.setdefault(int(o.episode), {})[int(o.step)] = (ns, float(o.object_yaw),
                                                                   bool(o.object_dropped))
     out = []

@@ -48,6 +48,7 @@ from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import publish_unless_shutting_down, run_node
 from bihap_common.param_change import change_error, merged
 from bihap_common.params import declare_parameters
+from bihap_common.stamps import stamp_to_seconds
 from bihap_eval.game.params import GAME_KEYS, PARAMETERS, TRIGGERS, game_node_config
 from bihap_eval.game.rules import Game, GameStep
 from bihap_msgs.msg import GameScore
@@ -71,10 +72,6 @@ def yaw_of(q: Any) -> float:
     return yaw_from_quaternion(q.x, q.y, q.z, q.w)
 
 
-def _stamp_seconds(stamp: Any) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
 def _to_stamp(t: float, msg_stamp: Any) -> None:
     ns = max(int(round(t * 1e9)), 0)
     msg_stamp.sec, msg_stamp.nanosec = divmod(ns, 1_000_000_000)
@@ -82,6 +79,8 @@ def _to_stamp(t: float, msg_stamp: Any) -> None:
 
 class GameNode(Node):
     """See the module docstring."""
+
+    SIM_TIME_PACED = True  # its rate timer on sim time: the classic executor (bihap_common.node_main)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
@@ -169,7 +168,7 @@ class GameNode(Node):
         self._latest_pose = (now, yaw)
         if self._values["trigger"] != "pose":
             return
-        t = _stamp_seconds(msg.header.stamp)
+        t = stamp_to_seconds(msg.header.stamp)
         if t <= 0.0 and not self._use_sim_time():
             t = now   # an unstamped pose on wall time (on sim time, 0 is the first lockstep step)
         if 0.0 < t <= self._restart_time:

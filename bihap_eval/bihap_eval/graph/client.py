@@ -32,15 +32,11 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar
 
+from bihap_common.stamps import stamp_to_seconds  # noqa: F401 - re-exported (its home before bihap_common)
 from bihap_eval.graph.processes import GraphError, poll_until
 
 #: Default seconds of the waits below (they return as soon as the event happens).
 WAIT_TIMEOUT = 20.0
-
-
-def stamp_to_seconds(stamp: Any) -> float:
-    """builtin_interfaces/Time -> float seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
 
 
 class MessageLog:

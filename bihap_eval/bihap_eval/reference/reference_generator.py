@@ -58,6 +58,10 @@ TOPIC = "/bihap/end_effect_target"
 NODE_NAME = "reference_generator"
 
 
+MAX_CATCH_UP_PERIODS = 25
+"""Most periods a lead generator catches up at one tick (1 s at 25 Hz; a longer gap is a jump)."""
+
+
 class ReferenceGeneratorNode(Node):
     """Publishes θ(t) of :mod:`bihap_eval.reference.waveforms` as PoseStamped on the EF_t topic."""
 
@@ -126,16 +130,17 @@ class ReferenceGeneratorNode(Node):
     def _stamps_due(self, now_ns: int) -> list[int]:
         """Stamps (ns) to publish at a tick of ``now_ns``: ``now_ns`` itself without a lead.
         With ``lead_periods`` n: now + n periods, and first every period since the last one
-        published that this tick skipped (at most n + 1 stamps). Without a lead the lockstep
-        graph waits for each target, so no tick is missed; with one it does not, and a
-        generator that fell behind (two /clock ticks taken as one) must not leave a step
-        without its target."""
+        published that the ticks skipped (up to :data:`MAX_CATCH_UP_PERIODS`; past that, or
+        after a jump back, only the new one). Without a lead the lockstep graph waits for each
+        target, so no tick is missed; with one it does not, and a generator that fell behind
+        (/clock ticks taken as one: a timer that fired late on a loaded machine, two ticks at a
+        test's start in a stressed run) must not leave a step without its target."""
         lead = self._values["lead_periods"]
         if lead == 0:
             return [now_ns]
         period_ns = int(round(1e9 / self._values["rate"]))
         at_ns, last = now_ns + lead * period_ns, self._last_at_ns
-        if last is not None and 0 <= at_ns - last <= (lead + 1) * period_ns:
+        if last is not None and 0 <= at_ns - last <= (lead + MAX_CATCH_UP_PERIODS) * period_ns:
             return list(range(last + period_ns, at_ns + 1, period_ns))  # empty: this stamp is out
         return [at_ns]
 

@@ -56,6 +56,7 @@ from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import publish_unless_shutting_down, run_node
 from bihap_common.param_change import change_error, merged
 from bihap_common.params import declare_parameters
+from bihap_common.stamps import stamp_to_seconds
 from bihap_eval.simulated_operator.model import SimulatedOperator
 from bihap_eval.simulated_operator.params import CLOCK_MODES, PARAMETERS, TORQUE_SOURCES, operator_node_config
 from bihap_msgs.msg import FeedbackCommand
@@ -81,6 +82,8 @@ def _yaw(msg: PoseStamped) -> float:
 
 class OperatorNode(Node):
     """See the module docstring."""
+
+    SIM_TIME_PACED = True  # its rate timer on sim time: the classic executor (bihap_common.node_main)
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
@@ -178,7 +181,7 @@ class OperatorNode(Node):
         self._advance(self.get_clock().now().nanoseconds * 1e-9)
 
     def _on_clock(self, msg: ClockMsg) -> None:
-        t = msg.clock.sec + msg.clock.nanosec * 1e-9
+        t = stamp_to_seconds(msg.clock)
         self._clock_time = t
         self._advance(t)
 
@@ -201,7 +204,7 @@ class OperatorNode(Node):
         if self._goal is None or self._op is None:
             return
         now = self._now()
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        t = stamp_to_seconds(msg.header.stamp)
         if t <= 0.0 or abs(t - now) > 1.0:
             t = now
         if self._op.observe_visual(t, self._goal, yaw):

@@ -70,6 +70,7 @@ from typing import Any
 
 import numpy as np
 
+from bihap_common.stamps import stamp_to_ns
 from bihap_eval.bags.storage import read_bag_decoded
 from bihap_eval.experiments.cli import Options
 from bihap_eval.experiments.tables import fill_yaw_pose
@@ -175,14 +176,10 @@ class GameConductor:
         node.create_subscription(Float64, "/bihap/operator/hand_yaw", self._on_hand, qos)
         node.create_timer(0.05, self._on_timer)
 
-    @staticmethod
-    def _ns(stamp: Any) -> int:
-        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
     # ------------------------------------------------------------ inputs
     def _on_obs(self, msg: Any) -> None:
         with self._cond:
-            ns = self._ns(msg.header.stamp)
+            ns = stamp_to_ns(msg.header.stamp)
             self.last_obs = (int(msg.episode), int(msg.step), ns)
             self.obs_count += 1
             if msg.object_dropped:
@@ -207,7 +204,7 @@ class GameConductor:
     def _on_score(self, msg: Any) -> None:
         with self._cond:
             b = self.b
-            b.score_ns, b.score_trial = self._ns(msg.header.stamp), int(msg.trial)
+            b.score_ns, b.score_trial = stamp_to_ns(msg.header.stamp), int(msg.trial)
             b.score_finished, b.score_fit, b.score_elapsed = bool(msg.finished), int(msg.fit_count), float(msg.elapsed)
             b.score_count += 1
             self._try_release()
@@ -215,7 +212,7 @@ class GameConductor:
 
     def _on_feedback(self, msg: Any) -> None:
         with self._cond:
-            self.b.feedback_ns = max(self.b.feedback_ns, self._ns(msg.header.stamp))
+            self.b.feedback_ns = max(self.b.feedback_ns, stamp_to_ns(msg.header.stamp))
             self._try_release()
 
     def _on_hand(self, _msg: Any) -> None:
