@@ -96,7 +96,7 @@ def test_game_quick_over_the_graph_prints_table_iii_from_the_bag(tmp_path: Path,
     for x in r["trials"]:
         # replayed from the bag's poses == the game node's own final score; every step's goal as recorded
         assert x["finished"] and x["scored_steps"] == 25
-        assert x["node_matches_bag"] and x["t0_is_reset_observation"]
+        assert x["node_matches_bag"] and x["t0_is_reset_observation"], x
         assert x["goal_max_abs_diff"] is not None and x["goal_max_abs_diff"] < 1e-9
         assert 0 <= x["fit_count"] <= x["scored_steps"]
     assert r["steps_per_s"] > 0

@@ -151,14 +151,14 @@ def test_continuous_scene_on_a_timer_of_sim_time(launch_node, probe):
     got = scores.wait_for(15, 30.0)
     stamps = [stamp_to_seconds(m.header.stamp) for m in got]
     assert all(50.0 < s < 200.0 for s in stamps)                  # stamped on sim time
-    # elapsed is sim time since the trial's first tick: one t0 = stamp - elapsed for every score, and
-    # that first tick is the first /clock (50.02 s) or, on a loaded machine, one of the next two.
-    # (The first score itself may not reach the probe: a reliable writer that has not matched a
-    # reader yet sends it nothing, and only the reader side of the match can be waited for.)
+    # elapsed is sim time since the trial's first tick: one t0 = stamp - elapsed for every score, on
+    # a tick of the probe's clock (50 + 0.02 k s). (The first score itself may not reach the probe: a
+    # reliable writer that has not matched a reader yet sends it nothing, and only the reader side of
+    # the match can be waited for; how soon the first tick comes is timing, not asserted.)
     t0 = [s - m.elapsed for s, m in zip(stamps, got)]
     assert max(t0) - min(t0) < 1e-6, t0
-    assert 50.0 < t0[0] <= 50.1, t0[0]
-    assert all(m.elapsed >= 0.0 for m in got)
+    assert abs((t0[0] - 50.0) / 0.02 - round((t0[0] - 50.0) / 0.02)) < 1e-6 and t0[0] > 50.0, t0[0]
+    assert all(m.elapsed >= 0.0 for m in got) and all(a < b for a, b in zip(stamps, stamps[1:]))
     # the cube sits on the start goal: most ticks score (a tick may find no fresh pose on a loaded machine)
     assert got[-1].fit_count >= len(got) // 2
     # once the target has moved 0.1 rad away from the still cube: GREEN, no more points

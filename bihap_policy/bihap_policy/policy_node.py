@@ -34,6 +34,7 @@ from bihap_common.angles import yaw_from_quaternion
 from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import run_node
 from bihap_common.params import declare_parameters
+from bihap_common.qos import recorded_stream_qos
 from bihap_common.stamps import stamp_to_ns
 from bihap_msgs.msg import HandCommand, HandObservation
 from bihap_policy.obs_builder import ObservationError, build_goal, build_observation
@@ -73,7 +74,7 @@ class PolicyNode(Node):
         self._held: tuple[HandObservation, float] | None = None  # observation waiting for its target
         self._latency_ms: list[float] = []
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.cmd_pub = self.create_publisher(HandCommand, "/bihap/hand/command", qos)
+        self.cmd_pub = self.create_publisher(HandCommand, "/bihap/hand/command", recorded_stream_qos())
         self.diagnostics = DiagnosticsPublisher(self, "cpu")
         self.create_subscription(HandObservation, "/bihap/hand/observation", self._on_obs, qos)
         self.create_subscription(PoseStamped, "/bihap/end_effect_target", self._on_target, 10)

@@ -36,6 +36,7 @@ from bihap_common.angles import unwrap, yaw_from_quaternion
 from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import run_node
 from bihap_common.params import declare_parameters
+from bihap_common.qos import recorded_stream_qos
 from bihap_msgs.msg import HandCommand, HandObservation
 from bihap_msgs.srv import ResetSim
 from bihap_sim.command_check import CommandCheck, check_command
@@ -74,9 +75,10 @@ class SimNode(Node):
         self._last_command_at: float | None = None  # monotonic time of the last valid command
         self._started_at = time.monotonic()
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.obs_pub = self.create_publisher(HandObservation, "/bihap/hand/observation", qos)
-        self.js_pub = self.create_publisher(JointState, "/bihap/hand/joint_states", 10)
-        self.pose_pub = self.create_publisher(PoseStamped, "/bihap/object/pose", 10)
+        recorded = recorded_stream_qos()  # a stalled recorder must not lose a lockstep step
+        self.obs_pub = self.create_publisher(HandObservation, "/bihap/hand/observation", recorded)
+        self.js_pub = self.create_publisher(JointState, "/bihap/hand/joint_states", recorded)
+        self.pose_pub = self.create_publisher(PoseStamped, "/bihap/object/pose", recorded)
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.diagnostics = DiagnosticsPublisher(self, "mujoco")
         self._cmd_sub = self.create_subscription(HandCommand, "/bihap/hand/command", self._on_command, qos)

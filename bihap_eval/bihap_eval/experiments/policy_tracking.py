@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from bihap_common.qos import recorded_stream_qos
 from bihap_common.stamps import stamp_to_ns
 from bihap_eval import metrics, paper
 from bihap_eval.bags.signals import extract_signals
@@ -122,7 +123,7 @@ class Conductor:
         node = client.node
         qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         self._PoseStamped = PoseStamped
-        self.pub = node.create_publisher(PoseStamped, TARGET_TOPIC, qos)
+        self.pub = node.create_publisher(PoseStamped, TARGET_TOPIC, recorded_stream_qos())
         node.create_subscription(PoseStamped, RAW_TOPIC, self._on_reference, qos)
         node.create_subscription(HandObservation, "/bihap/hand/observation", self._on_obs, qos)
         self._cond = threading.Condition()

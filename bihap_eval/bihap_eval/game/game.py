@@ -48,6 +48,7 @@ from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import publish_unless_shutting_down, run_node
 from bihap_common.param_change import change_error, merged
 from bihap_common.params import declare_parameters
+from bihap_common.qos import recorded_stream_qos
 from bihap_common.stamps import stamp_to_seconds
 from bihap_eval.game.params import GAME_KEYS, PARAMETERS, TRIGGERS, game_node_config
 from bihap_eval.game.rules import Game, GameStep
@@ -92,8 +93,8 @@ class GameNode(Node):
                          "stale_after_restart": 0}
         self._restart_time = -math.inf  # node-clock time (s) of the last restart
         self._steps_at_diag = 0
-        self._goal_pub = self.create_publisher(PoseStamped, GOAL_TOPIC, _RELIABLE)
-        self._score_pub = self.create_publisher(GameScore, SCORE_TOPIC, _RELIABLE)
+        self._goal_pub = self.create_publisher(PoseStamped, GOAL_TOPIC, recorded_stream_qos())
+        self._score_pub = self.create_publisher(GameScore, SCORE_TOPIC, recorded_stream_qos())
         self.diagnostics = DiagnosticsPublisher(self, "bihap_eval")
         self.create_subscription(PoseStamped, POSE_TOPIC, self._on_pose, _POSE_QOS)
         self.create_service(Trigger, "/bihap/game/restart", self._on_restart)

@@ -42,13 +42,13 @@ from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from bihap_common.angles import yaw_to_quaternion
 from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import run_node
 from bihap_common.param_change import change_error, merged
 from bihap_common.params import declare_parameters
+from bihap_common.qos import recorded_stream_qos
 from bihap_eval.reference.params import MAX_RATE, PARAMETERS, reference_node_config
 from bihap_eval.reference.waveforms import reference_yaw
 
@@ -75,8 +75,7 @@ class ReferenceGeneratorNode(Node):
         self._published = 0
         self._published_at_last_diag = 0
         self._origin_resets = 0
-        self._pub = self.create_publisher(
-            PoseStamped, TOPIC, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self._pub = self.create_publisher(PoseStamped, TOPIC, recorded_stream_qos())
         self.diagnostics = DiagnosticsPublisher(self, "bihap_eval")
         self._timer = self.create_timer(1.0 / self._values["rate"], self._tick)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)

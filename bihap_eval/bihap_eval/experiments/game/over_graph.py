@@ -70,6 +70,7 @@ from typing import Any
 
 import numpy as np
 
+from bihap_common.qos import recorded_stream_qos
 from bihap_common.stamps import stamp_to_ns
 from bihap_eval.bags.storage import read_bag_decoded
 from bihap_eval.experiments.cli import Options
@@ -150,8 +151,7 @@ class GameConductor:
         node = client.node
         qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
         self._PoseStamped = PoseStamped
-        self.pub = node.create_publisher(PoseStamped, TARGET_TOPIC, QoSProfile(
-            depth=50, reliability=ReliabilityPolicy.RELIABLE))
+        self.pub = node.create_publisher(PoseStamped, TARGET_TOPIC, recorded_stream_qos())
         self._cond = threading.Condition()
         self.b = _Barrier()
         self.barrier_timeout = barrier_timeout
@@ -548,6 +548,7 @@ def trials_from_bag(bag: Path, plans: list[TrialPlan], duration: float | None, w
         rows.append({
             "scene": p.scene, "subject": p.subject, "feedback": "on" if p.feedback else "off", "trial": p.rep,
             "seed": p.seed, "episode": p.episode, "t0_s": r.pop("t0_s"), "t0_is_reset_observation": t0 == p.t0_ns,
+            "reset_observation_s": p.t0_ns * 1e-9 if p.t0_ns >= 0 else None,
             **r, "dropped": p.dropped, "wall_s": p.wall_s,
             "source": "simulated operator, ROS graph in lockstep (MuJoCo hand + policy), from the bag",
         })
