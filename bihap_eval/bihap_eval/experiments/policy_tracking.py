@@ -246,7 +246,12 @@ class Conductor:
         # computed before its new parameters: the conductor publishes the targets up to there
         with self._cond:
             self.window = (t0 + LEAD_STEPS * dt_ns, hi)
-        for k in range(LEAD_STEPS + 1):
+        # the last first: the reset observation is answered (and the loop starts) only once
+        # θ(0) is out, and by then θ(1..LEAD_STEPS) are on the same writer ahead of it. In the
+        # other order a conductor descheduled after θ(0) let the relay's θ(LEAD_STEPS + 1) reach
+        # the policy before θ(1): step 1 was answered with θ(0) (a full run at 33434c2 differed
+        # from the run before it in one test of 120 that way)
+        for k in reversed(range(LEAD_STEPS + 1)):
             self.publish_target(t0 + k * dt_ns, float(reference_yaw(k * CONTROL_DT, cfg)))
         def tick() -> None:
             if on_step is not None:
