@@ -275,6 +275,23 @@ def _progress(total: int, initial: int, quiet: bool):
     return tqdm(total=total, initial=initial, unit="step", unit_scale=True, dynamic_ncols=True, desc="train")
 
 
+def cpu_has_native_bf16(cpuinfo: str | None = None) -> bool | None:
+    """Whether this CPU multiplies bf16 in hardware (AVX512-BF16 or AMX-BF16 in ``/proc/cpuinfo``'s
+    flags); None when that cannot be read (not Linux)."""
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            return None
+    flags = {f for line in cpuinfo.splitlines() if line.startswith("flags") for f in line.split(":", 1)[-1].split()}
+    return bool(flags & {"avx512_bf16", "amx_bf16"})
+
+
+BF16_WARNING = ("[train] warning: amp_bf16=true on a CPU without AVX512-BF16 or AMX-BF16: bf16 matmuls are "
+                "emulated there (an AVX2 EPYC ran this trainer at 6-8 env steps/s in bf16, ~200-450 in fp32); "
+                "resume with --set amp_bf16=false (logged in overrides.log)")
+
+
 def _log_overrides(run_dir: Path, counters: dict, assignments: list[str], cfg: TrainConfig) -> None:
     """Append a resume-time config change to ``DIR/overrides.log`` and refresh ``DIR/config.json``.
 
@@ -325,6 +342,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"({cfg.extra['init_from']['env_steps']} env steps)")
         else:
             print(f"[train] new run {run_dir}")
+    if cfg.amp_bf16 and cpu_has_native_bf16() is False:
+        print(BF16_WARNING, file=sys.stderr, flush=True)
     total = args.total_steps or cfg.total_env_steps
     log_session(run_dir, trainer.counters["env_steps"])
     torch.manual_seed(cfg.seed + trainer.counters["resumes"])

@@ -174,3 +174,13 @@ def test_rolling_mean_is_trailing() -> None:
     assert np.allclose(rolling_mean([1.0, 3.0, 5.0, 7.0], 2), [1.0, 2.0, 4.0, 6.0])
 
 
+
+
+def test_bf16_support_is_read_from_the_cpu_flags() -> None:
+    from bihap_policy.train import cpu_has_native_bf16
+
+    epyc = "processor\t: 0\nflags\t\t: fpu sse2 avx avx2 fma\nprocessor\t: 1\nflags\t\t: fpu sse2 avx avx2 fma\n"
+    spr = "processor\t: 0\nflags\t\t: fpu avx2 avx512f avx512_bf16 amx_bf16 amx_tile\n"
+    assert cpu_has_native_bf16(epyc) is False  # AVX2 only: the trainer warns about amp_bf16
+    assert cpu_has_native_bf16(spr) is True
+    assert cpu_has_native_bf16("") is False
