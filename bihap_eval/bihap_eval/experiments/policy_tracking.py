@@ -243,16 +243,16 @@ class Conductor:
         hi = t0 + int(round(steps * CONTROL_DT * 1e9)) + 1000
         dt_ns = int(round(CONTROL_DT * 1e9))
         # the generator's answers to the reset's tick (stamped t0 + LEAD_STEPS dt) may have been
-        # computed before its new parameters: the conductor publishes the targets up to there
+        # computed before its new parameters: the conductor publishes the targets up to there.
+        # Under the lock the relay checks its window with: no relayed target can go out between
+        # them. (Outside it, a conductor descheduled after θ(0) let the relay's θ(LEAD_STEPS + 1)
+        # reach the policy before θ(1), which then answered step 1 with θ(0): a policy on
+        # wait_for_target takes any later target as the sign that its own will not come. One test
+        # of 120 differed between two clean full runs at cd8e6ae and 33434c2 that way.)
         with self._cond:
             self.window = (t0 + LEAD_STEPS * dt_ns, hi)
-        # the last first: the reset observation is answered (and the loop starts) only once
-        # θ(0) is out, and by then θ(1..LEAD_STEPS) are on the same writer ahead of it. In the
-        # other order a conductor descheduled after θ(0) let the relay's θ(LEAD_STEPS + 1) reach
-        # the policy before θ(1): step 1 was answered with θ(0) (a full run at 33434c2 differed
-        # from the run before it in one test of 120 that way)
-        for k in reversed(range(LEAD_STEPS + 1)):
-            self.publish_target(t0 + k * dt_ns, float(reference_yaw(k * CONTROL_DT, cfg)))
+            for k in range(LEAD_STEPS + 1):
+                self.publish_target(t0 + k * dt_ns, float(reference_yaw(k * CONTROL_DT, cfg)))
         def tick() -> None:
             if on_step is not None:
                 on_step(max(self.obs.step, 0) if self.obs.episode == episode else 0)
