@@ -116,7 +116,9 @@ def test_simplefoc_driver_over_a_pty(tmp_path, echo):
         # the ROS side goes quiet: the host watchdog ramps the target to zero and sends M0 within
         # the watchdog time of the last fresh torque (driver clock; the exact bound is the unit
         # test's, here 0.25 s of slack for a command loop that a busy machine wakes late)
-        assert wait_for(lambda: drv.state.stale and _board(emu, lambda b: b.target) == 0.0, 5.0)
+        # (the ramp can bring the board's target to 0 a moment before the driver sends M0: wait for both)
+        assert wait_for(lambda: drv.state.stale and _board(emu, lambda b: b.target) == 0.0
+                        and drv.stats.zero_sent_at is not None, 5.0)
         assert drv.stats.stale == 1
         assert drv.stats.zero_sent_at - drv.stats.stale_since <= drv.config.watchdog_time + 0.25
     finally:
