@@ -474,22 +474,19 @@ class GameTopics:
 def read_game_topics(bag: Path) -> GameTopics:
     """Poses, goals and scores of a bag (any number of trials, told apart by GameScore.trial)."""
 
-    def ns(stamp: Any) -> int:
-        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
     poses: dict[int, float] = {}
     goals: dict[int, float] = {}
     finals: dict[int, Any] = {}
     firsts: dict[int, int] = {}
     for m in read_bag_decoded(bag, [POSE_TOPIC, GOAL_TOPIC, SCORE_TOPIC]):
         if m.topic == POSE_TOPIC:
-            poses[ns(m.msg.header.stamp)] = yaw_of(m.msg.pose.orientation)
+            poses[stamp_to_ns(m.msg.header.stamp)] = yaw_of(m.msg.pose.orientation)
         elif m.topic == GOAL_TOPIC:
             # first per stamp: the step's own goal (a restart re-sends the new start goal with the
             # previous trial's last stamp; periodic re-sends repeat the same value)
-            goals.setdefault(ns(m.msg.header.stamp), yaw_of(m.msg.pose.orientation))
+            goals.setdefault(stamp_to_ns(m.msg.header.stamp), yaw_of(m.msg.pose.orientation))
         else:
-            k, s = int(m.msg.trial), ns(m.msg.header.stamp)
+            k, s = int(m.msg.trial), stamp_to_ns(m.msg.header.stamp)
             firsts[k] = min(firsts.get(k, s), s)
             if m.msg.finished and k not in finals:
                 finals[k] = m.msg
@@ -510,7 +507,7 @@ def replay_trial(topics: GameTopics, index: int, cfg: Any, seed: int) -> dict:
 
     final = topics.finals.get(index)
     t0 = topics.firsts.get(index, -1)
-    t1 = int(final.header.stamp.sec) * 1_000_000_000 + int(final.header.stamp.nanosec) if final is not None else -1
+    t1 = stamp_to_ns(final.header.stamp) if final is not None else -1
     st = topics.stamps
     # a score's stamp is the game's float step time rounded to ns: on wall-clock stamps (~1.8e9 s, a
     # double's step there is ~240 ns) it can miss its pose's stamp by that much (poses are 40 ms apart)
