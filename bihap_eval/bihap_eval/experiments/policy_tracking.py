@@ -61,14 +61,13 @@ from bihap_sim.hand_sim import CONTROL_DT
 
 NAME = "policy-tracking"
 RAW_TOPIC = "/bihap/experiment/reference"
-LEAD_STEPS = 1
+LEAD_STEPS = 0
 """Steps the generator publishes each target ahead of the clock (``lead_periods``). With 1, a
 step's target travels generator -> conductor -> policy while the simulator computes the step
-before (two hops off every step's critical path; the policy still uses it only from its stamp
-on; the conductor publishes the first ``LEAD_STEPS + 1`` targets of a test itself). A stressed
-run once saw a test's reset observation replaced before the conductor looked at it; the
-conductor now keeps every episode's step-0 stamp and resets again if the sim stepped on
-(:meth:`Conductor._reset`)."""
+before (two hops off the critical path: the quick run went 150 -> 288 steps/s, tables equal).
+It is 0 again: with 1, a fresh-clone suite run at 41d5238 had the 1-test graph run off by a
+wrong goal (RMSE 0.45 against the in-process 0.042), and session 7's unexplained stall was
+also with 1. Not understood yet (issue 18's note)."""
 TARGET_TOPIC = "/bihap/end_effect_target"
 FULL = {"tests": 20, "steps": 250}
 QUICK = {"tests": 2, "steps": 250}
