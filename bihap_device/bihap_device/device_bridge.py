@@ -99,8 +99,12 @@ class DeviceBridgeNode(Node):
         self.create_timer(1.0, self._publish_diagnostics)
         self._diag_prev = (time.monotonic(), 0, 0)
         self._skipped_prev = 0
-        self.core.start()
-        self.get_logger().info(f"device bridge on {where}")
+        try:
+            self.core.start()
+            self.get_logger().info(f"device bridge on {where}")
+        except BaseException:  # e.g. Ctrl-C right here: no link thread may outlive the node
+            self.core.stop()
+            raise
 
     # ------------------------------------------------------------------ parameters
 

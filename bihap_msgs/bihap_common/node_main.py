@@ -184,17 +184,21 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
     stop = _Stop()
     previous = {sig: signal.signal(sig, stop.handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     code = EXIT_OK
-    node = None
     try:
         with ros_context(args) as context:
+            # Everything from here to the node's destruction is in one try: a signal that comes
+            # after construction but before the spin (the node's own threads may already publish,
+            # e.g. the device bridge's link thread) must still destroy the node before the context
+            # shuts down, or those threads find an invalid context.
+            node = executor = None
             try:
-                node = make_node()
-            except (ValueError, ParameterException, *bad_parameter_errors) as exc:
-                if stop.signalled is None:
-                    return exit_bad_parameters(name, exc, allowed)
-                return EXIT_OK  # interrupted during start-up
-            executor = make_executor(kind, node)
-            try:
+                try:
+                    node = make_node()
+                except (ValueError, ParameterException, *bad_parameter_errors) as exc:
+                    if stop.signalled is None:
+                        return exit_bad_parameters(name, exc, allowed)
+                    return EXIT_OK  # interrupted during start-up
+                executor = make_executor(kind, node)
                 executor.add_node(node)
                 stop.spinning = True  # a signal from here on ends the loop, not a callback
                 if stop.signalled is not None:
@@ -210,13 +214,9 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
             finally:
                 stop.signalled = stop.signalled or -1  # a signal from here on only completes the stop
                 _close(node, executor)
-                node = None
-    except KeyboardInterrupt:  # a signal during init or construction
+    except KeyboardInterrupt:  # a signal during init
         code = EXIT_OK
     finally:
-        if node is not None:  # construction finished but the stop came before the spin
-            with contextlib.suppress(Exception):
-                node.destroy_node()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return code
@@ -229,13 +229,17 @@ def _uses_sim_time(node: object) -> bool:
         return False
 
 
-def _close(node: object, executor: object) -> None:
-    """Shut the executor down and destroy the node. An error there cannot change the exit code
-    (the node is stopping either way) but is not hidden: its traceback goes to stderr."""
-    try:
-        executor.shutdown(timeout_sec=1.0)
-    except Exception:  # noqa: BLE001 - the executor is going anyway
-        pass
+def _close(node: object | None, executor: object | None) -> None:
+    """Shut the executor down and destroy the node (either may be None: not made yet). An error
+    there cannot change the exit code (the node is stopping either way) but is not hidden: its
+    traceback goes to stderr."""
+    if executor is not None:
+        try:
+            executor.shutdown(timeout_sec=1.0)
+        except Exception:  # noqa: BLE001 - the executor is going anyway
+            pass
+    if node is None:
+        return
     try:
         node.destroy_node()
     except Exception:  # noqa: BLE001

@@ -117,6 +117,46 @@ NODE_SCRIPT = textwrap.dedent("""
                 raise ValueError("bad input in a callback")
             self.pub.publish(__import__("std_msgs.msg").msg.Float64(data=float(self.ticks)))
 
+    class ThreadedProbe(Node):
+        # Publishes from its own thread from construction on (as the device bridge's link thread
+        # does) and stops it in destroy_node, slowly: a context shut down before the node is
+        # destroyed shows up as an error from the thread.
+
+        def __init__(self):
+            super().__init__("probe_node")
+            import threading
+            self.pub = self.create_publisher(__import__("std_msgs.msg").msg.Float64, "/bihap_common_probe", 10)
+            self._stop = threading.Event()
+            self._thread = threading.Thread(target=self._run, daemon=True)
+            self._thread.start()
+
+        def _run(self):
+            msg = __import__("std_msgs.msg").msg.Float64()
+            while not self._stop.wait(0.001):
+                if not self.context.ok():
+                    print("CONTEXT SHUT DOWN UNDER A LIVE NODE", file=sys.stderr, flush=True)
+                    return
+                self.pub.publish(msg)
+
+        def destroy_node(self):
+            import time
+            time.sleep(0.2)  # a slow stop (the bridge zeroes the device and joins two threads)
+            self._stop.set()
+            self._thread.join()
+            super().destroy_node()
+
+    if MODE == "thread_before_spin":
+        import time
+        import bihap_common.node_main as nm
+        make = nm.make_executor
+
+        def slow_make_executor(kind, node):  # the signal lands after construction, before the spin
+            print("READY", flush=True)
+            time.sleep(30)
+            return make(kind, node)
+
+        nm.make_executor = slow_make_executor
+        sys.exit(run_node(ThreadedProbe, "probe_node", [sys.argv[0], "--ros-args", *sys.argv[2:]]))
     sys.exit(run_node(Probe, "probe_node", [sys.argv[0], "--ros-args", *sys.argv[2:]]))
 """)
 
@@ -153,6 +193,18 @@ def test_signal_stops_cleanly_with_exit_0(tmp_path, sig, executor) -> None:
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
     assert "Traceback" not in err and "FATAL" not in err, err  # (no "Exception in 'timers' callback")
+
+
+def test_a_signal_before_the_spin_destroys_the_node_before_the_context_shuts_down(tmp_path) -> None:
+    """A node's own thread may publish before the spin begins (the device bridge's link thread
+    does): a Ctrl-C in that window must still stop the node while its context is valid (a CI
+    run failed on 'publisher's context is invalid' from the bridge's link thread)."""
+    proc = _start(tmp_path, "thread_before_spin")
+    _wait_ready(proc)
+    proc.send_signal(signal.SIGINT)
+    _out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert "CONTEXT SHUT DOWN" not in err and "Traceback" not in err, err
 
 
 def test_range_error_at_construction_exits_2_with_one_line(tmp_path) -> None:
