@@ -167,6 +167,10 @@ class BridgeStats:
     rtt_s: float = float("nan")
 
 
+_NO_TYPES: frozenset[int] = frozenset()
+_TORQUE_TYPES = frozenset({p.TorqueSensorSample.TYPE})
+
+
 class BridgeCore:
     """Everything the ``device_bridge`` node does, without ROS.
 
@@ -174,6 +178,9 @@ class BridgeCore:
     ``on_torque(sample, host_time)``, ``on_motor_state(msg, host_time)``,
     ``on_status(msg, host_time)``, ``on_link(connected: bool, reason: str)`` (when
     :attr:`connected` changes; never during :meth:`stop`), ``on_config_result(msg)``.
+    ``torque_wanted()`` (asked once per read burst; None: always): False while nobody reads the
+    torque sensor; its frames are then only checked and counted (``StreamDecoder.skip_types``),
+    not decoded nor passed to ``on_torque``.
     ``host_time`` is the frame's device stamp mapped onto ``clock`` (the host's monotonic
     time, s) by a :class:`ClockMapper`, so samples keep their device spacing however the
     bytes were chunked.
@@ -182,6 +189,7 @@ class BridgeCore:
     def __init__(self, config: BridgeConfig, *, clock: Callable[[], float] = time.monotonic,
                  on_imu: Callable[[Estimate, p.ImuSample, float], None] | None = None,
                  on_torque: Callable[[p.TorqueSensorSample, float], None] | None = None,
+                 torque_wanted: Callable[[], bool] | None = None,
                  on_motor_state: Callable[[p.MotorState, float], None] | None = None,
                  on_status: Callable[[p.Status, float], None] | None = None,
                  on_link: Callable[[bool, str], None] | None = None,
@@ -190,6 +198,7 @@ class BridgeCore:
         self.config = config
         self.clock = clock
         self.on_imu, self.on_torque = on_imu, on_torque
+        self.torque_wanted = torque_wanted
         self.on_motor_state, self.on_status, self.on_link = on_motor_state, on_status, on_link
         self.on_config_result = on_config_result
         self.decoder = p.StreamDecoder(accept=p.DEVICE_TO_HOST)
@@ -409,7 +418,12 @@ class BridgeCore:
 
     def _on_bytes(self, data: bytes) -> None:
         now = self.clock()
-        messages = self.decoder.feed(data)
+        decoder = self.decoder
+        if self.torque_wanted is not None:
+            decoder.skip_types = _NO_TYPES if self.torque_wanted() else _TORQUE_TYPES
+        skipped = decoder.stats.skipped
+        messages = decoder.feed(data)
+        skipped = decoder.stats.skipped - skipped
         with self._lock:
             state = self._state
             if state != UP:
@@ -423,8 +437,9 @@ class BridgeCore:
                 self._down_cause = self._drop_reason
                 self._set_state(CLOSED, self._drop_reason)
                 return
-        if messages:
+        if messages or skipped:
             self._last_rx = now
+            self.stats.torque_samples += skipped
         for msg in messages:
             if self._last_device_stamp is not None and msg.stamp_us + 1_000_000 < self._last_device_stamp:
                 self.stats.device_restarts += 1  # device clock went back: it rebooted

@@ -28,12 +28,14 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
@@ -47,6 +49,7 @@ from . import quaternion as qt
 from .bridge_core import BridgeCore
 from .params import BRIDGE_PARAMETERS, bridge_config, check_transport, stock_config
 from .report_pacer import ReportPacer
+from .serialized_stamped import SerializedStamped
 from .session import load_key
 from .stock_bridge_core import StockBridgeCore
 
@@ -64,6 +67,64 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=R
 deeper queue a bridge that fell behind a 200 Hz stream would render every torque up to
 depth x 5 ms late instead of catching up at once (the likely cause of a feed-forward rise time
 of 59 ms instead of ~18 ms in one device-torque test run on a loaded machine)."""
+
+
+POSE_DOUBLES = 7      #: PoseStamped's trailing float64 fields: position (3), orientation (4)
+WRENCH_DOUBLES = 6    #: WrenchStamped's: force (3), torque (3)
+IMU_DOUBLES = 37      #: Imu's: orientation (4), angular velocity (3), acceleration (3), each + covariance (9)
+ANGULAR_VELOCITY_COVARIANCE = (1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6)    #: (rad/s)^2
+LINEAR_ACCELERATION_COVARIANCE = (4e-4, 0.0, 0.0, 0.0, 4e-4, 0.0, 0.0, 0.0, 4e-4)  #: (m/s^2)^2
+
+
+def pose_message(frame_id: str, sec: int, nanosec: int, v) -> PoseStamped:
+    """A PoseStamped with this frame id, stamp and trailing float64 values, field by field (what each
+    :class:`SerializedStamped` template is checked against)."""
+    msg = PoseStamped()
+    msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec = frame_id, sec, nanosec
+    p_, o = msg.pose.position, msg.pose.orientation
+    p_.x, p_.y, p_.z, o.x, o.y, o.z, o.w = v
+    return msg
+
+
+def wrench_message(frame_id: str, sec: int, nanosec: int, v) -> WrenchStamped:
+    """A WrenchStamped with this frame id, stamp and trailing float64 values, field by field (what each
+    :class:`SerializedStamped` template is checked against)."""
+    msg = WrenchStamped()
+    msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec = frame_id, sec, nanosec
+    f, t = msg.wrench.force, msg.wrench.torque
+    f.x, f.y, f.z, t.x, t.y, t.z = v
+    return msg
+
+
+def imu_message(frame_id: str, sec: int, nanosec: int, v) -> Imu:
+    """A Imu with this frame id, stamp and trailing float64 values, field by field (what each
+    :class:`SerializedStamped` template is checked against)."""
+    msg = Imu()
+    msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec = frame_id, sec, nanosec
+    o, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
+    o.x, o.y, o.z, o.w = v[0:4]
+    msg.orientation_covariance = list(v[4:13])
+    w.x, w.y, w.z = v[13:16]
+    msg.angular_velocity_covariance = list(v[16:25])
+    a.x, a.y, a.z = v[25:28]
+    msg.linear_acceleration_covariance = list(v[28:37])
+    return msg
+
+
+def _template(cls: type, frame_id: str, n_doubles: int, build) -> SerializedStamped:
+    """A checked :class:`SerializedStamped` of ``cls`` with this frame id (``build``: the same
+    message filled field by field, to check the layout against)."""
+    msg = cls()
+    msg.header.frame_id = frame_id
+    raw = SerializedStamped(serialize_message(msg), n_doubles)
+    raw.check(lambda data, sec, ns, v: deserialize_message(data, cls) == build(frame_id, sec, ns, v))
+    return raw
+
+
+_STATE_FLOATS = ("flywheel_speed", "flywheel_speed_target", "phase_voltage", "torque_command",
+                 "torque_estimate", "battery_voltage")
+_STATE_INTS = ("faults", "watchdog_trips", "frames_received", "frames_corrupt", "commands_sent",
+               "commands_rejected", "reconnects")
 
 
 class DeviceBridgeNode(Node):
@@ -93,7 +154,9 @@ class DeviceBridgeNode(Node):
         if self.transport == "stock":
             self.core = StockBridgeCore(stock_config(self._values), on_imu=self._on_stock_imu, on_link=self._on_link)
         else:
-            self.core = BridgeCore(cfg, on_imu=self._on_imu, on_torque=self._on_torque, on_link=self._on_link,
+            self.core = BridgeCore(cfg, on_imu=self._on_imu, on_torque=self._on_torque,
+                                   torque_wanted=lambda: self.pub_torque.get_subscription_count() > 0,
+                                   on_link=self._on_link,
                                    on_motor_state=self._on_motor_state, on_config_result=self._on_config_result)
         self.create_timer(1.0 / STATE_KEEPALIVE_HZ, self._state_keepalive)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -129,7 +192,11 @@ class DeviceBridgeNode(Node):
     # ------------------------------------------------------------------ time
 
     def _stamp(self, host_time: float, stamp) -> None:
-        """Set ``stamp`` (builtin_interfaces/Time) to the ROS time of a host-monotonic instant.
+        """Set ``stamp`` (builtin_interfaces/Time) to the ROS time of a host-monotonic instant."""
+        stamp.sec, stamp.nanosec = self._stamp_parts(host_time)
+
+    def _stamp_parts(self, host_time: float) -> tuple[int, int]:
+        """(sec, nanosec) of the ROS time of a host-monotonic instant (s).
 
         On the system clock (no sim time) that is ``time.time_ns()`` less the instant's age, with
         no rclpy Clock or Time object on the way (they were ~15 % of the link thread's Python time
@@ -140,46 +207,32 @@ class DeviceBridgeNode(Node):
         else:
             now_ns = time.time_ns()
         ns = max(0, now_ns - int((time.monotonic() - host_time) * 1e9))
-        stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
+        return divmod(ns, 1_000_000_000)
 
     # ------------------------------------------------------------------ device -> ROS
 
     def _make_messages(self) -> None:
-        """One message object per stream, filled and published again and again from the link
-        thread (publish serialises at once; building rclpy messages anew costs more than the
-        whole frame decode at 900 messages/s)."""
-        self._imu_msg = Imu()
-        self._imu_msg.header.frame_id = self.frame_id
-        self._imu_msg.orientation_covariance = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-2]
-        self._imu_msg.angular_velocity_covariance = [1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6]
-        self._imu_msg.linear_acceleration_covariance = [4e-4, 0.0, 0.0, 0.0, 4e-4, 0.0, 0.0, 0.0, 4e-4]
-        self._target_msg = PoseStamped()
-        self._target_msg.header.frame_id = self.target_frame_id
-        self._torque_msg = WrenchStamped()
-        self._torque_msg.header.frame_id = self.frame_id
+        """The link thread's streams as CDR templates (:mod:`bihap_device.serialized_stamped`):
+        each publish packs the stamp and the values into bytes serialised once, with no rclpy
+        message on the way (filling one costs more than the frame's decode at 900 messages/s).
+        Each template is checked against rclpy's own serialisation here."""
+        self._imu_raw = _template(Imu, self.frame_id, IMU_DOUBLES, imu_message)
+        self._target_raw = _template(PoseStamped, self.target_frame_id, POSE_DOUBLES, pose_message)
+        self._torque_raw = _template(WrenchStamped, self.frame_id, WRENCH_DOUBLES, wrench_message)
+        self._state_msg = DeviceState()
+        self._state_msg.header.frame_id = self.frame_id
+        self._state_lock = threading.Lock()
 
     def _on_imu(self, est, sample: p.ImuSample, host_time: float) -> None:
-        msg = self._imu_msg
-        self._stamp(host_time, msg.header.stamp)
-        stamp = msg.header.stamp
-        q = est.orientation
-        msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = q
-        cov = msg.orientation_covariance
-        cov[8] = 1e-4 if est.source == "fused" else 1e-2
-        cov[0] = 1e-4 if est.calibrated else -1.0  # REP-145: -1 = orientation not known yet
-        w = est.angular_velocity
-        msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = w
-        a = est.linear_acceleration
-        msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = a
-        if self.pub_imu.get_subscription_count():  # (2 us; a publish with nobody listening is 20 us)
-            self.pub_imu.publish(msg)
+        sec, nanosec = self._stamp_parts(host_time)
+        if self.pub_imu.get_subscription_count():  # (1 us)
+            cov = (1e-4 if est.calibrated else -1.0,  # REP-145: -1 = orientation not known yet
+                   0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4 if est.source == "fused" else 1e-2)
+            self.pub_imu.publish(self._imu_raw.pack(sec, nanosec, (
+                *est.orientation, *cov, *est.angular_velocity, *ANGULAR_VELOCITY_COVARIANCE,
+                *est.linear_acceleration, *LINEAR_ACCELERATION_COVARIANCE)))
         if est.calibrated:
-            target = self._target_msg
-            ts = target.header.stamp
-            ts.sec, ts.nanosec = stamp.sec, stamp.nanosec
-            o = target.pose.orientation
-            o.x, o.y, o.z, o.w = qt.from_euler(est.yaw)
-            self.pub_target.publish(target)
+            self.pub_target.publish(self._target_raw.pack(sec, nanosec, (0.0, 0.0, 0.0, *qt.from_euler(est.yaw))))
 
     def _on_stock_imu(self, est, sample: p.ImuSample, host_time: float) -> None:
         self._on_imu(est, sample, host_time)
@@ -193,12 +246,10 @@ class DeviceBridgeNode(Node):
             self._publish_state()
 
     def _on_torque(self, sample: p.TorqueSensorSample, host_time: float) -> None:
-        msg = self._torque_msg
         if not self.pub_torque.get_subscription_count():
             return  # 500 samples/s that nobody reads (a recorder or the torque experiment does)
-        self._stamp(host_time, msg.header.stamp)
-        msg.wrench.torque.z = float(sample.torque_z)
-        self.pub_torque.publish(msg)
+        sec, nanosec = self._stamp_parts(host_time)
+        self.pub_torque.publish(self._torque_raw.pack(sec, nanosec, (0.0, 0.0, 0.0, 0.0, 0.0, sample.torque_z)))
 
     def _on_link(self, up: bool, reason: str) -> None:
         if up:
@@ -221,18 +272,16 @@ class DeviceBridgeNode(Node):
         elif not self._state_pacer.report(at, now):
             return
         s = self.core.snapshot()
-        msg = DeviceState()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.header.frame_id = self.frame_id
-        msg.connected = bool(s["connected"])
-        msg.rendering_mode = int(s["rendering_mode"])
-        for name in ("flywheel_speed", "flywheel_speed_target", "phase_voltage", "torque_command",
-                     "torque_estimate", "battery_voltage"):
-            setattr(msg, name, float(s[name]))
-        for name in ("faults", "watchdog_trips", "frames_received", "frames_corrupt", "commands_sent",
-                     "commands_rejected", "reconnects"):
-            setattr(msg, name, int(s[name]))
-        self.pub_state.publish(msg)
+        with self._state_lock:  # one message object, filled from the link thread or the keep-alive timer
+            msg = self._state_msg
+            self._stamp(now, msg.header.stamp)
+            msg.connected = bool(s["connected"])
+            msg.rendering_mode = int(s["rendering_mode"])
+            for name in _STATE_FLOATS:
+                setattr(msg, name, float(s[name]))
+            for name in _STATE_INTS:
+                setattr(msg, name, int(s[name]))
+            self.pub_state.publish(msg)
 
     def _publish_diagnostics(self) -> None:
         s = self.core.snapshot()

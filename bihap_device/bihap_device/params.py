@@ -37,6 +37,13 @@ _MIN = {name: float(f"{v:.6g}") for name, v in HARD_LIMITS.minimum.items()}
 
 # ------------------------------------------------------------------ device_bridge
 
+STATE_RATE_DEFAULT = 25.0
+"""Default most /bihap/device/state per second (Hz): the rate its readers use it at (the feedback
+node's momentum budget and the operator station run on 25 Hz poses). Each message costs the
+bridge's link thread ~0.3 ms of CPU on a loaded 2-core machine (a DeviceState publish is ~45 us
+warm), so the device's 100 Hz motor reports, all published, were ~3 % of a core; a reader that
+needs more (the device-torque experiment's wheel centring) sets ``state_rate``."""
+
 BRIDGE_PARAMETERS: tuple[Param, ...] = (
     Param("url", "/tmp/bihap_device",
           "device link for serial_for_url: /dev/ttyUSB0, a pty path or symlink, socket://HOST:PORT, loop://",
@@ -85,8 +92,8 @@ BRIDGE_PARAMETERS: tuple[Param, ...] = (
     Param("frame_id", "bihap_device", "frame of the IMU and torque-sensor messages", read_only=True),
     Param("target_frame_id", "bihap_device_origin",
           "fixed frame of /bihap/end_effect_target and the IMU orientation", read_only=True),
-    Param("state_rate", 100.0, "most /bihap/device/state per second (Hz); driven by the device's motor reports, "
-          "20 Hz keep-alive while it is silent", 1.0, 1000.0, read_only=True),
+    Param("state_rate", STATE_RATE_DEFAULT, "most /bihap/device/state per second (Hz); driven by the device's "
+          "motor reports, 20 Hz keep-alive while it is silent", 1.0, 1000.0, read_only=True),
     # the tethered "stock parts" configuration: a GY-95T and a stock SimpleFOC board on two ports
     Param("transport", "bihap",
           "'bihap': a Bi-Hap device on url (the wire protocol); 'stock': a GY-95T on imu_url and a "

@@ -240,6 +240,9 @@ def decode_device_id(raw: bytes) -> str:
 
 
 def _finite(msg: "Message", names: tuple[str, ...]) -> str | None:
+    values = map(msg.__dict__.__getitem__, names)
+    if all(map(math.isfinite, values)):  # (the common case in C: no Python loop at 800 frames/s)
+        return None
     for name in names:
         if not math.isfinite(getattr(msg, name)):
             return f"{name} not finite"
@@ -247,6 +250,9 @@ def _finite(msg: "Message", names: tuple[str, ...]) -> str | None:
 
 
 def _bounded(msg: "Message", bound: float, names: tuple[str, ...]) -> str | None:
+    values = tuple(map(msg.__dict__.__getitem__, names))
+    if all(map(math.isfinite, values)) and max(map(abs, values)) <= bound:  # (C: no Python loop)
+        return None
     for name in names:
         v = getattr(msg, name)
         if not abs(v) <= bound:
@@ -288,7 +294,7 @@ class Message:
 
     def payload_values(self) -> tuple:
         """Payload fields in wire order."""
-        return tuple(getattr(self, name) for name in self.FIELDS)
+        return tuple(map(self.__dict__.__getitem__, self.FIELDS))
 
 
 # ---------------------------------------------------------------- device -> host
@@ -748,6 +754,27 @@ def _byte_field_lengths(cls: type[Message]) -> dict[str, int]:
 _BYTES_LEN = {cls: _byte_field_lengths(cls) for cls in MESSAGE_TYPES.values()}
 
 
+_new_object = object.__new__
+
+
+def _from_wire(cls: type[Message], seq: int, stamp_us: int, tag: AuthTag | None, values: tuple) -> Message:
+    """The message of decoded wire values, without the dataclass ``__init__``: a frozen
+    dataclass sets each field through ``object.__setattr__`` (~4 us for an ImuSample, half its
+    decode), here one dict update. Every field of a message is a wire field, ``seq``,
+    ``stamp_us`` or ``tag`` (checked at import: :data:`_WIRE_COMPLETE`)."""
+    msg = _new_object(cls)
+    d = msg.__dict__
+    d.update(zip(cls.FIELDS, values))
+    d["seq"], d["stamp_us"], d["tag"] = seq, stamp_us, tag
+    return msg
+
+
+_WIRE_COMPLETE = all({f.name for f in dataclasses.fields(cls)} == {*cls.FIELDS, "seq", "stamp_us", "tag"}
+                     for cls in MESSAGE_TYPES.values())
+if not _WIRE_COMPLETE:
+    raise RuntimeError("a message has a field that is not on the wire: _from_wire cannot build it")
+
+
 def _decode_body(body: bytes, validate: bool = True) -> Message:
     if len(body) < _MIN_BODY_LEN:
         raise TruncatedFrame(f"{len(body)} bytes < {_MIN_BODY_LEN}")
@@ -772,8 +799,7 @@ def _decode_body(body: bytes, validate: bool = True) -> Message:
     payload = body[HEADER.size: end]
     if len(payload) != cls.FORMAT.size:
         raise BadLength(f"{cls.__name__}: payload {len(payload)} bytes != {cls.FORMAT.size}")
-    values = cls.FORMAT.unpack(payload)
-    msg = cls(seq=seq, stamp_us=stamp_us, tag=tag, **dict(zip(cls.FIELDS, values)))
+    msg = _from_wire(cls, seq, stamp_us, tag, cls.FORMAT.unpack(payload))
     if validate:
         why = msg.problem()
         if why is not None:
@@ -810,6 +836,8 @@ class DecoderStats:
     with impossible field values (:meth:`Message.problem`). oversize: delimiter-free runs
     longer than the longest valid frame (discarded up to the next delimiter).
     lost: frames missing according to sequence-number gaps (per message stream of a sender).
+    skipped: CRC-valid frames of a type in ``StreamDecoder.skip_types`` (counted in ``frames``
+    too; their payload is neither decoded nor validated).
     """
 
     bytes: int = 0
@@ -822,6 +850,7 @@ class DecoderStats:
     invalid: int = 0
     oversize: int = 0
     lost: int = 0
+    skipped: int = 0
 
     @property
     def dropped(self) -> int:
@@ -860,6 +889,10 @@ class StreamDecoder:
     validate: bool = True
     count_lost: bool = True
     """Count sequence gaps as ``lost`` (off while a receiver sees only the frames addressed to it)."""
+    skip_types: frozenset[int] = frozenset()
+    """Message TYPEs whose frames are only CRC-checked, sequence-tracked and counted
+    (``stats.skipped``), not decoded nor returned: a stream nobody reads (the bridge's 500 Hz
+    torque sensor without a subscriber) then costs a third of a decoded frame."""
     stats: DecoderStats = field(default_factory=DecoderStats)
     _buf: bytearray = field(default_factory=bytearray, repr=False)
     _overflow: bool = field(default=False, repr=False)
@@ -930,6 +963,8 @@ class StreamDecoder:
         if len(frame) > MAX_ENCODED_LEN:
             self.stats.oversize += 1
             return
+        if self.skip_types and self._skipped(frame):
+            return
         try:
             msg = decode_frame(frame, validate=self.validate)
         except ProtocolError as exc:
@@ -947,6 +982,33 @@ class StreamDecoder:
         self.stats.frames += 1
         out.append(msg)
 
+    def _skipped(self, frame: bytes) -> bool:
+        """True when ``frame`` is a CRC-valid frame of a skipped type (counted, sequence noted);
+        False: decode it as usual (also when it is unusable: the full decode counts why)."""
+        try:
+            body = cobs.decode(frame)
+        except cobs.DecodeError:
+            return False
+        if len(body) < _MIN_BODY_LEN:
+            return False
+        version, type_byte, seq, _stamp = HEADER.unpack_from(body, 0)
+        cls = MESSAGE_TYPES.get(type_byte & ~AUTH_FLAG)
+        if cls is None or cls.TYPE not in self.skip_types or version != PROTOCOL_VERSION:
+            return False
+        if self.accept is not None and not issubclass(cls, self.accept):
+            return False
+        (crc_rx,) = CRC.unpack_from(body, len(body) - CRC.size)
+        if crc32c(body[: -CRC.size]) != crc_rx:
+            return False
+        if self._last_seq is not None and self.count_lost:
+            gap = (seq - self._last_seq - 1) % 65536
+            if gap < 32768:
+                self.stats.lost += gap
+        self._last_seq = seq
+        self.stats.frames += 1
+        self.stats.skipped += 1
+        return True
+
 
 @dataclass
 class Sequencer:
@@ -963,4 +1025,4 @@ class Sequencer:
 
 def is_finite(*values: float) -> bool:
     """True when every value is a finite float (no NaN/Inf)."""
-    return all(math.isfinite(v) for v in values)
+    return all(map(math.isfinite, values))

@@ -427,3 +427,28 @@ def test_the_command_is_restored_after_a_watchdog_trip(link_path):
     finally:
         core.stop()
         dev.close()
+
+
+def test_an_unread_torque_stream_is_counted_not_decoded_and_decoded_again_once_read(link_path):
+    """torque_wanted False: no on_torque calls, the samples still counted (diagnostics' rate)
+    and the link kept alive; True again: samples flow at once."""
+    dev = Device(link_path)
+    rec = Recorder()
+    wanted = threading.Event()
+    cfg = BridgeConfig(url=link_path)
+    core = BridgeCore(cfg, on_imu=rec.on_imu, on_torque=rec.on_torque, on_link=rec.on_link,
+                      torque_wanted=wanted.is_set)
+    core.start()
+    try:
+        assert wait_for(lambda: len(rec.imu) >= 200, 5.0)  # ~1 s of a connected device
+        assert rec.torque == []
+        snap = core.snapshot()
+        assert snap["connected"] and snap["torque_samples"] >= 200  # 500 Hz, counted though skipped
+        assert core.decoder.stats.skipped == snap["torque_samples"]
+        assert snap["frames_corrupt"] == 0  # (the sequence across skipped frames: test_device_protocol)
+        wanted.set()
+        assert wait_for(lambda: len(rec.torque) >= 100, 5.0)
+        assert [link[1] for link in rec.links] == [True]  # never dropped
+    finally:
+        core.stop()
+        dev.close()

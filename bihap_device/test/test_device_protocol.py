@@ -244,3 +244,19 @@ def test_resync_skips_to_the_next_delimiter_without_counting_a_bad_frame():
     out = dec.feed(frames[1][5:] + frames[2] + frames[3])
     assert [m.seq for m in out] == [2, 3]
     assert dec.stats.dropped == 0 and dec.stats.lost == 1  # frame 1 is lost, not corrupt
+
+
+def test_skipped_types_are_counted_and_sequenced_not_decoded() -> None:
+    """A skipped stream: CRC-checked, counted in frames and skipped, its sequence numbers noted
+    (no false 'lost' on the next decoded frame); corrupt ones still count as corrupt."""
+    frames = [p.encode(p.TorqueSensorSample(seq=i, stamp_us=1000 * i, torque_z=0.01)) if i % 3 else
+              p.encode(p.ImuSample(seq=i, stamp_us=1000 * i, accel_z=9.81)) for i in range(12)]
+    bad = bytearray(p.encode(p.TorqueSensorSample(seq=12, stamp_us=12000, torque_z=0.01)))
+    bad[5] ^= 0x40  # a flipped bit: CRC mismatch
+    dec = p.StreamDecoder(accept=p.DEVICE_TO_HOST, skip_types=frozenset({p.TorqueSensorSample.TYPE}))
+    out = dec.feed(b"".join(frames) + bytes(bad) + p.encode(p.ImuSample(seq=13, stamp_us=13000, accel_z=9.81)))
+    assert [type(m) for m in out] == [p.ImuSample] * 5
+    assert [m.seq for m in out] == [0, 3, 6, 9, 13]
+    assert (dec.stats.frames, dec.stats.skipped, dec.stats.corrupt, dec.stats.lost) == (13, 8, 1, 1)
+    dec.skip_types = frozenset()
+    assert [type(m) for m in dec.feed(frames[1])] == [p.TorqueSensorSample]

@@ -213,6 +213,7 @@ def graph_specs(bag: Path, pty_link: Path, mode_id: int, seed: int) -> list:
             "plant": "paper", "link_delay": calibration.WIFI_DELAY_S, "link_jitter": calibration.WIFI_JITTER_S}),
         NodeSpec("bihap_device", "device_bridge", params={
             "url": str(pty_link), "rendering_mode": int(mode_id), "send_config": True,
+            "state_rate": 100.0,  # (the wheel-centring loop's input; the bridge's default is 25 Hz)
             "torque_rate_limit": HOST_RATE_LIMIT, "voltage_limit": calibration.PAPER_VOLTAGE_LIMIT,
             "speed_limit": calibration.PAPER_SPEED_LIMIT, "washout_deadband": calibration.PAPER_WASHOUT_DEADBAND}),
     ]

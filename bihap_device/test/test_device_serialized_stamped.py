@@ -1,0 +1,73 @@
+"""SerializedStamped: the bridge's re-packed CDR bytes are what rclpy serialises and deserialises."""
+from __future__ import annotations
+
+import random
+import struct
+
+import pytest
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import Imu
+
+from bihap_device.device_bridge import (
+    IMU_DOUBLES,
+    POSE_DOUBLES,
+    WRENCH_DOUBLES,
+    imu_message,
+    pose_message,
+    wrench_message,
+)
+from bihap_device.serialized_stamped import SerializedStamped
+
+CASES = [(PoseStamped, POSE_DOUBLES, pose_message), (WrenchStamped, WRENCH_DOUBLES, wrench_message),
+         (Imu, IMU_DOUBLES, imu_message)]
+
+
+def _template(cls, frame_id: str) -> bytes:
+    msg = cls()
+    msg.header.frame_id = frame_id
+    return serialize_message(msg)
+
+
+@pytest.mark.parametrize("cls,n,build", CASES, ids=[c[0].__name__ for c in CASES])
+@pytest.mark.parametrize("frame_id", ["", "a", "bihap_device", "bihap_device_origin", "x" * 31])
+def test_packed_bytes_equal_rclpys_serialisation_and_read_back(cls, n, build, frame_id) -> None:
+    """Every frame-id length (the padding before the float64 fields changes with it), random
+    stamps and values, the same buffer packed again and again (no value leaks between packs)."""
+    raw = SerializedStamped(_template(cls, frame_id), n)
+    raw.check(lambda data, sec, ns, v: deserialize_message(data, cls) == build(frame_id, sec, ns, v))
+    rng = random.Random(7)
+    for _ in range(50):
+        sec, ns = rng.randrange(0, 2**31), rng.randrange(0, 10**9)
+        values = [rng.uniform(-1e3, 1e3) for _ in range(n)]
+        data = raw.pack(sec, ns, values)
+        back = deserialize_message(data, cls)
+        assert back == build(frame_id, sec, ns, values)
+        assert (back.header.stamp.sec, back.header.stamp.nanosec, back.header.frame_id) == (sec, ns, frame_id)
+        assert len(data) == len(serialize_message(back))
+    assert list(raw.tail()) == values
+
+
+def test_a_pose_reads_back_field_by_field() -> None:
+    raw = SerializedStamped(_template(PoseStamped, "bihap_device_origin"), POSE_DOUBLES)
+    back = deserialize_message(raw.pack(12, 34, (1.0, 2.0, 3.0, 0.1, 0.2, 0.3, 0.9)), PoseStamped)
+    p, o = back.pose.position, back.pose.orientation
+    assert (p.x, p.y, p.z, o.x, o.y, o.z, o.w) == (1.0, 2.0, 3.0, 0.1, 0.2, 0.3, 0.9)
+
+
+def test_check_catches_a_wrong_layout_and_leaves_the_buffer() -> None:
+    template = _template(PoseStamped, "f")
+    raw = SerializedStamped(template, WRENCH_DOUBLES)  # one double short: packs into the wrong place
+    with pytest.raises(RuntimeError, match="CDR layout differs"):
+        raw.check(lambda data, sec, ns, v: deserialize_message(data, PoseStamped) == pose_message(
+            "f", sec, ns, [*v, 0.0]))  # values expected one field earlier than they land
+    assert raw.tail() == struct.unpack_from(f"<{WRENCH_DOUBLES}d", template, len(template) - 8 * WRENCH_DOUBLES)
+
+
+def test_rejects_big_endian_or_short_templates() -> None:
+    template = bytearray(_template(PoseStamped, "f"))
+    template[1] = 0x00  # encapsulation 00 00: big-endian CDR
+    with pytest.raises(ValueError, match="not little-endian CDR"):
+        SerializedStamped(bytes(template), POSE_DOUBLES)
+    with pytest.raises(ValueError, match="cannot hold"):
+        SerializedStamped(b"\x00\x01\x00\x00" + bytes(8), 2)
