@@ -80,11 +80,13 @@ EXECUTORS = ("auto", "events", "single")
 ``use_sim_time`` whose class sets :data:`SIM_TIME_PACED_ATTR`), rclpy's ``EventsExecutor`` or
 ``SingleThreadedExecutor``."""
 SIM_TIME_PACED_ATTR = "SIM_TIME_PACED"
-"""A node class attribute: True when the node paces its output with a timer on sim time whose
-every tick counts (the game's scene, a simulated operator). Under rclpy 7.1's events executor
-such a timer once started 0.66 s late on a sim clock; the classic executor never did. Nodes
-that only react to messages (sim, policy) or catch up on missed ticks (the reference
-generator) run the events executor under sim time too: it doubled the lockstep speed."""
+"""A node (class or instance) attribute: True when the node paces its output with a timer on sim
+time whose every tick counts (the game with ``trigger:=timer``, a simulated operator with
+``clock:=realtime``; both set it per instance from that read-only parameter). Under rclpy 7.1's
+events executor such a timer once started 0.66 s late on a sim clock; the classic executor never
+did. Nodes that only react to messages (sim, policy, the game and the operator in lockstep) or
+catch up on missed ticks (the reference generator) run the events executor under sim time too
+(the quick game graph: 31 -> 41 steps/s when the game and the operator switched, session 9)."""
 
 
 def executor_kind(environ: Mapping[str, str] | None = None) -> str:

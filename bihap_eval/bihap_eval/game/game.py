@@ -86,6 +86,8 @@ class GameNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         self._values = declare_parameters(self, PARAMETERS)
+        # trigger:=pose (read-only) steps on pose messages, no sim-time timer: the events executor then
+        self.SIM_TIME_PACED = self._values["trigger"] == "timer"
         self._config = game_node_config(self._values).game   # ValueError -> run_node: one line, exit 2
         self._game = self._new_game()
         self._latest_pose: tuple[float, float] | None = None   # (receipt time on the node clock, yaw)

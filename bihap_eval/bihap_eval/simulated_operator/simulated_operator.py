@@ -89,6 +89,9 @@ class OperatorNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         self._values = declare_parameters(self, PARAMETERS)
         self._params = operator_node_config(self._values).subject   # ValueError -> run_node: exit 2
+        # clock:=lockstep (read-only) steps on /clock messages, no sim-time timer: the events
+        # executor then (a fraction of the classic one's ~0.2 ms a callback, ~25 callbacks a step)
+        self.SIM_TIME_PACED = self._values["clock"] != "lockstep"
         self._op: SimulatedOperator | None = None       # built at the first time step
         self._goal: float | None = None
         self._clock_time: float | None = None           # latest /clock (lockstep)
