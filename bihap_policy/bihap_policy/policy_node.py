@@ -68,7 +68,7 @@ class PolicyNode(Node):
         except PolicyLoadError as exc:  # a bad checkpoint parameter: run_node prints the one line, exit 2
             raise ValueError(f"checkpoint: {exc}") from None
         self.counters = {"observations": 0, "commands": 0, "malformed": 0, "stale_target": 0,
-                         "no_target": 0, "targets_rejected": 0, "nonfinite_action": 0}
+                         "no_target": 0, "targets_rejected": 0, "nonfinite_action": 0, "target_wait_expired": 0}
         self._last_error = ""
         self._targets = TargetBuffer()
         self._held: tuple[HandObservation, float] | None = None  # observation waiting for its target
@@ -111,9 +111,14 @@ class PolicyNode(Node):
     def _check_held(self) -> None:
         if self._held is None:
             return
-        if time.monotonic() - self._held[1] >= float(self.get_parameter("target_wait").value):
+        wait = float(self.get_parameter("target_wait").value)
+        if time.monotonic() - self._held[1] >= wait:
             obs, _ = self._held
             self._held = None
+            self.counters["target_wait_expired"] += 1
+            self.get_logger().warning(
+                f"observation {obs.step}: no target stamped at or after it within target_wait {wait:g} s; "
+                "answered with the newest earlier target or the sim's goal", throttle_duration_sec=1.0)
             self._answer(obs)
 
     # ------------------------------------------------------------- policy

@@ -194,6 +194,14 @@ class Conductor:
                 self.wait_obs(lambda o, c=c: o.count > c, 1.0, "no observation during warm-up", graph)
             except GraphError:
                 continue
+        # The sim must step past the last answered observation before the first reset: a reset
+        # keeps the sim time, so a reset observation stamped like that answer would find it
+        # waiting in the policy (a target stamped at or after it) and be answered with the
+        # warm-up's yaw 0 instead of the test's θ(0); the sim then steps on before the test's
+        # window opens, the generator's θ(1) is dropped, and the policy waits target_wait (10 s)
+        # and answers step 1 with the sim's goal (a CI run: RMSE 0.0413 instead of 0.0419).
+        self.wait_obs(lambda o: o.stamp_ns > answered, max(1.0, deadline - time.monotonic()),
+                      "the sim did not step past the warm-up's last answered observation", graph)
         return steps
 
     def _reset(self, plan: TrackingTestPlan, graph: Graph, attempts: int = 3) -> tuple[int, int]:
