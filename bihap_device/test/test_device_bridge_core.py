@@ -444,7 +444,8 @@ def test_an_unread_torque_stream_is_counted_not_decoded_and_decoded_again_once_r
         assert rec.torque == []
         snap = core.snapshot()
         assert snap["connected"] and snap["torque_samples"] >= 200  # 500 Hz, counted though skipped
-        assert core.decoder.stats.skipped == snap["torque_samples"]
+        # the same frames, counted by the decoder and by the core (read while the link thread runs: a burst apart)
+        assert abs(core.decoder.stats.skipped - snap["torque_samples"]) <= 20
         assert snap["frames_corrupt"] == 0  # (the sequence across skipped frames: test_device_protocol)
         wanted.set()
         assert wait_for(lambda: len(rec.torque) >= 100, 5.0)
