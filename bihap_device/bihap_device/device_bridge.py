@@ -97,7 +97,7 @@ def wrench_message(frame_id: str, sec: int, nanosec: int, v) -> WrenchStamped:
 
 
 def imu_message(frame_id: str, sec: int, nanosec: int, v) -> Imu:
-    """A Imu with this frame id, stamp and trailing float64 values, field by field (what each
+    """An Imu with this frame id, stamp and trailing float64 values, field by field (what each
     :class:`SerializedStamped` template is checked against)."""
     msg = Imu()
     msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec = frame_id, sec, nanosec
@@ -246,8 +246,7 @@ class DeviceBridgeNode(Node):
             self._publish_state()
 
     def _on_torque(self, sample: p.TorqueSensorSample, host_time: float) -> None:
-        if not self.pub_torque.get_subscription_count():
-            return  # 500 samples/s that nobody reads (a recorder or the torque experiment does)
+        # (called only while someone subscribes: the core's torque_wanted skips the stream otherwise)
         sec, nanosec = self._stamp_parts(host_time)
         self.pub_torque.publish(self._torque_raw.pack(sec, nanosec, (0.0, 0.0, 0.0, 0.0, 0.0, sample.torque_z)))
 

@@ -974,13 +974,17 @@ class StreamDecoder:
         if self.accept is not None and not isinstance(msg, self.accept):
             self.stats.unknown_type += 1
             return
+        self._count_frame(msg.seq)
+        out.append(msg)
+
+    def _count_frame(self, seq: int) -> None:
+        """One more valid frame, ``seq`` its sequence number: counted, and its gap as ``lost``."""
         if self._last_seq is not None and self.count_lost:
-            gap = (msg.seq - self._last_seq - 1) % 65536
+            gap = (seq - self._last_seq - 1) % 65536
             if gap < 32768:  # larger "gaps" are duplicates, reordering or a sender restart
                 self.stats.lost += gap
-        self._last_seq = msg.seq
+        self._last_seq = seq
         self.stats.frames += 1
-        out.append(msg)
 
     def _skipped(self, frame: bytes) -> bool:
         """True when ``frame`` is a CRC-valid frame of a skipped type (counted, sequence noted);
@@ -1000,12 +1004,7 @@ class StreamDecoder:
         (crc_rx,) = CRC.unpack_from(body, len(body) - CRC.size)
         if crc32c(body[: -CRC.size]) != crc_rx:
             return False
-        if self._last_seq is not None and self.count_lost:
-            gap = (seq - self._last_seq - 1) % 65536
-            if gap < 32768:
-                self.stats.lost += gap
-        self._last_seq = seq
-        self.stats.frames += 1
+        self._count_frame(seq)
         self.stats.skipped += 1
         return True
 

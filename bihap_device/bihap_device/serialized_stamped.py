@@ -14,8 +14,8 @@ Layout (little-endian CDR, what rmw_cyclonedds and rmw_fastrtps write): a 4-byte
 header ``00 01 00 00``, then ``header.stamp.sec`` (int32) at offset 4 and
 ``header.stamp.nanosec`` (uint32) at 8, the frame id string, padding to 8 bytes, and the
 float64 fields, the last ``n_doubles`` of which end the buffer. :meth:`SerializedStamped.check`
-(run by the node at start-up against ``serialize_message``, and in the unit tests) proves
-that the layout holds for the message type at hand.
+(run by the node at start-up, reading the packed bytes back with ``deserialize_message``, and
+in the unit tests) proves that the layout holds for the message type at hand.
 """
 from __future__ import annotations
 
