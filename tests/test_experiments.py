@@ -75,6 +75,7 @@ def test_policy_tracking_over_the_graph_equals_the_in_process_test(tmp_path: Pat
             run = run_tracking_test(sim, policy.act, row["waveform"], row["amplitude"], row["omega"],
                                     7 + 1000 * i, steps)
             expected = float(np.sqrt(np.mean((run.yaw - run.goal) ** 2)))
+            assert ours["missing_samples"] == 0, row  # every step answered with its own target
             assert ours["per_test_rmse"][0] == pytest.approx(expected, rel=1e-9, abs=1e-12), row
     finally:
         sim.close()

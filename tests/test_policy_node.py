@@ -103,3 +103,46 @@ def test_fresh_target_is_used_as_goal(launch_node, probe) -> None:
         except HarnessError:
             continue
     raise AssertionError("no command used the EF_t target as its goal")
+
+
+def test_on_wait_for_target_an_observation_waits_for_its_target_before_any_target_publisher_exists(
+        launch_node, probe) -> None:
+    """Lockstep: the observation is held even while no EF_t publisher is known (a graph's
+    conductor that the policy has not discovered yet must not make it answer with the sim's goal)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseStamped
+    from harness import HarnessError
+
+    from bihap_msgs.msg import HandCommand, HandObservation
+
+    cmds = probe.subscribe("/bihap/hand/command", HandCommand)
+    diags = probe.subscribe("/diagnostics", DiagnosticArray)
+    launch_node("bihap_policy", "policy_node", params={"wait_for_target": True, "target_wait": 10.0})
+    probe.wait_for_subscription_match(cmds, timeout=60.0)
+    obs_pub = probe.publisher("/bihap/hand/observation", HandObservation, wait_for_subscribers=1, timeout=60.0)
+    m = _observation(5)
+    m.header.stamp.sec = 100
+    obs_pub.publish(m)  # no EF_t publisher anywhere yet
+
+    def received(arr) -> bool:
+        return any(kv.key == "observations" and kv.value == "1" for st in arr.status for kv in st.values)
+
+    diags.wait_for(1, timeout=30.0, predicate=received)  # the node has it (and has not answered it)
+    # the target publisher appears only after the observation was sent; the target is re-sent
+    # until an answer comes (the node's reader may match after ours)
+    tgt_pub = probe.publisher("/bihap/end_effect_target", PoseStamped, wait_for_subscribers=1, timeout=60.0)
+    target = PoseStamped()
+    target.header.stamp.sec = 100
+    target.pose.orientation.z, target.pose.orientation.w = math.sin(-0.4), math.cos(-0.4)  # yaw -0.8
+    deadline = time.monotonic() + 60.0
+    got = []
+    while not got and time.monotonic() < deadline:
+        tgt_pub.publish(target)
+        try:
+            got = cmds.wait_for(1, timeout=0.5)
+        except HarnessError:
+            continue
+    assert [c.step for c in got] == [5], "no answer to the held observation"
+    action = np.asarray(got[0].action)
+    assert np.allclose(action, np.clip(_expected(m, -0.8), -1, 1), atol=1e-6)  # the target's goal,
+    assert not np.allclose(action, np.clip(_expected(m, 1.2), -1, 1), atol=1e-3)  # not the sim's

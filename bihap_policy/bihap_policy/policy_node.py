@@ -8,10 +8,11 @@ bihap_policy.features).
 
 Goal choice per observation (:class:`bihap_policy.target_buffer.TargetBuffer`): the newest EF_t
 target whose stamp is not older than ``target_timeout`` s before the observation's stamp; with
-``wait_for_target`` (lockstep experiments) an observation waits up to ``target_wait`` s (wall
-clock) for a target stamped at or after it, and takes the newest target stamped at or before it
-(never one from its future: a generator may publish a step ahead), so goal timing is
-deterministic. Without a fresh target the sim's own goal in the
+``wait_for_target`` (lockstep experiments) every observation waits up to ``target_wait`` s (wall
+clock) for a target stamped at or after it, whether or not an EF_t publisher is known yet (a
+lockstep graph without one waits ``target_wait`` per step: leave the parameter false there), and
+takes the newest target stamped at or before it (never one from its future: a generator may
+publish a step ahead), so goal timing is deterministic. Without a fresh target the sim's own goal in the
 observation is used and the stale target is counted (diagnostics WARN). Malformed
 observations get no command (counted); a command is never NaN and always within [-1, 1].
 An EF_t target whose quaternion has no finite, non-zero norm (NaN/Inf, or squares that overflow
@@ -74,10 +75,12 @@ class PolicyNode(Node):
         self._held: tuple[HandObservation, float] | None = None  # observation waiting for its target
         self._latency_ms: list[float] = []
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.cmd_pub = self.create_publisher(HandCommand, "/bihap/hand/command", recorded_stream_qos())
-        self.diagnostics = DiagnosticsPublisher(self, "cpu")
+        # the inputs first: a lockstep sim starts once it sees our command publisher (and, since
+        # it checks, our observation subscription matched)
         self.create_subscription(HandObservation, "/bihap/hand/observation", self._on_obs, qos)
         self.create_subscription(PoseStamped, "/bihap/end_effect_target", self._on_target, 10)
+        self.cmd_pub = self.create_publisher(HandCommand, "/bihap/hand/command", recorded_stream_qos())
+        self.diagnostics = DiagnosticsPublisher(self, "cpu")
         self.create_timer(1.0, self._publish_diagnostics)
         self.create_timer(0.01, self._check_held)
         meta = self.policy.metadata
@@ -102,10 +105,13 @@ class PolicyNode(Node):
         if self._held is not None:  # a newer observation supersedes one still waiting
             self._answer(self._held[0])
             self._held = None
-        if self._lockstep() and self.count_publishers("/bihap/end_effect_target"):
-            if not self._targets.ready_for(stamp_to_ns(msg.header.stamp)):
-                self._held = (msg, time.monotonic())
-                return
+        # Always held in lockstep, never only "while an EF_t publisher is seen": the graph cache
+        # learns of a new publisher asynchronously, so a policy that asked it answered the first
+        # observations of a fresh conductor without waiting and the sim stepped on without the
+        # targets (a fresh-clone suite run: 2 steps of a tracking test without their goals).
+        if self._lockstep() and not self._targets.ready_for(stamp_to_ns(msg.header.stamp)):
+            self._held = (msg, time.monotonic())
+            return
         self._answer(msg)
 
     def _check_held(self) -> None:

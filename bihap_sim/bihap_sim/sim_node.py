@@ -40,6 +40,7 @@ from bihap_common.qos import recorded_stream_qos
 from bihap_msgs.msg import HandCommand, HandObservation
 from bihap_msgs.srv import ResetSim
 from bihap_sim.command_check import CommandCheck, check_command
+from bihap_sim.commander import commander_ready
 from bihap_sim.hand_sim import CONTROL_DT, N_ACTIONS, HandSim, SimState
 from bihap_sim.params import MODES, PARAMETERS, check_initial_yaw, sim_node_config
 from bihap_sim.rotations import wxyz_to_xyzw
@@ -195,17 +196,25 @@ class SimNode(Node):
         """Publish the first observation once a commander is matched (or at once if not waiting)."""
         if self._started:
             return
-        waiting = bool(self.get_parameter("wait_for_commander").value)
-        # both ends matched (not just seen in the graph): observation 0 reaches the commander
-        # and its answer reaches us
-        if waiting and (self.obs_pub.get_subscription_count() == 0
-                        or self._cmd_sub.get_publisher_count() == 0):
+        if bool(self.get_parameter("wait_for_commander").value) and not self._commander_ready():
             return
         self._started = True
         self._start_timer.cancel()
         with self._lock:
             self._publish_state(self.sim.state())
             self._published_at = time.monotonic()
+
+    def _commander_ready(self) -> bool:
+        """Observation 0 will reach the commander and its answer will reach us
+        (:func:`bihap_sim.commander.commander_ready` over the graph). Only "some observation
+        reader matched" let a recorder's reader start the sim while the policy's subscription did
+        not exist yet: observation 0 never reached the policy, and an experiment's graph waited
+        ``lockstep_timeout`` (30 s) for its answer (2 of 6 runs of a 1-test tracking graph)."""
+        return commander_ready(
+            self._cmd_sub.get_publisher_count(),
+            [(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(self._cmd_sub.topic_name)],
+            [(i.node_namespace, i.node_name) for i in self.get_subscriptions_info_by_topic(self.obs_pub.topic_name)],
+            self.obs_pub.get_subscription_count())
 
     def _lockstep_command(self, msg: HandCommand) -> None:
         """A valid command arrived: step if it answers the current observation."""

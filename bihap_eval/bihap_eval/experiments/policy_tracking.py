@@ -101,12 +101,21 @@ class TrackingTestPlan:
     t0_ns: int = -1
 
 
+TARGET_WAIT_S = 10.0
+"""The policy's ``target_wait`` (s, wall clock) in this graph: how long it holds an observation
+whose target has not come before it answers with an older one."""
+PROMPT_S = 2.0
+"""An observation that follows the one before it within this (s, wall clock, well under
+:data:`TARGET_WAIT_S`) was answered with a target, not after the policy's wait ran out."""
+
+
 @dataclass
 class _ObsState:
     episode: int = -1
     step: int = -1
     stamp_ns: int = -1
     count: int = 0
+    at: float = 0.0  # monotonic arrival time (s)
 
 
 class Conductor:
@@ -130,7 +139,9 @@ class Conductor:
         self.episode_start: dict[int, int] = {}  # episode -> stamp (ns) of its step-0 observation
         self.window: tuple[int, int] | None = None  # (lo exclusive, hi inclusive) ns
         self.relayed = 0
+        self.relayed_stamps: set[int] = set()  # of the current test window
         self.dropped_outside = 0
+        self.repeated_tests = 0
 
     def _on_reference(self, msg: Any) -> None:
         s = stamp_to_ns(msg.header.stamp)
@@ -140,13 +151,14 @@ class Conductor:
         if ok:
             self.pub.publish(msg)
             self.relayed += 1
+            self.relayed_stamps.add(s)
         else:
             self.dropped_outside += 1
 
     def _on_obs(self, msg: Any) -> None:
         with self._cond:
             self.obs = _ObsState(int(msg.episode), int(msg.step), stamp_to_ns(msg.header.stamp),
-                                 self.obs.count + 1)
+                                 self.obs.count + 1, time.monotonic())
             if self.obs.step == 0:
                 # kept, not only the latest state: a waiter woken late must still find the reset
                 self.episode_start.setdefault(self.obs.episode, self.obs.stamp_ns)
@@ -166,43 +178,51 @@ class Conductor:
         self.pub.publish(fill_yaw_pose(self._PoseStamped(), stamp_ns, yaw, "world"))
 
     def warm_up(self, graph: Graph, timeout: float = 60.0) -> int:
-        """Step the graph past sim time 0 until the generator publishes on sim time.
+        """Step the graph past sim time 0 until the generator publishes on sim time and the policy
+        is seen to take the conductor's targets.
 
-        The conductor answers each observation with a target (yaw 0) stamped like it,
-        so the lockstep loop advances; it stops once two generator messages with
-        non-zero stamps have arrived (its sim-time timer runs). Returns the steps taken.
+        The conductor answers each observation with a target (yaw 0) stamped like it, so the
+        lockstep loop advances. It stops once (a) two generator messages with non-zero stamps
+        have arrived (its sim-time timer runs) and (b) an observation followed the conductor's
+        last answered one within :data:`PROMPT_S`: a policy on ``wait_for_target`` answers an
+        observation before its ``target_wait`` (:data:`TARGET_WAIT_S`) runs out only with a
+        target stamped at or after it, and with the relay window closed only the conductor
+        publishes those. (The policy's subscription matches the conductor's publisher some time
+        after the conductor sees it matched; a target sent before is lost, and is sent again
+        after 1 s.) The sim has then also stepped past the last answered observation, which the
+        first reset needs: a reset observation stamped at or before that answer would find it
+        waiting in the policy and be answered with yaw 0 instead of the test's θ(0). Returns the
+        answers published.
         """
 
         deadline = time.monotonic() + timeout
         # sim, policy and recorder must have matched the EF_t publisher (else targets are lost)
         graph.wait_until(lambda: self.pub.get_subscription_count() >= 3, timeout,
                          "the EF_t relay did not match sim, policy and recorder")
-        answered, last_pub = -1, 0.0
+        mine: _ObsState | None = None  # the observation last answered
+        last_pub = 0.0
         seen0 = self.dropped_outside + self.relayed
-        steps = 0
-        while self.dropped_outside + self.relayed - seen0 < 2:
-            if time.monotonic() > deadline:
-                raise GraphError(f"reference_generator published nothing on sim time within {timeout:g} s")
+        answers = 0
+        while True:
             with self._cond:
-                c = self.obs.count
                 st = self.obs
-            if st.count and (st.stamp_ns != answered or time.monotonic() - last_pub > 1.0):
-                answered, last_pub = st.stamp_ns, time.monotonic()  # (re-)answer this observation
+            generator_runs = self.dropped_outside + self.relayed - seen0 >= 2
+            stepped = mine is not None and st.stamp_ns > mine.stamp_ns
+            if stepped and generator_runs and st.at - mine.at < PROMPT_S:
+                return answers  # answered with the conductor's target: the policy takes them
+            if time.monotonic() > deadline:
+                raise GraphError(f"warm-up did not finish within {timeout:g} s: " + (
+                    "the reference_generator published nothing on sim time" if not generator_runs else
+                    f"no observation followed the conductor's answer within {PROMPT_S:g} s (does the "
+                    "policy receive its targets?)"))
+            if st.count and (mine is None or stepped or time.monotonic() - last_pub > 1.0):
+                mine, last_pub = st, time.monotonic()  # (re-)answer this observation
                 self.publish_target(st.stamp_ns, 0.0)
-                steps += 1
+                answers += 1
             try:
-                self.wait_obs(lambda o, c=c: o.count > c, 1.0, "no observation during warm-up", graph)
+                self.wait_obs(lambda o, c=st.count: o.count > c, 1.0, "no observation during warm-up", graph)
             except GraphError:
                 continue
-        # The sim must step past the last answered observation before the first reset: a reset
-        # keeps the sim time, so a reset observation stamped like that answer would find it
-        # waiting in the policy (a target stamped at or after it) and be answered with the
-        # warm-up's yaw 0 instead of the test's θ(0); the sim then steps on before the test's
-        # window opens, the generator's θ(1) is dropped, and the policy waits target_wait (10 s)
-        # and answers step 1 with the sim's goal (a CI run: RMSE 0.0413 instead of 0.0419).
-        self.wait_obs(lambda o: o.stamp_ns > answered, max(1.0, deadline - time.monotonic()),
-                      "the sim did not step past the warm-up's last answered observation", graph)
-        return steps
 
     def _reset(self, plan: TrackingTestPlan, graph: Graph, attempts: int = 3) -> tuple[int, int]:
         """Reset the sim to the test's seed and centre; (episode, stamp ns of its step-0 observation).
@@ -236,8 +256,33 @@ class Conductor:
                          "a test's first targets")
 
     def run_test(self, plan: TrackingTestPlan, row: dict, steps: int, graph: Graph, timeout: float,
-                 on_step: Any = None) -> None:
-        """Reset, configure, release one test of ``steps`` steps; fills plan.episode/t0_ns."""
+                 on_step: Any = None, attempts: int = 3) -> None:
+        """Reset, configure, release one test of ``steps`` steps; fills plan.episode/t0_ns.
+
+        A test is complete when the relay forwarded the generator's target of every step
+        1 .. ``steps`` (step 0's is the conductor's own): the lockstep loop waits for each, so a
+        missing one means the sim stepped on without it and the test no longer reproduces its
+        seed. Such a test is run again (reset to the same seed), up to ``attempts`` times, with a
+        line on stderr; :attr:`repeated_tests` counts them.
+        """
+        dt_ns = int(round(CONTROL_DT * 1e9))
+        for attempt in range(1, attempts + 1):
+            t0 = self._run_once(plan, row, steps, graph, timeout, on_step)
+            with self._cond:
+                missing = sorted(k for k in range(1, steps + 1) if t0 + k * dt_ns not in self.relayed_stamps)
+            if not missing:
+                return
+            self.repeated_tests += 1
+            print(f"[policy-tracking] test {plan.index + 1} of row {plan.row} (seed {plan.seed}, episode "
+                  f"{plan.episode}): the generator's targets of {len(missing)} steps (first: step {missing[0]}) "
+                  f"were not relayed; running it again (attempt {attempt} of {attempts})",
+                  file=sys.stderr, flush=True)
+        raise GraphError(f"test {plan.index + 1} of row {plan.row} (seed {plan.seed}) stepped without its "
+                         f"targets in {attempts} attempts")
+
+    def _run_once(self, plan: TrackingTestPlan, row: dict, steps: int, graph: Graph, timeout: float,
+                  on_step: Any) -> int:
+        """One attempt of :meth:`run_test`; the stamp (ns) of its reset observation."""
         episode, t0 = self._reset(plan, graph)
         cfg = ReferenceConfig(waveform=row["waveform"], amplitude=float(row["amplitude"]),
                               omega=float(row["omega"]), time_base="step", control_period=CONTROL_DT,
@@ -257,6 +302,7 @@ class Conductor:
         # wait_for_target takes any later target as the sign that its own will not come. One test
         # of 120 differed between two clean full runs at cd8e6ae and 33434c2 that way.)
         with self._cond:
+            self.relayed_stamps = set()
             self.window = (t0 + LEAD_STEPS * dt_ns, hi)
             for k in range(LEAD_STEPS + 1):
                 self.publish_target(t0 + k * dt_ns, float(reference_yaw(k * CONTROL_DT, cfg)))
@@ -265,13 +311,14 @@ class Conductor:
                 on_step(max(self.obs.step, 0) if self.obs.episode == episode else 0)
 
         # wait for observation steps + 1: the sim has stepped past the last scored one, so
-        # the next reset gets a fresh stamp (the reset observation keeps the sim time)
+        # no observation of this test is still held by the policy when the next reset comes
         st = self.wait_obs(lambda o: o.episode != episode or o.step > steps, timeout,
                            f"test (episode {episode}) did not finish {steps} steps", graph, tick)
         if st.episode != episode:
             raise RuntimeError(f"episode changed to {st.episode} during a test (drop reset?)")
         with self._cond:
             self.window = None
+        return t0
 
 
 # ------------------------------------------------------------------ in-process (the simulation core)
@@ -578,7 +625,7 @@ def graph_specs(bag: Path, checkpoint: str, seed: int) -> list:
             "mode": "lockstep", "seed": int(seed), "lockstep_timeout": 30.0, "max_steps": 0,
             "wait_for_commander": True, "reset_on_drop": False}),
         NodeSpec("bihap_policy", "policy_node", params={
-            "checkpoint": checkpoint, "wait_for_target": True, "target_wait": 10.0,
+            "checkpoint": checkpoint, "wait_for_target": True, "target_wait": TARGET_WAIT_S,
             "target_timeout": 0.5, "torch_threads": 1}),
         NodeSpec("bihap_eval", "reference_generator", use_sim_time=True,
                  params={"rate": 1.0 / CONTROL_DT, "time_base": "step", "control_period": CONTROL_DT,
@@ -659,6 +706,7 @@ def run(opts: Options) -> dict:
         "steps_per_s": round(len(plans) * steps / run_s, 1) if run_s > 0 else None,
         "exit_codes": codes,
         "relayed_targets": cond.relayed,
+        "repeated_tests": cond.repeated_tests,
         "warm_up_steps": warm,
     }
 
