@@ -61,13 +61,15 @@ from bihap_sim.hand_sim import CONTROL_DT
 
 NAME = "policy-tracking"
 RAW_TOPIC = "/bihap/experiment/reference"
-LEAD_STEPS = 0
+LEAD_STEPS = 1
 """Steps the generator publishes each target ahead of the clock (``lead_periods``). With 1, a
 step's target travels generator -> conductor -> policy while the simulator computes the step
-before (two hops off the critical path: the quick run went 150 -> 288 steps/s, tables equal).
-It is 0 again: with 1, a fresh-clone suite run at 41d5238 had the 1-test graph run off by a
-wrong goal (RMSE 0.45 against the in-process 0.042), and session 7's unexplained stall was
-also with 1. Not understood yet (issue 18's note)."""
+before (two hops off the critical path): the quick run 235 -> 321 steps/s at 1097b17, tables
+equal. It was 0 for a while: with 1, a fresh-clone suite run at 41d5238 had the 1-test graph
+answered with wrong goals (RMSE 0.45 against the in-process 0.042); the same happened with 0
+(0.0439 against 0.0419, session 10), and its cause was the policy's not waiting for targets
+while it had not yet discovered the conductor's publisher (fixed in 1097b17; 15 of 15 1-test
+runs equal to the in-process test with 1 after it)."""
 TARGET_TOPIC = "/bihap/end_effect_target"
 FULL = {"tests": 20, "steps": 250}
 QUICK = {"tests": 2, "steps": 250}
@@ -260,7 +262,7 @@ class Conductor:
         """Reset, configure, release one test of ``steps`` steps; fills plan.episode/t0_ns.
 
         A test is complete when the relay forwarded the generator's target of every step
-        1 .. ``steps`` (step 0's is the conductor's own): the lockstep loop waits for each, so a
+        LEAD_STEPS + 1 .. ``steps`` (the conductor publishes those before): the loop waits for each, so a
         missing one means the sim stepped on without it and the test no longer reproduces its
         seed. Such a test is run again (reset to the same seed), up to ``attempts`` times, with a
         line on stderr; :attr:`repeated_tests` counts them.
@@ -269,7 +271,8 @@ class Conductor:
         for attempt in range(1, attempts + 1):
             t0 = self._run_once(plan, row, steps, graph, timeout, on_step)
             with self._cond:
-                missing = sorted(k for k in range(1, steps + 1) if t0 + k * dt_ns not in self.relayed_stamps)
+                missing = sorted(k for k in range(LEAD_STEPS + 1, steps + 1)
+                                 if t0 + k * dt_ns not in self.relayed_stamps)
             if not missing:
                 return
             self.repeated_tests += 1
