@@ -35,13 +35,13 @@ from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
 
 from bihap_common.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import run_node
 from bihap_common.params import allowed_texts, declare_parameters
+from bihap_common.serialized_stamped import SerializedStamped, checked_template
 from bihap_msgs.msg import DeviceState, FeedbackCommand
 
 from . import protocol as p
@@ -49,7 +49,6 @@ from . import quaternion as qt
 from .bridge_core import BridgeCore
 from .params import BRIDGE_PARAMETERS, bridge_config, check_transport, stock_config
 from .report_pacer import ReportPacer
-from .serialized_stamped import SerializedStamped
 from .session import load_key
 from .stock_bridge_core import StockBridgeCore
 
@@ -114,11 +113,7 @@ def imu_message(frame_id: str, sec: int, nanosec: int, v) -> Imu:
 def _template(cls: type, frame_id: str, n_doubles: int, build) -> SerializedStamped:
     """A checked :class:`SerializedStamped` of ``cls`` with this frame id (``build``: the same
     message filled field by field, to check the layout against)."""
-    msg = cls()
-    msg.header.frame_id = frame_id
-    raw = SerializedStamped(serialize_message(msg), n_doubles)
-    raw.check(lambda data, sec, ns, v: deserialize_message(data, cls) == build(frame_id, sec, ns, v))
-    return raw
+    return checked_template(cls, n_doubles, build, frame_id)
 
 
 _STATE_FLOATS = ("flywheel_speed", "flywheel_speed_target", "phase_voltage", "torque_command",

@@ -9,6 +9,7 @@ from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
 
+from bihap_common.serialized_stamped import SerializedStamped
 from bihap_device.device_bridge import (
     IMU_DOUBLES,
     POSE_DOUBLES,
@@ -17,7 +18,6 @@ from bihap_device.device_bridge import (
     pose_message,
     wrench_message,
 )
-from bihap_device.serialized_stamped import SerializedStamped
 
 CASES = [(PoseStamped, POSE_DOUBLES, pose_message), (WrenchStamped, WRENCH_DOUBLES, wrench_message),
          (Imu, IMU_DOUBLES, imu_message)]

@@ -9,7 +9,7 @@ Subscribes
     /bihap/hand/observation   bihap_msgs/HandObservation  only its ``object_dropped`` flag
 Publishes (event-driven, see below)
     /bihap/feedback/command   bihap_msgs/FeedbackCommand
-    /bihap/feedback/state     bihap_msgs/FeedbackState
+    /bihap/feedback/state     bihap_msgs/FeedbackState    only while someone subscribes
     /diagnostics              diagnostic_msgs/DiagnosticArray, 1 Hz on the steady clock
 
 Event-driven (``event_driven`` true, the default): the strategy runs and the command is
@@ -54,6 +54,7 @@ from rclpy.time import Time
 from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import run_node
 from bihap_common.params import declare_parameters
+from bihap_common.serialized_stamped import checked_template
 from bihap_msgs.msg import DeviceState, FeedbackCommand, FeedbackState, HandObservation
 from bihap_msgs.msg import TaskState as TaskStateMsg
 
@@ -74,6 +75,20 @@ _GOAL_QOS = QoSProfile(
 NODE_PARAMS: dict[str, tuple[Any, float, float, str]] = {
     p.name: (p.default, 0.0 if p.min is None else p.min, 0.0 if p.max is None else p.max, p.description)
     for p in NODE_PARAMETERS}
+
+
+COMMAND_TAIL = "3dB"
+"""FeedbackCommand's fields after the header: torque, vibration amplitude and frequency
+(float64), the task state (uint8)."""
+
+
+def _command_message(frame_id: str, sec: int, nanosec: int, v) -> FeedbackCommand:
+    """A FeedbackCommand filled field by field (what the command template is checked against)."""
+    cmd = FeedbackCommand()
+    cmd.header.frame_id, cmd.header.stamp.sec, cmd.header.stamp.nanosec = frame_id, sec, nanosec
+    cmd.torque, cmd.vibration_amplitude, cmd.vibration_frequency = float(v[0]), float(v[1]), float(v[2])
+    cmd.task_state = TaskStateMsg(state=int(v[3]))
+    return cmd
 
 
 def _pose_yaw(msg: PoseStamped) -> float:
@@ -115,6 +130,10 @@ class FeedbackNode(Node):
         self.create_subscription(HandObservation, "/bihap/hand/observation", self._on_observation,
                                  _STREAM_QOS)
         self._cmd_pub = self.create_publisher(FeedbackCommand, "/bihap/feedback/command", 10)
+        # the command is published as bytes re-packed in place (~50 us less per pose than
+        # building the message); the layout is checked here, at start-up
+        self._cmd_raw = checked_template(FeedbackCommand, COMMAND_TAIL, _command_message,
+                                         values=(0.0125, 0.5, 125.0, int(TaskStateMsg.FAR)))
         self._state_pub = self.create_publisher(FeedbackState, "/bihap/feedback/state", 10)
         self.diagnostics = DiagnosticsPublisher(self, "bihap_feedback")
         self._timer = self.create_timer(1.0 / self._rate_hz, self._on_timer)
@@ -208,19 +227,15 @@ class FeedbackNode(Node):
         self._publish(now, out)
 
     def _publish(self, now: Time, out: FeedbackOutput) -> None:
-        stamp = now.to_msg()
-        state_msg = TaskStateMsg(state=int(out.state))
-        cmd = FeedbackCommand()
-        cmd.header.stamp = stamp
-        cmd.torque = float(out.torque)
-        cmd.vibration_amplitude = float(out.vibration_amplitude)
-        cmd.vibration_frequency = float(out.vibration_frequency)
-        cmd.task_state = state_msg
-        self._cmd_pub.publish(cmd)
-
+        """The command (always), then the state (only while subscribed: nothing reads it otherwise)."""
+        sec, nanosec = divmod(now.nanoseconds, 1_000_000_000)
+        self._cmd_pub.publish(self._cmd_raw.pack(sec, nanosec, (
+            float(out.torque), float(out.vibration_amplitude), float(out.vibration_frequency), int(out.state))))
+        if not self._state_pub.get_subscription_count():
+            return
         st = FeedbackState()
-        st.header.stamp = stamp
-        st.task_state = state_msg
+        st.header.stamp = now.to_msg()
+        st.task_state = TaskStateMsg(state=int(out.state))
         for name in ("goal_yaw", "object_yaw", "error", "error_rate", "workload", "theta_s",
                      "theta_n", "stiffness", "damping", "torque_unlimited", "torque",
                      "vibration_amplitude", "vibration_frequency"):

@@ -17,7 +17,10 @@ same state and the run is deterministic for a seed. The generator cannot publish
 reset instant itself (its clock does not advance there), so the conductor publishes the
 test's first targets θ(0) .. θ(LEAD_STEPS) with the same formula
 (:func:`bihap_eval.reference.waveforms.reference_yaw`); from then on the generator publishes each
-step's target one step ahead of the clock (:data:`LEAD_STEPS`).
+step's target one step ahead of the clock (:data:`LEAD_STEPS`). Before the first test the
+conductor answers observations itself until it has seen the policy take its targets
+(:meth:`Conductor.warm_up`); a test in which a step's target was not relayed (the sim stepped
+without it) is run again from its reset (``repeated_tests`` in the result).
 
 Test j of row i: seed = base + 1000 i + j, centre c ~ U(-π, π) from that seed (the same
 convention as the in-process :func:`run_tracking_test`), goal θ(k) = c + A sin(ω k)
