@@ -189,8 +189,8 @@ def build_report(d: Path) -> Path:
         lines += provenance_lines(r) + [""]
     if "game" in results:
         r = results["game"]
-        lines += ["## Telemanipulation game (Table III)", "",
-                  f"**These numbers come from simulated operators ({r.get('source')}), not from people.**", ""]
+        # who played (simulated operators or people) is said once, by the table's own note
+        lines += ["## Telemanipulation game (Table III)", ""]
         lines += game_experiment.table_lines(r)
         name = plot_game(r, d)
         if name:

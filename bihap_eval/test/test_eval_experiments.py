@@ -121,7 +121,8 @@ def test_report_puts_tables_plots_and_provenance(tmp_path: Path, monkeypatch):
     (tmp_path / "game.json").write_text(json.dumps(game))
     text = report.build_report(tmp_path).read_text()
     assert "Table I" in text and "Table III" in text and "MixedLM" in text
-    assert "simulated operators" in text
+    game_section = text.split("## Telemanipulation game")[1]
+    assert game_section.count("simulated operators") == 1  # said once, not garbled (issue 13)
     assert "`./bihap experiment policy-tracking --quick`" in text and "/x/bag" in text
     assert (tmp_path / "tracking_sine.png").stat().st_size > 1000
     assert (tmp_path / "tracking_square.png").is_file()

@@ -336,11 +336,12 @@ def table_lines(result: dict) -> list[str]:
     subjects = sorted({s for r in result["rows"] for s in r["ours"]})
     paper_cols = set(subjects) <= set(SUBJECTS)   # simulated subjects A-E sit beside the paper's A-E
     if who == "people":
-        note = "All numbers below come from people at the operator station (the bags' metadata)."
+        note = "**All numbers below come from people at the operator station (the bags' metadata).**"
     elif who == "simulated operators":
-        note = "All numbers below come from simulated operators, not from people."
+        note = ("**All numbers below come from simulated operators (bihap_eval.simulated_operator.model), "
+                "not from people.**")
     else:
-        note = f"The numbers below come from {who} (the bags' metadata)."
+        note = f"**The numbers below come from {who} (the bags' metadata).**"
     # who played is said once, in the note below the title
     lines = [f"Table III: fit count per trial (over the ROS graph: {result['over_ros_graph']}; {dur_text} trials)",
              "", note, ""]
