@@ -60,6 +60,10 @@ class ImuParams:
     gyro_bias_walk: bias random walk, rad/s/sqrt(s). accel_noise: m/s^2 rms.
     fused: send the on-board fused quaternion. fused_yaw_walk: yaw error random walk of
     the on-board fusion, rad/sqrt(s). fused_tilt_noise: tilt noise, rad rms.
+    gyro_full_scale: rad/s, accel_full_scale: m/s^2 — the sensor's range (GY-95T: +-2000 deg/s,
+    +-16 g); a reading beyond it saturates there, as the chip's does (a hand that jumps, e.g. an
+    experiment putting the simulated operator back to rest between trials, gives a clipped
+    rate, not a frame the host must reject: the protocol allows |gyro| <= 40 rad/s).
     """
 
     rate: float = 200.0
@@ -70,6 +74,8 @@ class ImuParams:
     fused: bool = True
     fused_yaw_walk: float = 5.0e-4
     fused_tilt_noise: float = 1.0e-3
+    gyro_full_scale: float = math.radians(2000.0)
+    accel_full_scale: float = 16.0 * GRAVITY
 
 
 @dataclass
@@ -107,9 +113,10 @@ class ImuModel:
         self._q_prev = q_true
         walk = p.gyro_bias_walk * math.sqrt(max(dt, 0.0))
         self.bias = [b + g(0.0, walk) for b in self.bias]
-        gyro = [rate[i] + self.bias[i] + g(0.0, p.gyro_noise) for i in range(3)]
+        gs, acs = p.gyro_full_scale, p.accel_full_scale
+        gyro = [min(gs, max(-gs, rate[i] + self.bias[i] + g(0.0, p.gyro_noise))) for i in range(3)]
         up_body = qt.rotate(qt.conjugate(q_true), (0.0, 0.0, GRAVITY))
-        accel = [up_body[i] + g(0.0, p.accel_noise) for i in range(3)]
+        accel = [min(acs, max(-acs, up_body[i] + g(0.0, p.accel_noise))) for i in range(3)]
         out: dict[str, float | int] = {
             "gyro_x": gyro[0], "gyro_y": gyro[1], "gyro_z": gyro[2],
             "accel_x": accel[0], "accel_y": accel[1], "accel_z": accel[2],

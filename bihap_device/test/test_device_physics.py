@@ -190,3 +190,22 @@ def test_firmware_ignores_time_going_backwards_in_advance():
     emu.advance_to(0.5)
     emu.advance_to(0.1)
     assert emu.time == pytest.approx(0.5)
+
+
+def test_the_imu_saturates_at_its_range_so_a_jumping_hand_still_gives_a_valid_frame():
+    """A hand put back to rest in one step (the game experiment between trials) turns ~1 rad in
+    5 ms: the GY-95T's gyro clips at 2000 deg/s; a rate of 200 rad/s would be a frame the
+    host rejects (|gyro| <= 40 rad/s), and the lockstep game lost that step's EF_t."""
+    import random as _random
+
+    from bihap_device import quaternion as qt
+    from bihap_device.sensors import ImuModel
+
+    imu = ImuModel(rng=_random.Random(3))
+    imu.sample(qt.from_euler(1.0), 0.005)
+    fields = imu.sample(qt.from_euler(0.0), 0.005)  # -1 rad in one sample: -200 rad/s
+    assert fields["gyro_z"] == pytest.approx(-math.radians(2000.0))
+    msg = p.ImuSample(seq=1, stamp_us=5000, **fields)
+    assert msg.problem() is None
+    got = p.StreamDecoder().feed(p.encode(msg))
+    assert len(got) == 1 and got[0].gyro_z == pytest.approx(fields["gyro_z"], abs=1e-3)

@@ -30,7 +30,12 @@ feedback node published its command for t_k and the operator published its hand 
 for the tick. Only then does the policy answer and the sim step, so the next /clock
 tick starts with every node done with the last one. A part missing for
 ``barrier_timeout`` s (wall) releases the step anyway and is counted
-(``barrier_misses``). What the barrier does not fix: the feedback node's sim-time timer
+(``barrier_misses``; ``barrier_missed_steps`` lists (episode, step, parts) of the first 200).
+Until session 10 every trial's first step missed one EF_t sample: the operator is put back to
+rest in one step, and the emulated IMU reported that jump as a rate beyond its range, a frame
+the bridge rejects; the emulated IMU now saturates at its range as the chip does, and the quick
+game went from 17 misses in 20 trials (2 s each) and 20.8 steps/s to none and 71.9 steps/s.
+What the barrier does not fix: the feedback node's sim-time timer
 may fire before pose k reaches it (then it used pose k-1), and the emulator holds the
 operator's hand yaw for the whole 40 ms step (the in-process loop interleaves operator
 and device every 1 ms); the torque samples of a step reach the operator stamped at the
@@ -131,6 +136,7 @@ class _Barrier:
     pending: tuple[int, int, int] | None = None     # (episode, step, stamp ns) waiting
     pending_since: float = 0.0
     misses: dict[str, int] = field(default_factory=lambda: {"ef": 0, "score": 0, "feedback": 0, "hand": 0})
+    missed_steps: list[tuple[int, int, str]] = field(default_factory=list)  # (episode, step, parts) released incomplete
     part_at: dict[str, float] = field(default_factory=dict)  # part -> s after the pending observation
     part_ms: dict[str, list[float]] = field(default_factory=lambda: {
         "ef": [], "score": [], "feedback": [], "hand": [], "release_to_next_obs": []})
@@ -267,6 +273,8 @@ class GameConductor:
             return
         for m in missing:
             b.misses[m] += 1
+        if missing:
+            b.missed_steps.append((episode, _step, "+".join(missing)))
         self._publish(ns, b.ef_yaw)
         b.ef_base, b.hand_base = b.ef_count, b.hand_count
         b.pending = None
@@ -445,6 +453,7 @@ def run_graph(opts: Options, plans: list[TrialPlan], duration: float | None, war
             info["steps_released"] = cond.released - released0
             info["steps_per_s"] = round((cond.released - released0) / run_s, 2) if run_s > 0 else None
             info["barrier_misses"] = dict(cond.b.misses)
+            info["barrier_missed_steps"] = [list(x) for x in cond.b.missed_steps[:200]]
             w = np.diff(np.asarray(cond.step_wall[released0:]))
             info["step_wall_ms_median"] = round(float(np.median(w)) * 1e3, 1) if w.size else None
             # where a step's wall time goes: each part's arrival after the step's observation
