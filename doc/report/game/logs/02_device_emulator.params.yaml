@@ -1,7 +1,7 @@
 /**:
   ros__parameters:
     clock: lockstep
-    pty_link: /tmp/exp10/out/report3/game/device.pty
+    pty_link: /tmp/exp10/out/report4/game/device.pty
     seed: 0
     transport: pty
     use_sim_time: true
