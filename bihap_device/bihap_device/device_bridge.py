@@ -41,7 +41,7 @@ from std_srvs.srv import Trigger
 from bihap_common.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import run_node
 from bihap_common.params import allowed_texts, declare_parameters
-from bihap_common.serialized_stamped import SerializedStamped, checked_template
+from bihap_common.serialized_stamped import checked_template
 from bihap_msgs.msg import DeviceState, FeedbackCommand
 
 from . import protocol as p
@@ -77,7 +77,7 @@ LINEAR_ACCELERATION_COVARIANCE = (4e-4, 0.0, 0.0, 0.0, 4e-4, 0.0, 0.0, 0.0, 4e-4
 
 def pose_message(frame_id: str, sec: int, nanosec: int, v) -> PoseStamped:
     """A PoseStamped with this frame id, stamp and trailing float64 values, field by field (what each
-    :class:`SerializedStamped` template is checked against)."""
+    :class:`bihap_common.serialized_stamped.SerializedStamped` template is checked against)."""
     msg = PoseStamped()
     msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec = frame_id, sec, nanosec
     p_, o = msg.pose.position, msg.pose.orientation
@@ -87,7 +87,7 @@ def pose_message(frame_id: str, sec: int, nanosec: int, v) -> PoseStamped:
 
 def wrench_message(frame_id: str, sec: int, nanosec: int, v) -> WrenchStamped:
     """A WrenchStamped with this frame id, stamp and trailing float64 values, field by field (what each
-    :class:`SerializedStamped` template is checked against)."""
+    :class:`bihap_common.serialized_stamped.SerializedStamped` template is checked against)."""
     msg = WrenchStamped()
     msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec = frame_id, sec, nanosec
     f, t = msg.wrench.force, msg.wrench.torque
@@ -97,7 +97,7 @@ def wrench_message(frame_id: str, sec: int, nanosec: int, v) -> WrenchStamped:
 
 def imu_message(frame_id: str, sec: int, nanosec: int, v) -> Imu:
     """An Imu with this frame id, stamp and trailing float64 values, field by field (what each
-    :class:`SerializedStamped` template is checked against)."""
+    :class:`bihap_common.serialized_stamped.SerializedStamped` template is checked against)."""
     msg = Imu()
     msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec = frame_id, sec, nanosec
     o, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
@@ -108,12 +108,6 @@ def imu_message(frame_id: str, sec: int, nanosec: int, v) -> Imu:
     a.x, a.y, a.z = v[25:28]
     msg.linear_acceleration_covariance = list(v[28:37])
     return msg
-
-
-def _template(cls: type, frame_id: str, n_doubles: int, build) -> SerializedStamped:
-    """A checked :class:`SerializedStamped` of ``cls`` with this frame id (``build``: the same
-    message filled field by field, to check the layout against)."""
-    return checked_template(cls, n_doubles, build, frame_id)
 
 
 _STATE_FLOATS = ("flywheel_speed", "flywheel_speed_target", "phase_voltage", "torque_command",
@@ -207,13 +201,13 @@ class DeviceBridgeNode(Node):
     # ------------------------------------------------------------------ device -> ROS
 
     def _make_messages(self) -> None:
-        """The link thread's streams as CDR templates (:mod:`bihap_device.serialized_stamped`):
+        """The link thread's streams as CDR templates (:mod:`bihap_common.serialized_stamped`):
         each publish packs the stamp and the values into bytes serialised once, with no rclpy
         message on the way (filling one costs more than the frame's decode at 900 messages/s).
         Each template is checked against rclpy's own serialisation here."""
-        self._imu_raw = _template(Imu, self.frame_id, IMU_DOUBLES, imu_message)
-        self._target_raw = _template(PoseStamped, self.target_frame_id, POSE_DOUBLES, pose_message)
-        self._torque_raw = _template(WrenchStamped, self.frame_id, WRENCH_DOUBLES, wrench_message)
+        self._imu_raw = checked_template(Imu, IMU_DOUBLES, imu_message, self.frame_id)
+        self._target_raw = checked_template(PoseStamped, POSE_DOUBLES, pose_message, self.target_frame_id)
+        self._torque_raw = checked_template(WrenchStamped, WRENCH_DOUBLES, wrench_message, self.frame_id)
         self._state_msg = DeviceState()
         self._state_msg.header.frame_id = self.frame_id
         self._state_lock = threading.Lock()

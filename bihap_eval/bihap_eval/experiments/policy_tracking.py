@@ -74,6 +74,8 @@ answered with wrong goals (RMSE 0.45 against the in-process 0.042); the same hap
 while it had not yet discovered the conductor's publisher (fixed in 1097b17; 15 of 15 1-test
 runs equal to the in-process test with 1 after it)."""
 TARGET_TOPIC = "/bihap/end_effect_target"
+DT_NS = int(round(CONTROL_DT * 1e9))
+"""One control step in integer nanoseconds (stamps are matched exactly)."""
 FULL = {"tests": 20, "steps": 250}
 QUICK = {"tests": 2, "steps": 250}
 DEFAULT_SEED = 2_000_000
@@ -270,12 +272,11 @@ class Conductor:
         seed. Such a test is run again (reset to the same seed), up to ``attempts`` times, with a
         line on stderr; :attr:`repeated_tests` counts them.
         """
-        dt_ns = int(round(CONTROL_DT * 1e9))
         for attempt in range(1, attempts + 1):
             t0 = self._run_once(plan, row, steps, graph, timeout, on_step)
             with self._cond:
                 missing = sorted(k for k in range(LEAD_STEPS + 1, steps + 1)
-                                 if t0 + k * dt_ns not in self.relayed_stamps)
+                                 if t0 + k * DT_NS not in self.relayed_stamps)
             if not missing:
                 return
             self.repeated_tests += 1
@@ -299,7 +300,6 @@ class Conductor:
             "offset": cfg.offset, "time_origin": t0 * 1e-9})
         plan.episode, plan.t0_ns = episode, t0
         hi = t0 + int(round(steps * CONTROL_DT * 1e9)) + 1000
-        dt_ns = int(round(CONTROL_DT * 1e9))
         # the generator's answers to the reset's tick (stamped t0 + LEAD_STEPS dt) may have been
         # computed before its new parameters: the conductor publishes the targets up to there.
         # Under the lock the relay checks its window with: no relayed target can go out between
@@ -309,9 +309,9 @@ class Conductor:
         # of 120 differed between two clean full runs at cd8e6ae and 33434c2 that way.)
         with self._cond:
             self.relayed_stamps = set()
-            self.window = (t0 + LEAD_STEPS * dt_ns, hi)
+            self.window = (t0 + LEAD_STEPS * DT_NS, hi)
             for k in range(LEAD_STEPS + 1):
-                self.publish_target(t0 + k * dt_ns, float(reference_yaw(k * CONTROL_DT, cfg)))
+                self.publish_target(t0 + k * DT_NS, float(reference_yaw(k * CONTROL_DT, cfg)))
         def tick() -> None:
             if on_step is not None:
                 on_step(max(self.obs.step, 0) if self.obs.episode == episode else 0)
