@@ -184,6 +184,10 @@ def check_transport(values: dict) -> str:
 
 # ------------------------------------------------------------------ device_emulator
 
+#: the emulated firmware's control-loop rate (Hz; bihap_device.emulator.EmulatorOptions.firmware_rate)
+FIRMWARE_RATE_HZ = 1000.0
+
+
 @dataclass
 class EmulatorSettings:
     """Settings shared by the CLI flags and the ROS parameters (same names).
@@ -191,7 +195,9 @@ class EmulatorSettings:
     transport: 'pty' | 'tcp'. tcp_host / tcp_port: TCP listen address (port 0 = any free).
     pty_link: symlink made to point at the pty ('' = none). pty_path_file: file the pty
     path is written to ('' = none). clock: 'realtime' | 'lockstep' (lockstep needs ROS).
-    seed: noise seed. torque_sensor: emit rig torque-sensor samples (500 Hz).
+    seed: noise seed. torque_sensor: emit rig torque-sensor samples. torque_sensor_rate: their
+    rate (Hz, default the rig's 500; it must divide the 1 kHz firmware rate: a sample lands on
+    every ``1000 / rate``-th tick, the last one of a lockstep step on the step's end).
     imu_fused: send the IMU's fused quaternion. rendering_mode: firmware mode at boot
     (0 velocity PID, 1 feed-forward; a host Config changes it). device_id: the id the
     device answers the handshake with. key_file: the shared key ('' = an unauthenticated
@@ -207,6 +213,7 @@ class EmulatorSettings:
     clock: str = "realtime"
     seed: int = 0
     torque_sensor: bool = True
+    torque_sensor_rate: float = 500.0
     imu_fused: bool = True
     rendering_mode: int = 0
     device_id: str = "bihap-emulator"
@@ -228,6 +235,11 @@ class EmulatorSettings:
             raise ValueError(f"rendering_mode = {self.rendering_mode}: allowed 0 or 1")
         if not (math.isfinite(self.session_timeout) and 0.1 <= self.session_timeout <= 60.0):
             raise ValueError(f"session_timeout = {self.session_timeout}: outside the allowed range [0.1, 60] s")
+        r = self.torque_sensor_rate
+        if not (math.isfinite(r) and 1.0 <= r <= FIRMWARE_RATE_HZ
+                and abs(FIRMWARE_RATE_HZ / r - round(FIRMWARE_RATE_HZ / r)) < 1e-9):
+            raise ValueError(f"torque_sensor_rate = {r}: must divide the firmware's {FIRMWARE_RATE_HZ:g} Hz "
+                             "(1 .. 1000 Hz, e.g. 500, 250, 100, 25)")
         if self.plant not in PLANTS:
             raise ValueError(f"plant = {self.plant!r}: allowed {' or '.join(map(repr, PLANTS))}")
         for name in ("link_delay", "link_jitter"):
@@ -260,7 +272,8 @@ _DESCRIPTIONS = {
     "pty_path_file": "file to write the pty slave path to, '' for none",
     "clock": "'realtime' (wall clock) or 'lockstep' (advance with /clock)",
     "seed": "noise seed of the IMU and torque sensor",
-    "torque_sensor": "emit the test rig's torque-sensor samples (500 Hz)",
+    "torque_sensor": "emit the test rig's torque-sensor samples",
+    "torque_sensor_rate": "torque-sensor sample rate (Hz; the rig's 500 by default; must divide the 1 kHz firmware)",
     "imu_fused": "send the IMU's on-board fused quaternion (else raw gyro/accel only)",
     "rendering_mode": "firmware rendering mode at boot: 0 velocity PID (paper), 1 feed-forward",
     "device_id": "the id this device answers the handshake with (printable ASCII, <= 16 bytes)",
@@ -283,6 +296,7 @@ EMULATOR_PARAMETERS: tuple[Param, ...] = tuple(
              {"min": 0, "max": 1} if name == "rendering_mode" else
              {"min": 0.1, "max": 60.0, "allowed": "[0.1, 60.0]"} if name == "session_timeout" else
              {"min": 0.0, "max": 1.0} if name in ("link_delay", "link_jitter") else
+             {"min": 1.0, "max": FIRMWARE_RATE_HZ} if name == "torque_sensor_rate" else
              {"allowed": " or ".join(PLANTS)} if name == "plant" else {}))
     for name, text in _DESCRIPTIONS.items())
 

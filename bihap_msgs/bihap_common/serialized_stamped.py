@@ -20,6 +20,12 @@ starts is the template's length less the tail's size, so a tail whose first fiel
 alignment than the padding before it gives is caught by :meth:`SerializedStamped.check` (run by
 a node at start-up, reading the packed bytes back with ``deserialize_message``, and in the unit
 tests), which proves that the layout holds for the message type at hand.
+
+The same layout read the other way: :class:`StampedTailReader` takes a received message's
+bytes (a ``raw=True`` subscription) and returns its stamp and its tail fields with two
+``struct.unpack_from``, for a subscriber that needs only those (the game's lockstep
+conductor reads the yaw of 8 EF_t samples a step this way; a deserialised message costs
+a Python object per nested field).
 """
 from __future__ import annotations
 
@@ -90,6 +96,30 @@ class SerializedStamped:
         if not ok:
             raise RuntimeError(f"CDR layout differs from the rmw's serialisation: {ours.hex()} does not read back "
                                f"as stamp {sec}.{nanosec:09d} with the values {values}")
+
+
+class StampedTailReader:
+    """The stamp and the fixed-size tail fields of received CDR bytes (see the module).
+
+    Args:
+        tail: as :class:`SerializedStamped`'s (PoseStamped 7: position, orientation).
+
+    :meth:`read` raises ValueError for bytes that are not little-endian CDR or too short to
+    hold a stamp and the tail (a caller drops and counts them).
+    """
+
+    def __init__(self, tail: int | str) -> None:
+        fmt = f"{tail}d" if isinstance(tail, int) else tail
+        self._tail = struct.Struct("<" + fmt)
+        self._min_len = _STAMP_OFFSET + _STAMP.size + 4 + self._tail.size  # (+ the frame id's length)
+
+    def read(self, data: bytes) -> tuple[int, int, tuple[Any, ...]]:
+        """``(sec, nanosec, tail values)`` of one message's bytes."""
+        if data[:2] != CDR_LITTLE_ENDIAN or len(data) < self._min_len:
+            raise ValueError(f"not a little-endian CDR message with a stamp and {self._tail.format!r}: "
+                             f"{len(data)} bytes, encapsulation {bytes(data[:4]).hex()}")
+        sec, nanosec = _STAMP.unpack_from(data, _STAMP_OFFSET)
+        return sec, nanosec, self._tail.unpack_from(data, len(data) - self._tail.size)
 
 
 def checked_template(cls: type, tail: int | str, build: Callable[[str, int, int, Sequence[float]], Any],

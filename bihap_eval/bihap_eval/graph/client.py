@@ -3,7 +3,8 @@
 :class:`GraphClient` is one rclpy node in its own ``rclpy.Context`` (so it never shares
 state with a node of the same process), initialised without signal handlers (Ctrl-C
 stays the supervisor's ``KeyboardInterrupt``), spun by a ``SingleThreadedExecutor`` in a
-daemon thread. It offers:
+daemon thread. The node has no parameters and offers no parameter services (six services
+fewer in every wait of its executor, which rebuilds its wait set for each message). It offers:
 
 - topics: :meth:`~GraphClient.subscribe` records a topic into a :class:`MessageLog`
   (messages with receive times; :meth:`MessageLog.wait_for` waits on a condition
@@ -103,7 +104,7 @@ class GraphClient:
         self.context = rclpy.Context()
         dom = int(os.environ.get("ROS_DOMAIN_ID", "0")) if domain_id is None else domain_id
         rclpy.init(context=self.context, domain_id=dom, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(name, context=self.context)
+        self.node = rclpy.create_node(name, context=self.context, start_parameter_services=False)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._logs: dict[str, MessageLog] = {}

@@ -35,6 +35,16 @@ Until session 10 every trial's first step missed one EF_t sample: the operator i
 rest in one step, and the emulated IMU reported that jump as a rate beyond its range, a frame
 the bridge rejects; the emulated IMU now saturates at its range as the chip does, and the quick
 game went from 17 misses in 20 trials (2 s each) and 20.8 steps/s to none and 71.9 steps/s.
+**One torque sample a step.** The operator stamps every torque sample with its clock, the tick
+it arrives in, and uses the latest sample at or before its time, so of the rig sensor's 20
+samples a step (500 Hz) it used only the last, the one on the step's end (firmware tick
+40 (n+1)). The emulator here samples at 25 Hz (``torque_sensor_rate``, :data:`TORQUE_SENSOR_RATE`),
+on exactly those ticks (the sensor's filter still runs every 1 ms; only its noise draws
+differ): the bridge publishes, and the operator and the recorder take, 1 sample a step
+instead of 20. The quick game went from 63-64 to 95 steps/s on a 2-core machine
+(session 12, with the lean conductor below; 100 Hz tried).
+The conductor's subscriptions carry no QoS-event handlers and EF_t arrives as bytes (only the
+stamp and the orientation are read): rclpy's executor rebuilds its wait set per message.
 What the barrier does not fix: the feedback node's sim-time timer
 may fire before pose k reaches it (then it used pose k-1), and the emulator holds the
 operator's hand yaw for the whole 40 ms step (the in-process loop interleaves operator
@@ -75,7 +85,9 @@ from typing import Any
 
 import numpy as np
 
+from bihap_common.angles import yaw_from_quaternion
 from bihap_common.qos import recorded_stream_qos
+from bihap_common.serialized_stamped import StampedTailReader
 from bihap_common.stamps import stamp_to_ns
 from bihap_eval.bags.storage import read_bag_decoded
 from bihap_eval.experiments.cli import Options
@@ -87,6 +99,9 @@ from bihap_sim.hand_sim import CONTROL_DT
 
 IMU_RATE = 200.0
 EF_PER_STEP = int(round(CONTROL_DT * IMU_RATE))   # EF_t samples the bridge sends per lockstep step
+#: Hz, the emulated rig torque sensor's rate in this graph: one sample a lockstep step, on the step's
+#: end (see the module docstring: the operator uses no other)
+TORQUE_SENSOR_RATE = 1.0 / CONTROL_DT
 DEVICE_TARGET_TOPIC = "/bihap/device/end_effect_target"
 TARGET_TOPIC = "/bihap/end_effect_target"
 POSE_TOPIC = "/bihap/object/pose"
@@ -148,6 +163,7 @@ class GameConductor:
 
     def __init__(self, client: GraphClient, barrier_timeout: float = 2.0) -> None:
         from geometry_msgs.msg import PoseStamped  # noqa: PLC0415 - lazy: rclpy-free at import time
+        from rclpy.event_handler import SubscriptionEventCallbacks  # noqa: PLC0415 - lazy: rclpy-free at import time
         from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - lazy: rclpy-free at import time
         from std_msgs.msg import Float64  # noqa: PLC0415 - lazy: rclpy-free at import time
 
@@ -175,11 +191,19 @@ class GameConductor:
         self.released = 0
         self.dropped_episodes: set[int] = set()
         self.step_wall: list[float] = []
-        node.create_subscription(HandObservation, "/bihap/hand/observation", self._on_obs, qos)
-        node.create_subscription(PoseStamped, DEVICE_TARGET_TOPIC, self._on_ef, qos)
-        node.create_subscription(GameScore, SCORE_TOPIC, self._on_score, qos)
-        node.create_subscription(FeedbackCommand, "/bihap/feedback/command", self._on_feedback, qos)
-        node.create_subscription(Float64, "/bihap/operator/hand_yaw", self._on_hand, qos)
+        # The conductor takes ~12 messages a step; rclpy's executor rebuilds its wait set for each,
+        # walking every entity and every event handler. Its subscriptions carry no QoS-event
+        # handlers (the nodes' own endpoints still report incompatible QoS), and EF_t (8 a step)
+        # arrives as bytes: only its stamp and orientation are read (StampedTailReader).
+        ev = SubscriptionEventCallbacks(use_default_callbacks=False)
+        self._ef_reader = StampedTailReader(7)
+        self.ef_unreadable = 0
+        node.create_subscription(HandObservation, "/bihap/hand/observation", self._on_obs, qos, event_callbacks=ev)
+        node.create_subscription(PoseStamped, DEVICE_TARGET_TOPIC, self._on_ef, qos, raw=True, event_callbacks=ev)
+        node.create_subscription(GameScore, SCORE_TOPIC, self._on_score, qos, event_callbacks=ev)
+        node.create_subscription(FeedbackCommand, "/bihap/feedback/command", self._on_feedback, qos,
+                                 event_callbacks=ev)
+        node.create_subscription(Float64, "/bihap/operator/hand_yaw", self._on_hand, qos, event_callbacks=ev)
         node.create_timer(0.05, self._on_timer)
 
     # ------------------------------------------------------------ inputs
@@ -199,8 +223,13 @@ class GameConductor:
             self._try_release()
             self._cond.notify_all()
 
-    def _on_ef(self, msg: Any) -> None:
-        y = yaw_of(msg.pose.orientation)
+    def _on_ef(self, data: bytes) -> None:
+        try:
+            _sec, _ns, (_x, _y, _z, qx, qy, qz, qw) = self._ef_reader.read(data)
+        except ValueError:
+            self.ef_unreadable += 1
+            return
+        y = yaw_from_quaternion(qx, qy, qz, qw)
         with self._cond:
             if math.isfinite(y):
                 self.b.ef_yaw = y
@@ -325,7 +354,8 @@ def graph_specs(work: Path, bag: Path, checkpoint: str, seed: int, metadata: dic
             "mode": "lockstep", "seed": int(seed), "lockstep_timeout": 30.0, "max_steps": 0,
             "wait_for_commander": True, "reset_on_drop": False, "initial_yaw": 0.0}),
         NodeSpec("bihap_device", "device_emulator", use_sim_time=True, params={
-            "transport": "pty", "pty_link": str(link), "clock": "lockstep", "seed": int(seed)}),
+            "transport": "pty", "pty_link": str(link), "clock": "lockstep", "seed": int(seed),
+            "torque_sensor_rate": TORQUE_SENSOR_RATE}),
         NodeSpec("bihap_device", "device_bridge", use_sim_time=True,
                  params={"url": str(link), "link_timeout": 5.0, "command_timeout": 5.0},
                  remaps={TARGET_TOPIC: DEVICE_TARGET_TOPIC}),
@@ -453,6 +483,7 @@ def run_graph(opts: Options, plans: list[TrialPlan], duration: float | None, war
             info["steps_released"] = cond.released - released0
             info["steps_per_s"] = round((cond.released - released0) / run_s, 2) if run_s > 0 else None
             info["barrier_misses"] = dict(cond.b.misses)
+            info["ef_unreadable"] = cond.ef_unreadable
             info["barrier_missed_steps"] = [list(x) for x in cond.b.missed_steps[:200]]
             w = np.diff(np.asarray(cond.step_wall[released0:]))
             info["step_wall_ms_median"] = round(float(np.median(w)) * 1e3, 1) if w.size else None
