@@ -23,6 +23,12 @@ Waits raise the class attribute ``error`` (:class:`GraphError`; the test harness
 context is shut down (a shutdown race); otherwise it propagates (printed by
 ``threading.excepthook``) so that a broken callback is not silent.
 
+:class:`EventsNode` is the same kind of node for a hot path (the lockstep game's conductor,
+~12 messages a step): spun by rclpy's ``EventsExecutor`` (C++ queue, no wait-set rebuild per
+message; ~160 against ~560 µs of CPU a message on this 2-core machine), with every entity
+created before it spins and none after (that executor hangs when another thread creates an
+entity while it spins), so it has no service calls: use a :class:`GraphClient` beside it.
+
 rclpy is imported when a client is created, so importing this module costs nothing.
 """
 from __future__ import annotations
@@ -255,4 +261,69 @@ class GraphClient:
             self._thread.join(timeout=5.0)
 
 
-__all__ = ["WAIT_TIMEOUT", "GraphClient", "MessageLog", "stamp_to_seconds"]
+class EventsNode:
+    """An rclpy node in its own context, spun by ``EventsExecutor`` in a daemon thread (see the module).
+
+    Args:
+        name: the node name.
+        build: called with the node before spinning starts; creates every subscription,
+            publisher and timer the node will ever have (publishing from any thread is fine
+            later; creating is not).
+        domain_id: the ROS domain (default ``$ROS_DOMAIN_ID``).
+        spin_timeout: s, each ``spin_once``'s timeout: how soon :meth:`close` ends the thread
+            (``spin_once``, not ``spin``: the thread then leaves the C++ wait regularly).
+
+    The node has no parameter services. An exception in a callback propagates out of the
+    spin thread (``threading.excepthook``) unless the node is closing.
+    """
+
+    def __init__(self, name: str, build: Callable[[Any], None], domain_id: int | None = None,
+                 spin_timeout: float = 0.1) -> None:
+        import rclpy  # noqa: PLC0415 - lazy: rclpy-free at import time
+        from rclpy.experimental import EventsExecutor  # noqa: PLC0415 - lazy: rclpy-free at import time
+        from rclpy.signals import SignalHandlerOptions  # noqa: PLC0415 - lazy: rclpy-free at import time
+
+        self._rclpy = rclpy
+        self.context = rclpy.Context()
+        dom = int(os.environ.get("ROS_DOMAIN_ID", "0")) if domain_id is None else domain_id
+        rclpy.init(context=self.context, domain_id=dom, signal_handler_options=SignalHandlerOptions.NO)
+        self._stop = threading.Event()
+        self.node = None
+        self.executor = None
+        try:
+            self.node = rclpy.create_node(name, context=self.context, start_parameter_services=False)
+            build(self.node)
+            self.executor = EventsExecutor(context=self.context)
+            self.executor.add_node(self.node)
+        except BaseException:
+            self._destroy()
+            raise
+        self._spin_timeout = float(spin_timeout)
+        self._thread = threading.Thread(target=self._spin, name=f"{name}-events", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while not self._stop.is_set() and self.context.ok():
+                self.executor.spin_once(timeout_sec=self._spin_timeout)
+        except Exception:
+            if not self._stop.is_set() and self.context.ok():
+                raise
+
+    def _destroy(self) -> None:
+        try:
+            if self.executor is not None:
+                self.executor.shutdown(timeout_sec=5.0)
+            if self.node is not None:
+                self.node.destroy_node()
+        finally:
+            self._rclpy.try_shutdown(context=self.context)
+
+    def close(self) -> None:
+        """Stop the spin thread (within ``spin_timeout``), then destroy the node and the context."""
+        self._stop.set()
+        self._thread.join(timeout=5.0 + self._spin_timeout)
+        self._destroy()
+
+
+__all__ = ["WAIT_TIMEOUT", "EventsNode", "GraphClient", "MessageLog", "stamp_to_seconds"]

@@ -43,8 +43,10 @@ on exactly those ticks (the sensor's filter still runs every 1 ms; only its nois
 differ): the bridge publishes, and the operator and the recorder take, 1 sample a step
 instead of 20. The quick game went from 63-64 to 95 steps/s on a 2-core machine
 (session 12, with the lean conductor below; 100 Hz tried).
-The conductor's subscriptions carry no QoS-event handlers and EF_t arrives as bytes (only the
-stamp and the orientation are read): rclpy's executor rebuilds its wait set per message.
+The conductor is its own node on rclpy's events executor (:class:`bihap_eval.graph.client.EventsNode`;
+the classic executor rebuilt its wait set for each of its ~12 messages a step, ~6 ms of CPU a
+step), its subscriptions carry no QoS-event handlers and EF_t arrives as bytes (only the stamp
+and the orientation are read).
 What the barrier does not fix: the feedback node's sim-time timer
 may fire before pose k reaches it (then it used pose k-1), and the emulator holds the
 operator's hand yaw for the whole 40 ms step (the in-process loop interleaves operator
@@ -94,6 +96,7 @@ from bihap_eval.experiments.cli import Options
 from bihap_eval.experiments.tables import fill_yaw_pose
 from bihap_eval.game.game import yaw_of
 from bihap_eval.game.rules import GameConfig, play, wrap_angle
+from bihap_eval.graph.client import EventsNode
 from bihap_eval.graph.runner import Graph, GraphClient, NodeSpec, Progress, wait_on_condition
 from bihap_sim.hand_sim import CONTROL_DT
 
@@ -159,21 +162,9 @@ class _Barrier:
 
 
 class GameConductor:
-    """The lockstep barrier and EF_t relay (see the module docstring); callbacks on the client's thread."""
+    """The lockstep barrier and EF_t relay (see the module docstring); callbacks on its node's thread."""
 
-    def __init__(self, client: GraphClient, barrier_timeout: float = 2.0) -> None:
-        from geometry_msgs.msg import PoseStamped  # noqa: PLC0415 - lazy: rclpy-free at import time
-        from rclpy.event_handler import SubscriptionEventCallbacks  # noqa: PLC0415 - lazy: rclpy-free at import time
-        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - lazy: rclpy-free at import time
-        from std_msgs.msg import Float64  # noqa: PLC0415 - lazy: rclpy-free at import time
-
-        from bihap_msgs.msg import FeedbackCommand, GameScore, HandObservation  # noqa: PLC0415 - lazy: rclpy-free at import time
-
-        self.client = client
-        node = client.node
-        qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
-        self._PoseStamped = PoseStamped
-        self.pub = node.create_publisher(PoseStamped, TARGET_TOPIC, recorded_stream_qos())
+    def __init__(self, barrier_timeout: float = 2.0) -> None:
         self._cond = threading.Condition()
         self.b = _Barrier()
         self.barrier_timeout = barrier_timeout
@@ -191,13 +182,28 @@ class GameConductor:
         self.released = 0
         self.dropped_episodes: set[int] = set()
         self.step_wall: list[float] = []
-        # The conductor takes ~12 messages a step; rclpy's executor rebuilds its wait set for each,
-        # walking every entity and every event handler. Its subscriptions carry no QoS-event
-        # handlers (the nodes' own endpoints still report incompatible QoS), and EF_t (8 a step)
-        # arrives as bytes: only its stamp and orientation are read (StampedTailReader).
-        ev = SubscriptionEventCallbacks(use_default_callbacks=False)
         self._ef_reader = StampedTailReader(7)
         self.ef_unreadable = 0
+        # its own node on rclpy's events executor (the conductor takes ~12 messages a step; the
+        # classic executor rebuilds its wait set for each); the service calls between trials go
+        # through the experiment's GraphClient
+        self.events = EventsNode("bihap_game_conductor", self._build)
+
+    def _build(self, node: Any) -> None:
+        from geometry_msgs.msg import PoseStamped  # noqa: PLC0415 - lazy: rclpy-free at import time
+        from rclpy.event_handler import SubscriptionEventCallbacks  # noqa: PLC0415 - lazy: rclpy-free at import time
+        from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: PLC0415 - lazy: rclpy-free at import time
+        from std_msgs.msg import Float64  # noqa: PLC0415 - lazy: rclpy-free at import time
+
+        from bihap_msgs.msg import FeedbackCommand, GameScore, HandObservation  # noqa: PLC0415 - lazy: rclpy-free at import time
+
+        qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+        self._PoseStamped = PoseStamped
+        self.pub = node.create_publisher(PoseStamped, TARGET_TOPIC, recorded_stream_qos())
+        # no QoS-event handlers on these subscriptions (the nodes' own endpoints still report
+        # incompatible QoS), and EF_t (8 a step) arrives as bytes: only its stamp and
+        # orientation are read (StampedTailReader)
+        ev = SubscriptionEventCallbacks(use_default_callbacks=False)
         node.create_subscription(HandObservation, "/bihap/hand/observation", self._on_obs, qos, event_callbacks=ev)
         node.create_subscription(PoseStamped, DEVICE_TARGET_TOPIC, self._on_ef, qos, raw=True, event_callbacks=ev)
         node.create_subscription(GameScore, SCORE_TOPIC, self._on_score, qos, event_callbacks=ev)
@@ -205,6 +211,10 @@ class GameConductor:
                                  event_callbacks=ev)
         node.create_subscription(Float64, "/bihap/operator/hand_yaw", self._on_hand, qos, event_callbacks=ev)
         node.create_timer(0.05, self._on_timer)
+
+    def close(self) -> None:
+        """Stop the conductor's node."""
+        self.events.close()
 
     # ------------------------------------------------------------ inputs
     def _on_obs(self, msg: Any) -> None:
@@ -400,8 +410,9 @@ def run_graph(opts: Options, plans: list[TrialPlan], duration: float | None, war
         graph.start_all(graph_specs(work.resolve(), bag, opts.checkpoint, base,
                                     bag_metadata(plans, duration, warmup)))
         client = GraphClient("bihap_game_experiment")
+        cond: GameConductor | None = None
         try:
-            cond = GameConductor(client)
+            cond = GameConductor()
             rec = graph.get("recorder")
             cond.wait(lambda: cond.obs_count > 0, 180.0, "the sim published no observation", graph)
             for topic in (POSE_TOPIC, TARGET_TOPIC, "/clock"):
@@ -494,6 +505,8 @@ def run_graph(opts: Options, plans: list[TrialPlan], duration: float | None, war
                 part: {"p50": round(float(np.percentile(v, 50)), 2), "p90": round(float(np.percentile(v, 90)), 2),
                        "n": len(v)} for part, v in cond.b.part_ms.items() if v}
         finally:
+            if cond is not None:
+                cond.close()
             client.close()
         info["exit_codes"] = graph.stop()
     return info
