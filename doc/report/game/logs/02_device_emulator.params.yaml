@@ -1,7 +1,7 @@
 /**:
   ros__parameters:
     clock: lockstep
-    pty_link: /tmp/ci12/out/report5/game/device.pty
+    pty_link: /tmp/ci12/out/report6/game/device.pty
     seed: 0
     torque_sensor_rate: 25.0
     transport: pty
