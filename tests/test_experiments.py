@@ -101,6 +101,7 @@ def test_game_quick_over_the_graph_prints_table_iii_from_the_bag(tmp_path: Path,
         assert x["goal_max_abs_diff"] is not None and x["goal_max_abs_diff"] < 1e-9
         assert 0 <= x["fit_count"] <= x["scored_steps"]
     assert r["steps_per_s"] > 0
+    assert r["ef_unreadable"] == 0  # the conductor read every EF_t's bytes
     m = r["model"]
     assert m["n"] == 20 and {"beta", "se", "p"} <= set(m["feedback"])
 

@@ -392,7 +392,10 @@ def save_checkpoint(model, run_dir: Path, state: dict) -> None:
 
 
 def load_run(run_dir: Path, cfg: dict, env, state: dict) -> tuple[Any, str]:
-    """The checkpointed model with its replay buffer; returns (model, buffer note for sessions.log)."""
+    """The checkpointed model with its replay buffer; returns (model, buffer note for sessions.log).
+
+    Without the buffer file it starts empty and records where (``state["buffer_since"]``), so
+    that the buffer saved at the next stop, partial, is accepted by the resume after it."""
     cls = TQC if cfg["algo"] == "tqc" else TD3
     with open(run_dir / "last.zip", "rb") as f:
         model = cls.load(f, env=env, device="cpu")
@@ -407,12 +410,17 @@ def load_run(run_dir: Path, cfg: dict, env, state: dict) -> tuple[Any, str]:
             model.load_replay_buffer(f)  # ends an episode cut by a stop request there (SB3 warns)
         cut = any("truncated" in str(w.message) for w in caught)
         stored = model.replay_buffer.size()
-        if stored != min(state["env_steps"], cfg["hyperparameters"]["buffer_size"]):
-            raise RuntimeError(f"{buffer}: {stored} transitions for {state['env_steps']} env steps")
+        # the buffer holds the transitions since it last started empty (a new run: 0; a resume
+        # without the buffer file: that resume's env steps, state["buffer_since"])
+        since = int(state.get("buffer_since", 0))
+        if stored != min(state["env_steps"] - since, cfg["hyperparameters"]["buffer_size"]):
+            raise RuntimeError(f"{buffer}: {stored} transitions for the {state['env_steps'] - since} env steps "
+                               f"since the buffer started at {since}")
         model.learning_starts = learning_starts
         return model, f"restored ({stored} transitions{', its interrupted last episode ended there' if cut else ''})"
     # no buffer (e.g. a fresh checkout of a committed run): refill it before training again
     model.learning_starts = model.num_timesteps + learning_starts
+    state["buffer_since"] = int(state["env_steps"])
     return model, f"missing: empty buffer, {learning_starts} random steps before training resumes"
 
 

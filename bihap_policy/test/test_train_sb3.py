@@ -78,3 +78,14 @@ def test_train_resume_stop_and_refusals(sb3, tmp_path, capsys) -> None:
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("train_sb3: error:"), err
     assert _state(run)["env_steps"] == 429 and len((run / "sessions.log").read_text().splitlines()) == 3
+
+    # a resume without the buffer file (a fresh checkout) starts it empty; the partial buffer it
+    # saves is what the next resume restores
+    (run / "replay_buffer.pkl").unlink()
+    assert sb3.main([*base, "--total-steps", "500", "--quiet"]) == 0
+    assert _state(run)["buffer_since"] == 429
+    assert sb3.main([*base, "--total-steps", "550", "--quiet"]) == 0
+    sessions = [json.loads(x) for x in (run / "sessions.log").read_text().splitlines()]
+    assert sessions[3]["replay_buffer"].startswith("missing: empty buffer")
+    assert sessions[4]["replay_buffer"].startswith("restored (71 transitions"), sessions[4]
+    assert _state(run)["env_steps"] == 550

@@ -236,7 +236,7 @@ def run_over_graph(opts: Options) -> dict:
         "plant": "MuJoCo hand (sim_node) + policy (policy_node)", "plot": plot,
         "startup_s": info.get("startup_s"), "run_s": info.get("run_s"), "steps_per_s": info.get("steps_per_s"),
         "step_wall_ms_median": info.get("step_wall_ms_median"), "barrier_part_ms": info.get("barrier_part_ms"),
-        "barrier_misses": info.get("barrier_misses"),
+        "barrier_misses": info.get("barrier_misses"), "ef_unreadable": info.get("ef_unreadable"),
         "barrier_missed_steps": info.get("barrier_missed_steps"),
         "warm_up_misses": info.get("warm_up_misses"), "exit_codes": info.get("exit_codes"),
         "total_s": round(time.monotonic() - t0, 1),

@@ -30,7 +30,8 @@ feedback node published its command for t_k and the operator published its hand 
 for the tick. Only then does the policy answer and the sim step, so the next /clock
 tick starts with every node done with the last one. A part missing for
 ``barrier_timeout`` s (wall) releases the step anyway and is counted
-(``barrier_misses``; ``barrier_missed_steps`` lists (episode, step, parts) of the first 200).
+(``barrier_misses``; ``barrier_missed_steps`` lists (episode, step, parts) of the first 200;
+``ef_unreadable`` counts EF_t messages whose bytes were not a little-endian PoseStamped, dropped).
 Until session 10 every trial's first step missed one EF_t sample: the operator is put back to
 rest in one step, and the emulated IMU reported that jump as a rate beyond its range, a frame
 the bridge rejects; the emulated IMU now saturates at its range as the chip does, and the quick
@@ -41,8 +42,8 @@ samples a step (500 Hz) it used only the last, the one on the step's end (firmwa
 40 (n+1)). The emulator here samples at 25 Hz (``torque_sensor_rate``, :data:`TORQUE_SENSOR_RATE`),
 on exactly those ticks (the sensor's filter still runs every 1 ms; only its noise draws
 differ): the bridge publishes, and the operator and the recorder take, 1 sample a step
-instead of 20. The quick game went from 63-64 to 95 steps/s on a 2-core machine
-(session 12, with the lean conductor below; 100 Hz tried).
+instead of 20. On a 2-core machine (session 12) the quick game went from 63-64 to 75-92
+steps/s (95 with 100 Hz), the full run from 81.5 to 82.3, and to 86.0 with the conductor below.
 The conductor is its own node on rclpy's events executor (:class:`bihap_eval.graph.client.EventsNode`;
 the classic executor rebuilt its wait set for each of its ~12 messages a step, ~6 ms of CPU a
 step), its subscriptions carry no QoS-event handlers and EF_t arrives as bytes (only the stamp
