@@ -66,7 +66,8 @@ def build(settings: EmulatorSettings) -> tuple[DeviceEmulator, EmulatorServer]:
     options = dataclasses.replace(base, torque_sensor=settings.torque_sensor,
                                   torque_sensor_params=dataclasses.replace(base.torque_sensor_params,
                                                                            rate=settings.torque_sensor_rate),
-                                  imu=dataclasses.replace(ImuParams(), fused=settings.imu_fused))
+                                  imu=dataclasses.replace(ImuParams(), rate=settings.imu_rate,
+                                                          fused=settings.imu_fused))
     key = load_key(settings.key_file) if settings.key_file else None  # KeyFileError is a ValueError
     emu = DeviceEmulator(options, seed=settings.seed)
     if settings.transport == "pty":
@@ -99,6 +100,7 @@ def _parse_cli(argv: list[str]) -> EmulatorSettings:
     ap.add_argument("--no-torque-sensor", action="store_true")
     ap.add_argument("--torque-sensor-rate", type=float, default=d.torque_sensor_rate,
                     help=_DESCRIPTIONS["torque_sensor_rate"])
+    ap.add_argument("--imu-rate", type=float, default=d.imu_rate, help=_DESCRIPTIONS["imu_rate"])
     ap.add_argument("--no-imu-fused", action="store_true")
     ap.add_argument("--rendering-mode", type=int, choices=(0, 1), default=d.rendering_mode)
     ap.add_argument("--device-id", default=d.device_id, help=_DESCRIPTIONS["device_id"])
@@ -111,7 +113,7 @@ def _parse_cli(argv: list[str]) -> EmulatorSettings:
     return EmulatorSettings(transport=a.transport, tcp_host=a.tcp_host, tcp_port=a.tcp_port,
                             pty_link=a.pty_link, pty_path_file=a.pty_path_file, clock="realtime",
                             seed=a.seed, torque_sensor=not a.no_torque_sensor,
-                            torque_sensor_rate=a.torque_sensor_rate,
+                            torque_sensor_rate=a.torque_sensor_rate, imu_rate=a.imu_rate,
                             imu_fused=not a.no_imu_fused, rendering_mode=a.rendering_mode,
                             device_id=a.device_id, key_file=a.key_file, session_timeout=a.session_timeout,
                             plant=a.plant, link_delay=a.link_delay, link_jitter=a.link_jitter)

@@ -54,6 +54,20 @@ def _default_firmware_model() -> MotorParams:
     return believed_model(MotorParams())
 
 
+FIRMWARE_RATE_HZ = 1000.0
+"""The emulated firmware's control-loop rate (Hz): :attr:`EmulatorOptions.firmware_rate`'s default."""
+
+
+def ticks_per_sample(rate: float, firmware_rate: float = FIRMWARE_RATE_HZ) -> int:
+    """Firmware ticks between two samples of a stream at ``rate`` Hz: a stream samples on every
+    ``firmware_rate / rate``-th tick, so the rate must divide the firmware rate (ValueError else:
+    zero, negative, non-finite, faster than the firmware or not a whole divisor)."""
+    n = firmware_rate / rate if math.isfinite(rate) and rate > 0.0 else math.nan
+    if not math.isfinite(n) or round(n) < 1 or abs(n - round(n)) > 1e-9:
+        raise ValueError(f"rate {rate} Hz does not divide the firmware rate {firmware_rate:g} Hz")
+    return int(round(n))
+
+
 @dataclass(frozen=True)
 class EmulatorOptions:
     """Emulator set-up (all rates in Hz, on the device clock).
@@ -65,7 +79,7 @@ class EmulatorOptions:
     limits: the firmware's compiled-in hard limits.
     """
 
-    firmware_rate: float = 1000.0
+    firmware_rate: float = FIRMWARE_RATE_HZ
     motor_state_rate: float = 100.0
     status_rate: float = 10.0
     torque_sensor: bool = True
@@ -80,11 +94,8 @@ class EmulatorOptions:
     limits: HardLimits = field(default_factory=lambda: HARD_LIMITS)
 
     def divisor(self, rate: float) -> int:
-        """Ticks between two samples of a stream at ``rate`` Hz."""
-        n = self.firmware_rate / rate
-        if rate <= 0.0 or abs(n - round(n)) > 1e-9 or round(n) < 1:
-            raise ValueError(f"rate {rate} Hz does not divide the firmware rate {self.firmware_rate} Hz")
-        return int(round(n))
+        """Ticks between two samples of a stream at ``rate`` Hz (:func:`ticks_per_sample`)."""
+        return ticks_per_sample(rate, self.firmware_rate)
 
 
 @dataclass

@@ -23,6 +23,7 @@ from bihap_common.params import Param
 
 from . import protocol as p
 from .bridge_core import BridgeConfig
+from .emulator import FIRMWARE_RATE_HZ, ticks_per_sample
 from .firmware import DEFAULT_GAINS, HARD_LIMITS, ConfigRejected, FirmwareConfig
 from .simplefoc_link import SimpleFocConfig
 from .stock_bridge_core import StockConfig
@@ -184,8 +185,6 @@ def check_transport(values: dict) -> str:
 
 # ------------------------------------------------------------------ device_emulator
 
-#: the emulated firmware's control-loop rate (Hz; bihap_device.emulator.EmulatorOptions.firmware_rate)
-FIRMWARE_RATE_HZ = 1000.0
 
 
 @dataclass
@@ -196,8 +195,9 @@ class EmulatorSettings:
     pty_link: symlink made to point at the pty ('' = none). pty_path_file: file the pty
     path is written to ('' = none). clock: 'realtime' | 'lockstep' (lockstep needs ROS).
     seed: noise seed. torque_sensor: emit rig torque-sensor samples. torque_sensor_rate: their
-    rate (Hz, default the rig's 500; it must divide the 1 kHz firmware rate: a sample lands on
-    every ``1000 / rate``-th tick, the last one of a lockstep step on the step's end).
+    rate (Hz, default the rig's 500). imu_rate: the IMU's sample rate (Hz, default the GY-95T's
+    200). Both must divide the 1 kHz firmware rate: a sample lands on every ``1000 / rate``-th
+    tick, the last one of a lockstep step on the step's end.
     imu_fused: send the IMU's fused quaternion. rendering_mode: firmware mode at boot
     (0 velocity PID, 1 feed-forward; a host Config changes it). device_id: the id the
     device answers the handshake with. key_file: the shared key ('' = an unauthenticated
@@ -214,6 +214,7 @@ class EmulatorSettings:
     seed: int = 0
     torque_sensor: bool = True
     torque_sensor_rate: float = 500.0
+    imu_rate: float = 200.0
     imu_fused: bool = True
     rendering_mode: int = 0
     device_id: str = "bihap-emulator"
@@ -235,11 +236,13 @@ class EmulatorSettings:
             raise ValueError(f"rendering_mode = {self.rendering_mode}: allowed 0 or 1")
         if not (math.isfinite(self.session_timeout) and 0.1 <= self.session_timeout <= 60.0):
             raise ValueError(f"session_timeout = {self.session_timeout}: outside the allowed range [0.1, 60] s")
-        r = self.torque_sensor_rate
-        if not (math.isfinite(r) and 1.0 <= r <= FIRMWARE_RATE_HZ
-                and abs(FIRMWARE_RATE_HZ / r - round(FIRMWARE_RATE_HZ / r)) < 1e-9):
-            raise ValueError(f"torque_sensor_rate = {r}: must divide the firmware's {FIRMWARE_RATE_HZ:g} Hz "
-                             "(1 .. 1000 Hz, e.g. 500, 250, 100, 25)")
+        for name in STREAM_RATES:
+            r = getattr(self, name)
+            try:
+                ticks_per_sample(r)
+            except ValueError:
+                raise ValueError(f"{name} = {r}: must divide the firmware's {FIRMWARE_RATE_HZ:g} Hz "
+                                 "(1 .. 1000 Hz, e.g. 500, 250, 200, 100, 25)") from None
         if self.plant not in PLANTS:
             raise ValueError(f"plant = {self.plant!r}: allowed {' or '.join(map(repr, PLANTS))}")
         for name in ("link_delay", "link_jitter"):
@@ -274,6 +277,7 @@ _DESCRIPTIONS = {
     "seed": "noise seed of the IMU and torque sensor",
     "torque_sensor": "emit the test rig's torque-sensor samples",
     "torque_sensor_rate": "torque-sensor sample rate (Hz; the rig's 500 by default; must divide the 1 kHz firmware)",
+    "imu_rate": "IMU sample rate (Hz; the GY-95T's 200 by default; must divide the 1 kHz firmware)",
     "imu_fused": "send the IMU's on-board fused quaternion (else raw gyro/accel only)",
     "rendering_mode": "firmware rendering mode at boot: 0 velocity PID (paper), 1 feed-forward",
     "device_id": "the id this device answers the handshake with (printable ASCII, <= 16 bytes)",
@@ -287,6 +291,8 @@ _DESCRIPTIONS = {
 }
 #: emulated plants (EmulatorSettings.plant)
 PLANTS = ("default", "paper")
+#: the EmulatorSettings that are a stream's sample rate (Hz; each must divide FIRMWARE_RATE_HZ)
+STREAM_RATES = ("torque_sensor_rate", "imu_rate")
 
 
 
@@ -296,7 +302,7 @@ EMULATOR_PARAMETERS: tuple[Param, ...] = tuple(
              {"min": 0, "max": 1} if name == "rendering_mode" else
              {"min": 0.1, "max": 60.0, "allowed": "[0.1, 60.0]"} if name == "session_timeout" else
              {"min": 0.0, "max": 1.0} if name in ("link_delay", "link_jitter") else
-             {"min": 1.0, "max": FIRMWARE_RATE_HZ} if name == "torque_sensor_rate" else
+             {"min": 1.0, "max": FIRMWARE_RATE_HZ} if name in STREAM_RATES else
              {"allowed": " or ".join(PLANTS)} if name == "plant" else {}))
     for name, text in _DESCRIPTIONS.items())
 

@@ -24,8 +24,8 @@ clock that runs at the lockstep's pace, not the wall's (lower-envelope offset, r
 past 1 s of disagreement), so its stamps can lag the sim time by up to ~1 s and cannot
 tell which step an EF_t belongs to. The conductor therefore answers observation k
 (stamp t_k) with the bridge's latest yaw, re-stamped t_k, only once the step is
-complete: the emulator has advanced to t_k (the bridge delivered the 8 EF_t samples of
-the 40 ms step: IMU 200 Hz), the game scored pose k (GameScore stamped t_k), the
+complete: the emulator has advanced to t_k (the bridge delivered the EF_t sample on the
+40 ms step's end: IMU 25 Hz, below), the game scored pose k (GameScore stamped t_k), the
 feedback node published its command for t_k and the operator published its hand yaw
 for the tick. Only then does the policy answer and the sim step, so the next /clock
 tick starts with every node done with the last one. A part missing for
@@ -44,6 +44,14 @@ on exactly those ticks (the sensor's filter still runs every 1 ms; only its nois
 differ): the bridge publishes, and the operator and the recorder take, 1 sample a step
 instead of 20. On a 2-core machine (session 12) the quick game went from 63-64 to 75-92
 steps/s (95 with 100 Hz), the full run from 81.5 to 82.3, and to 86.0 with the conductor below.
+**One IMU sample a step** (session 13), for the same reason: the conductor answers observation k
+with the bridge's *latest* yaw once the step is complete, so of the IMU's 8 samples a step (200 Hz)
+only the last, on the step's end, ever reached the policy. The emulator here samples the IMU at
+25 Hz (``imu_rate``, :data:`IMU_RATE`) on exactly those ticks: its fused quaternion is the hand's
+orientation at the sample's tick plus noise whose law does not depend on the rate (the yaw walk
+grows with the time between samples, the tilt noise and quantisation are per sample), and the
+bridge's fused path keeps no state across samples. The barrier waits for 1 EF_t instead of 8;
+the emulator, the bridge, the conductor and the recorder handle 7 frames or messages fewer a step.
 The conductor is its own node on rclpy's events executor (:class:`bihap_eval.graph.client.EventsNode`;
 the classic executor rebuilt its wait set for each of its ~12 messages a step, ~6 ms of CPU a
 step), its subscriptions carry no QoS-event handlers and EF_t arrives as bytes (only the stamp
@@ -101,7 +109,9 @@ from bihap_eval.graph.client import EventsNode
 from bihap_eval.graph.runner import Graph, GraphClient, NodeSpec, Progress, wait_on_condition
 from bihap_sim.hand_sim import CONTROL_DT
 
-IMU_RATE = 200.0
+#: Hz, the emulated IMU's rate in this graph: one sample a lockstep step, on the step's end (see the
+#: module docstring: the conductor uses no other)
+IMU_RATE = 1.0 / CONTROL_DT
 EF_PER_STEP = int(round(CONTROL_DT * IMU_RATE))   # EF_t samples the bridge sends per lockstep step
 #: Hz, the emulated rig torque sensor's rate in this graph: one sample a lockstep step, on the step's
 #: end (see the module docstring: the operator uses no other)
@@ -366,7 +376,7 @@ def graph_specs(work: Path, bag: Path, checkpoint: str, seed: int, metadata: dic
             "wait_for_commander": True, "reset_on_drop": False, "initial_yaw": 0.0}),
         NodeSpec("bihap_device", "device_emulator", use_sim_time=True, params={
             "transport": "pty", "pty_link": str(link), "clock": "lockstep", "seed": int(seed),
-            "torque_sensor_rate": TORQUE_SENSOR_RATE}),
+            "torque_sensor_rate": TORQUE_SENSOR_RATE, "imu_rate": IMU_RATE}),
         NodeSpec("bihap_device", "device_bridge", use_sim_time=True,
                  params={"url": str(link), "link_timeout": 5.0, "command_timeout": 5.0},
                  remaps={TARGET_TOPIC: DEVICE_TARGET_TOPIC}),
@@ -500,7 +510,7 @@ def run_graph(opts: Options, plans: list[TrialPlan], duration: float | None, war
             w = np.diff(np.asarray(cond.step_wall[released0:]))
             info["step_wall_ms_median"] = round(float(np.median(w)) * 1e3, 1) if w.size else None
             # where a step's wall time goes: each part's arrival after the step's observation
-            # (ef: the 8 EF_t samples of the step; score: the game; feedback: its command for the
+            # (ef: the step's EF_PER_STEP EF_t samples; score: the game; feedback: its command for the
             # step; hand: the operator), and policy + sim from the release to the next observation
             info["barrier_part_ms"] = {
                 part: {"p50": round(float(np.percentile(v, 50)), 2), "p90": round(float(np.percentile(v, 90)), 2),
