@@ -110,6 +110,7 @@ class FeedbackNode(Node):
             input_timeout=config.input_timeout, task_goal_timeout=config.task_goal_timeout,
             goal_fallback_to_target=config.goal_fallback_to_target)
         self._last_step_ns: int | None = None
+        self._last_step_was_event = False
         self._target_sub = None
         self._last: FeedbackOutput | None = None
         self._last_reason = "starting"
@@ -198,10 +199,12 @@ class FeedbackNode(Node):
     def _on_timer(self) -> None:
         """Keep-alive (event-driven) or the control rate (timer-driven)."""
         self._update_target_subscription()
-        if keepalive_due(self._now_ns(), self._last_step_ns, int(1e9 / self._rate_hz), self._event_driven):
-            self._step()
+        if keepalive_due(self._now_ns(), self._last_step_ns, int(1e9 / self._rate_hz), self._event_driven,
+                         self._last_step_was_event):
+            self._step(event=False)
 
-    def _step(self) -> None:
+    def _step(self, event: bool = True) -> None:
+        """Run the strategy and publish; ``event``: an input's arrival (else the timer's tick)."""
         now = self.get_clock().now()
         now_ns = now.nanoseconds
         if now_ns == 0:
@@ -218,7 +221,7 @@ class FeedbackNode(Node):
                 reason = "non-finite flywheel speed"
         self._goal_source = inp.goal_source if inp.goal is not None else "none"
         self._last, self._last_reason = out, reason
-        self._last_step_ns = now_ns
+        self._last_step_ns, self._last_step_was_event = now_ns, event
         self._counts["updates"] += 1
         self._window_updates += 1
         if not out.inputs_valid:

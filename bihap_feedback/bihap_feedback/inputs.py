@@ -31,11 +31,22 @@ def pose_yaw(position: tuple[float, float, float], orientation: tuple[float, flo
     return yaw_from_quaternion(*orientation)
 
 
-def keepalive_due(now_ns: int, last_step_ns: int | None, period_ns: int, event_driven: bool) -> bool:
+def keepalive_due(now_ns: int, last_step_ns: int | None, period_ns: int, event_driven: bool,
+                  last_step_was_event: bool = False) -> bool:
     """Whether the timer at ``now_ns`` must step: always when not event-driven; else when no step
-    happened yet, the clock went back (sim time reset), or the last step is a period old (ns)."""
-    return (not event_driven or last_step_ns is None or now_ns < last_step_ns
-            or now_ns - last_step_ns >= period_ns)
+    happened yet, the clock went back (sim time reset), or the last step is a period old (ns).
+
+    After an event's step the keep-alive waits for *more* than a period (``last_step_was_event``):
+    on a clock that the events tick on too (sim time in a lockstep graph: /clock, the pose and
+    this timer all advance by one 40 ms period), the event a period old is the last tick's, and
+    this tick's is on its way; stepping at exactly a period sent a second command for every pose
+    (session 13: 2.9 commands a step in the game graph, each to the bridge, the recorder, the
+    conductor and the operator). Once the events stop, the keep-alive steps one period later than
+    before, then every period (a keep-alive's own step needs only a period)."""
+    if not event_driven or last_step_ns is None or now_ns < last_step_ns:
+        return True
+    age = now_ns - last_step_ns
+    return age > period_ns if last_step_was_event else age >= period_ns
 
 
 @dataclass

@@ -70,6 +70,38 @@ def test_keepalive_steps_only_when_no_event_did_for_a_period() -> None:
     period = 40 * MS
     assert keepalive_due(0, None, period, True)  # no step yet
     assert not keepalive_due(30 * MS, 0, period, True)  # an event stepped 30 ms ago
-    assert keepalive_due(40 * MS, 0, period, True)
+    assert keepalive_due(40 * MS, 0, period, True)  # the last step was the keep-alive's own
     assert keepalive_due(5 * MS, 10 * MS, period, True)  # the clock went back (sim time reset)
     assert keepalive_due(1 * MS, 0, period, False)  # timer-driven: every tick steps
+
+
+def test_keepalive_after_an_event_waits_for_more_than_a_period() -> None:
+    """On a shared tick (lockstep sim time) the event a period old is the last tick's: no second step."""
+    from bihap_feedback.inputs import keepalive_due
+
+    period = 40 * MS
+    assert not keepalive_due(40 * MS, 0, period, True, last_step_was_event=True)
+    assert keepalive_due(40 * MS + 1, 0, period, True, last_step_was_event=True)
+    assert keepalive_due(80 * MS, 0, period, True, last_step_was_event=True)  # the events stopped
+    assert not keepalive_due(30 * MS, 0, period, True, last_step_was_event=True)
+    assert keepalive_due(5 * MS, 10 * MS, period, True, last_step_was_event=True)  # sim time reset
+    assert keepalive_due(40 * MS, 0, period, False, last_step_was_event=True)  # timer-driven
+
+
+def test_lockstep_ticks_give_one_step_per_pose_and_a_keepalive_once_poses_stop() -> None:
+    """A timer and poses on the same 40 ms ticks, the timer's callback first on each tick (the
+    order that sent two commands a pose): one step a tick while poses come, then the keep-alive
+    every tick from the second tick after the last pose."""
+    from bihap_feedback.inputs import keepalive_due
+
+    period, last, was_event, steps = 40 * MS, None, False, []
+    for k in range(1, 11):
+        now = k * period
+        if keepalive_due(now, last, period, True, was_event):
+            last, was_event = now, False
+            steps.append((k, "keep-alive"))
+        if k <= 5:  # poses on ticks 1..5
+            last, was_event = now, True
+            steps.append((k, "pose"))
+    assert steps[:6] == [(1, "keep-alive"), (1, "pose"), (2, "pose"), (3, "pose"), (4, "pose"), (5, "pose")]
+    assert steps[6:] == [(7, "keep-alive"), (8, "keep-alive"), (9, "keep-alive"), (10, "keep-alive")]

@@ -9,8 +9,8 @@ Modes (parameter ``mode``):
 
 Topics: subscribes ``/bihap/hand/command`` (bihap_msgs/HandCommand) and
 ``/bihap/end_effect_target`` (geometry_msgs/PoseStamped, goal yaw); publishes
-``/bihap/hand/observation``, ``/bihap/hand/joint_states``, ``/bihap/object/pose``,
-``/clock`` (lockstep only) and ``/diagnostics`` (realtime: WARN with the age when no valid command
+``/clock`` (lockstep only; first), ``/bihap/object/pose``, ``/bihap/hand/observation`` and
+``/bihap/hand/joint_states`` (only while someone subscribes), in that order, all with one stamp, and ``/diagnostics`` (realtime: WARN with the age when no valid command
 arrived for ``command_timeout`` s: a dead policy is not "ok"). Service ``/bihap/sim/reset``
 (bihap_msgs/ResetSim). Parameters: :data:`bihap_sim.params.PARAMETERS`. Bad parameters (at
 start-up only): one line on stderr, exit 2; SIGINT/SIGTERM: exit 0 (bihap_common.node_main.run_node).
@@ -263,28 +263,33 @@ class SimNode(Node):
         else:
             stamp = self.get_clock().now().to_msg()
         o = st.observation
+        # the pose before the observation: in a lockstep graph the pose starts the longer chains
+        # (the game's score, the feedback command) and the observation the shorter one (the
+        # policy, which waits for the step's target anyway); every reader pairs them by stamp
+        pose = PoseStamped()
+        pose.header.stamp, pose.header.frame_id = stamp, "world"
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in o[54:57])
+        xyzw = wxyz_to_xyzw(o[57:61])
+        x, y, z, w = (float(v) for v in xyzw)
+        pose.pose.orientation.x, pose.pose.orientation.y, pose.pose.orientation.z, pose.pose.orientation.w = x, y, z, w
+        self.pose_pub.publish(pose)
         msg = HandObservation()
         msg.header.stamp, msg.header.frame_id = stamp, "world"
         msg.step, msg.episode = st.step, self._episode
         msg.joint_position, msg.joint_velocity = o[0:24], o[24:48]
         msg.object_linear_velocity, msg.object_angular_velocity = o[48:51], o[51:54]
         msg.object_position = o[54:57]
-        msg.object_orientation = wxyz_to_xyzw(o[57:61])
+        msg.object_orientation = xyzw
         msg.goal_position = st.goal[0:3]
         msg.goal_orientation = wxyz_to_xyzw(st.goal[3:7])
         msg.object_yaw, msg.object_dropped = st.object_yaw, st.dropped
         self.obs_pub.publish(msg)
-        js = JointState()
-        js.header.stamp = stamp
-        js.name = self.sim.joint_names
-        js.position, js.velocity = o[0:24].tolist(), o[24:48].tolist()
-        self.js_pub.publish(js)
-        pose = PoseStamped()
-        pose.header.stamp, pose.header.frame_id = stamp, "world"
-        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in o[54:57])
-        x, y, z, w = (float(v) for v in msg.object_orientation)
-        pose.pose.orientation.x, pose.pose.orientation.y, pose.pose.orientation.z, pose.pose.orientation.w = x, y, z, w
-        self.pose_pub.publish(pose)
+        if self.js_pub.get_subscription_count():  # (2 us; a JointState with 24 names is not free)
+            js = JointState()
+            js.header.stamp = stamp
+            js.name = self.sim.joint_names
+            js.position, js.velocity = o[0:24].tolist(), o[24:48].tolist()
+            self.js_pub.publish(js)
 
     def _publish_diagnostics(self) -> None:
         with self._lock:
