@@ -10,7 +10,8 @@ Modes (parameter ``mode``):
 Topics: subscribes ``/bihap/hand/command`` (bihap_msgs/HandCommand) and
 ``/bihap/end_effect_target`` (geometry_msgs/PoseStamped, goal yaw); publishes
 ``/clock`` (lockstep only; first), ``/bihap/object/pose``, ``/bihap/hand/observation`` and
-``/bihap/hand/joint_states`` (only while someone subscribes), in that order, all with one stamp, and ``/diagnostics`` (realtime: WARN with the age when no valid command
+``/bihap/hand/joint_states`` (only while someone subscribes), in that order, all with one stamp,
+and ``/diagnostics`` (realtime: WARN with the age when no valid command
 arrived for ``command_timeout`` s: a dead policy is not "ok"). Service ``/bihap/sim/reset``
 (bihap_msgs/ResetSim). Parameters: :data:`bihap_sim.params.PARAMETERS`. Bad parameters (at
 start-up only): one line on stderr, exit 2; SIGINT/SIGTERM: exit 0 (bihap_common.node_main.run_node).
