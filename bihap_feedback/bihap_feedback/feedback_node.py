@@ -13,8 +13,9 @@ Publishes (event-driven, see below)
     /diagnostics              diagnostic_msgs/DiagnosticArray, 1 Hz on the steady clock
 
 Event-driven (``event_driven`` true, the default): the strategy runs and the command is
-published as soon as a new object pose, task goal, end-effect target (while it is the goal) or
-device connection change arrives, so a pose is answered in one callback instead of waiting up
+published as soon as a new object pose, a changed task goal (a repeat of the goal in force, as a
+game sends with every scored pose, changes no input: no step), end-effect target (while it is
+the goal) or device connection change arrives, so a pose is answered in one callback instead of waiting up
 to a timer period. A keep-alive timer at ``rate_hz`` (node clock) steps only when no event did
 for a period: it turns stale inputs into a zero command and keeps the device's command
 watchdog fed. The end-effect target is subscribed only while it can be the goal (no task goal
@@ -159,10 +160,12 @@ class FeedbackNode(Node):
             self._step()
 
     def _on_task_goal(self, msg: PoseStamped) -> None:
-        self._store_pose(msg, "task_goal", "/bihap/task/goal")
+        ok, news = self._inputs.store_task_goal(_pose_yaw(msg), self._now_ns())
+        if not ok:
+            self._reject("non-finite or zero-norm pose on /bihap/task/goal")
         self._update_target_subscription()
-        if self._event_driven:
-            self._step()
+        if self._event_driven and news:
+            self._step()  # a repeat of the goal in force changes no input: no step, no command
 
     def _on_target(self, msg: PoseStamped) -> None:
         self._store_pose(msg, "target", "/bihap/end_effect_target")

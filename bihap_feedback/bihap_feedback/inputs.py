@@ -120,6 +120,16 @@ class FeedbackInputs:
         slot.received_ns = now_ns
         return ok
 
+    def store_task_goal(self, yaw: float, now_ns: int) -> tuple[bool, bool]:
+        """Store a task goal (as :meth:`store_yaw`); returns ``(ok, news)``. ``news`` is False for a
+        repeat: the same yaw as the task goal that already counts, so a step would see no new input
+        (a game sends its goal with every scored pose, and again every ``goal_republish_period``;
+        while its target holds each is a repeat). A goal that is new, changed, non-finite, or
+        that replaces a timed-out one is news."""
+        counted, before = self.task_goal_counts(now_ns), self.task_goal.value
+        ok = self.store_yaw("task_goal", yaw, now_ns)
+        return ok, not ok or not counted or self.task_goal.value != before
+
     def store_device(self, speed: float, connected: bool, now_ns: int) -> bool:
         """Store the flywheel speed (rad/s; NaN is kept and makes the next step invalid) and the
         connected flag; returns whether ``connected`` changed."""

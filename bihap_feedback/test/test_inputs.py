@@ -105,3 +105,18 @@ def test_lockstep_ticks_give_one_step_per_pose_and_a_keepalive_once_poses_stop()
             steps.append((k, "pose"))
     assert steps[:6] == [(1, "keep-alive"), (1, "pose"), (2, "pose"), (3, "pose"), (4, "pose"), (5, "pose")]
     assert steps[6:] == [(7, "keep-alive"), (8, "keep-alive"), (9, "keep-alive"), (10, "keep-alive")]
+
+
+def test_a_repeated_task_goal_is_not_news_a_changed_or_returning_one_is() -> None:
+    inp = FeedbackInputs(task_goal_timeout=0.5)
+    assert inp.store_task_goal(0.3, 0) == (True, True)             # the first goal
+    assert inp.store_task_goal(0.3, 40 * MS) == (True, False)      # the game's per-step repeat
+    assert inp.task_goal.received_ns == 40 * MS                     # ... still refreshes its age
+    assert inp.store_task_goal(0.3 + 1e-9, 80 * MS) == (True, True)  # any change is news
+    assert inp.store_task_goal(math.nan, 120 * MS) == (False, True)  # poisoned: step to a zero output
+    assert inp.store_task_goal(0.3, 160 * MS) == (True, True)        # good again after the poison
+    assert inp.store_task_goal(0.3, 900 * MS) == (True, True)        # replaces a timed-out goal
+    assert inp.select_goal(900 * MS) == (0.3, "task")
+    wrapped = FeedbackInputs()
+    wrapped.store_task_goal(math.pi - 0.01, 0)
+    assert wrapped.store_task_goal(math.pi - 0.01, 1) == (True, False)  # unwrapped alike: a repeat

@@ -52,13 +52,21 @@ orientation at the sample's tick plus noise whose law does not depend on the rat
 grows with the time between samples, the tilt noise and quantisation are per sample), and the
 bridge's fused path keeps no state across samples. The barrier waits for 1 EF_t instead of 8;
 the emulator, the bridge, the conductor and the recorder handle 7 frames or messages fewer a step.
+Fewer feedback commands (session 13): the feedback node's keep-alive fired on every /clock tick
+(the pose it waited for is on the same tick: a step exactly one period old), and a game goal that
+repeats the one in force no longer steps the feedback node; both sent a command that changed
+nothing, each to the bridge (a frame to the emulator), the recorder, the conductor and the
+operator.
 The conductor is its own node on rclpy's events executor (:class:`bihap_eval.graph.client.EventsNode`;
 the classic executor rebuilt its wait set for each of its ~12 messages a step, ~6 ms of CPU a
 step), its subscriptions carry no QoS-event handlers and EF_t arrives as bytes (only the stamp
 and the orientation are read).
-What the barrier does not fix: the feedback node's sim-time timer
-may fire before pose k reaches it (then it used pose k-1), and the emulator holds the
-operator's hand yaw for the whole 40 ms step (the in-process loop interleaves operator
+What the barrier does not fix: the feedback node steps on pose k with the goal in force before
+it (the in-process loop uses the goal scored from pose k; the same value unless the goal moves)
+and, when the goal moves, once more on goal k at the same stamp (its strategy is not idempotent
+on a repeated stamp: the workload uses the torque of the call before; until session 13 its
+keep-alive timer also stepped on most ticks before pose k arrived, on pose k-1); the emulator
+holds the operator's hand yaw for the whole 40 ms step (the in-process loop interleaves operator
 and device every 1 ms); the torque samples of a step reach the operator stamped at the
 tick they arrive in. Those are the graph's inherent 25 Hz couplings, and small races
 between runs remain.
