@@ -1,7 +1,8 @@
 /**:
   ros__parameters:
     clock: lockstep
-    pty_link: /tmp/ci12/out/report6/game/device.pty
+    imu_rate: 25.0
+    pty_link: /tmp/ci13s/out/report14/game/device.pty
     seed: 0
     torque_sensor_rate: 25.0
     transport: pty
