@@ -69,7 +69,11 @@ class BridgeConfig:
     baudrate: serial baud rate. torque_limit N*m, torque_rate_limit N*m/s,
     max_vibration_frequency Hz: host-side limits. keepalive_period: ping period, s.
     link_timeout: device silence that counts as link loss, s. command_timeout: age after
-    which the last feedback command is replaced by zero, s. supervisor_rate: Hz.
+    which the last feedback command is replaced by zero, s. supervisor_rate: how often the
+    supervisor checks the timeouts and the keep-alives, Hz (50: the 0.5 s timeouts to 20 ms, a
+    keep-alive at most 60 ms after the last frame, under the device's 200 ms watchdog; a partial
+    slew step wakes it at its own deadline, so the rate is not the command's resolution; 200 Hz
+    cost the bridge ~1 % of a core more).
     backoff_initial / backoff_max: reconnect delays, s. send_config: send ``device_config``
     on every (re)connection. device_config: firmware configuration to send.
     calibration_time: gyro-bias calibration at rest, s. device_id: the device to talk to
@@ -85,7 +89,7 @@ class BridgeConfig:
     keepalive_period: float = 0.05
     link_timeout: float = 0.5
     command_timeout: float = 0.5
-    supervisor_rate: float = 200.0
+    supervisor_rate: float = 50.0
     backoff_initial: float = 0.05
     backoff_max: float = 1.0
     send_config: bool = True
@@ -424,6 +428,11 @@ class BridgeCore:
         skipped = decoder.stats.skipped
         messages = decoder.feed(data)
         skipped = decoder.stats.skipped - skipped
+        if not messages:  # most reads: torque-sensor frames nobody subscribes to (500 of ~600 a second)
+            if skipped and self._state == UP:
+                self._last_rx = now
+                self.stats.torque_samples += skipped
+            return
         with self._lock:
             state = self._state
             if state != UP:
@@ -437,9 +446,8 @@ class BridgeCore:
                 self._down_cause = self._drop_reason
                 self._set_state(CLOSED, self._drop_reason)
                 return
-        if messages or skipped:
-            self._last_rx = now
-            self.stats.torque_samples += skipped
+        self._last_rx = now
+        self.stats.torque_samples += skipped
         for msg in messages:
             if self._last_device_stamp is not None and msg.stamp_us + 1_000_000 < self._last_device_stamp:
                 self.stats.device_restarts += 1  # device clock went back: it rebooted

@@ -34,6 +34,7 @@ import time
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_srvs.srv import Trigger
@@ -73,6 +74,31 @@ WRENCH_DOUBLES = 6    #: WrenchStamped's: force (3), torque (3)
 IMU_DOUBLES = 37      #: Imu's: orientation (4), angular velocity (3), acceleration (3), each + covariance (9)
 ANGULAR_VELOCITY_COVARIANCE = (1e-6, 0.0, 0.0, 0.0, 1e-6, 0.0, 0.0, 0.0, 1e-6)    #: (rad/s)^2
 LINEAR_ACCELERATION_COVARIANCE = (4e-4, 0.0, 0.0, 0.0, 4e-4, 0.0, 0.0, 0.0, 4e-4)  #: (m/s^2)^2
+
+#: How long the link thread trusts its last look at the subscriber counts and the clock source, s
+#: (a subscriber that joins is served from at most this much later; DDS discovery takes longer)
+GRAPH_LOOK_PERIOD = 0.1
+
+
+class GraphLook:
+    """What the link thread asks of the ROS graph for every sample (is anyone subscribed to
+    the IMU and torque-sensor streams, is sim time active), looked up at most every
+    :data:`GRAPH_LOOK_PERIOD` s instead of per sample: at the device's ~600 reads a second the
+    lookups were ~1/12 of the link thread's Python time."""
+
+    def __init__(self, node: Node, imu: Publisher, torque: Publisher) -> None:
+        self._node, self._imu, self._torque = node, imu, torque
+        self._next = -math.inf
+        self.imu_wanted = self.torque_wanted = self.sim_time = False
+
+    def refresh(self, now: float) -> None:
+        """Look again when the last look is older than the period (``now``: monotonic s)."""
+        if now < self._next:
+            return
+        self._next = now + GRAPH_LOOK_PERIOD
+        self.imu_wanted = self._imu.get_subscription_count() > 0
+        self.torque_wanted = self._torque.get_subscription_count() > 0
+        self.sim_time = bool(getattr(self._node.get_clock(), "ros_time_is_active", False))
 
 
 def pose_message(frame_id: str, sec: int, nanosec: int, v) -> PoseStamped:
@@ -133,6 +159,7 @@ class DeviceBridgeNode(Node):
         self.pub_target = self.create_publisher(PoseStamped, "/bihap/end_effect_target", 10)
         self.pub_state = self.create_publisher(DeviceState, "/bihap/device/state", 10)
         self.pub_torque = self.create_publisher(WrenchStamped, "/bihap/device/torque_sensor", 10)
+        self._graph = GraphLook(self, self.pub_imu, self.pub_torque)
         where = (f"GY-95T {self._values['imu_url']} + SimpleFOC {self._values['motor_url']}"
                  if self.transport == "stock" else str(self._values["url"]))
         self.diagnostics = DiagnosticsPublisher(self, where)
@@ -144,7 +171,7 @@ class DeviceBridgeNode(Node):
             self.core = StockBridgeCore(stock_config(self._values), on_imu=self._on_stock_imu, on_link=self._on_link)
         else:
             self.core = BridgeCore(cfg, on_imu=self._on_imu, on_torque=self._on_torque,
-                                   torque_wanted=lambda: self.pub_torque.get_subscription_count() > 0,
+                                   torque_wanted=self._torque_wanted,
                                    on_link=self._on_link,
                                    on_motor_state=self._on_motor_state, on_config_result=self._on_config_result)
         self.create_timer(1.0 / STATE_KEEPALIVE_HZ, self._state_keepalive)
@@ -190,12 +217,10 @@ class DeviceBridgeNode(Node):
         On the system clock (no sim time) that is ``time.time_ns()`` less the instant's age, with
         no rclpy Clock or Time object on the way (they were ~15 % of the link thread's Python time
         at the device's 800 samples/s); under sim time the node clock's now, less the age."""
-        clock = self.get_clock()
-        if getattr(clock, "ros_time_is_active", False):
-            now_ns = clock.now().nanoseconds
-        else:
-            now_ns = time.time_ns()
-        ns = max(0, now_ns - int((time.monotonic() - host_time) * 1e9))
+        mono = time.monotonic()
+        self._graph.refresh(mono)
+        now_ns = self.get_clock().now().nanoseconds if self._graph.sim_time else time.time_ns()
+        ns = max(0, now_ns - int((mono - host_time) * 1e9))
         return divmod(ns, 1_000_000_000)
 
     # ------------------------------------------------------------------ device -> ROS
@@ -214,7 +239,7 @@ class DeviceBridgeNode(Node):
 
     def _on_imu(self, est, sample: p.ImuSample, host_time: float) -> None:
         sec, nanosec = self._stamp_parts(host_time)
-        if self.pub_imu.get_subscription_count():  # (1 us)
+        if self._graph.imu_wanted:
             cov = (1e-4 if est.calibrated else -1.0,  # REP-145: -1 = orientation not known yet
                    0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4 if est.source == "fused" else 1e-2)
             self.pub_imu.publish(self._imu_raw.pack(sec, nanosec, (
@@ -222,6 +247,11 @@ class DeviceBridgeNode(Node):
                 *est.linear_acceleration, *LINEAR_ACCELERATION_COVARIANCE)))
         if est.calibrated:
             self.pub_target.publish(self._target_raw.pack(sec, nanosec, (0.0, 0.0, 0.0, *qt.from_euler(est.yaw))))
+
+    def _torque_wanted(self) -> bool:
+        """Decode the torque-sensor stream? (the link thread asks before every read burst)"""
+        self._graph.refresh(time.monotonic())
+        return self._graph.torque_wanted
 
     def _on_stock_imu(self, est, sample: p.ImuSample, host_time: float) -> None:
         self._on_imu(est, sample, host_time)
