@@ -13,7 +13,10 @@
   :class:`~bihap_device.session.DeviceSessions` (handshake, authentication, the one
   session that may command) and advances the emulator either with the wall clock
   (``realtime``) or to a time set from outside (``lockstep``, e.g. from ``/clock``).
-  Device telemetry goes to the session's host only.
+  Device telemetry goes to the session's host only. In lockstep the pump sleeps until host
+  bytes arrive, the time is set or :data:`LOCKSTEP_IDLE_WAIT` passes (a device whose time stands
+  still has nothing to do each millisecond: in the game graph the 1 kHz idle pump was most of the
+  emulator's CPU between steps); in real time it runs every ``period``.
 
 Writes never block the device: what the reader does not take is dropped and counted,
 as a UART would.
@@ -24,6 +27,7 @@ from __future__ import annotations
 import errno
 import fcntl
 import os
+import select
 import socket
 import threading
 import time
@@ -36,6 +40,10 @@ from . import protocol as p
 from .emulator import DeviceEmulator
 from .link_model import LinkDelay
 from .session import DeviceSessions
+
+#: Longest lockstep pump sleep without host bytes or a new time, s (wall): the sessions' wall-clock
+#: timers (announces every 0.1 s, host silence 1 s, stale handshakes) keep their timing to 20 ms
+LOCKSTEP_IDLE_WAIT = 0.02
 
 Polled = tuple[list[int], list[int], list[tuple[int, bytes]]]
 """(peers opened, peers closed, (peer, bytes) received) since the last poll."""
@@ -63,6 +71,10 @@ class Transport(Protocol):
     def peers(self) -> "list[int] | tuple[int, ...]": ...
 
     def poll(self) -> Polled: ...
+
+    def fds(self) -> list[int]:
+        """File descriptors whose readability means :meth:`poll` has news."""
+        ...
 
     def send(self, peer: int, data: bytes) -> None: ...
 
@@ -124,6 +136,9 @@ class PtyTransport:
     def poll(self) -> Polled:
         data = self.read()
         return [], [], [(0, data)] if data else []
+
+    def fds(self) -> list[int]:
+        return [] if self._closed else [self._master]
 
     def read(self) -> bytes:
         try:
@@ -253,6 +268,9 @@ class TcpTransport:
             chunks.append((peer, data))
         return opened, closed, chunks
 
+    def fds(self) -> list[int]:
+        return [self._server.fileno(), *(c.fileno() for c in self._clients.values())]
+
     def send(self, peer: int, data: bytes) -> None:
         client = self._clients.get(peer)
         if client is None:
@@ -321,10 +339,16 @@ class EmulatorServer:
         emulator.link = self.sessions
         self.frames_unsent = 0
         """Device frames produced while no host held a session (not sent anywhere)."""
+        self.wakes = 0
+        """Pump iterations so far (each a poll of the transport)."""
         self._target_time = 0.0
         self._stop = threading.Event()
         self._wake = threading.Event()  # set_time / stop: the pump runs now, not after its period
+        self._wake_r = self._wake_w = -1  # the same for the lockstep pump's poll (a pipe while it runs)
+        self._pipe_lock = threading.Lock()
         self._thread: threading.Thread | None = None
+        self._poller: select.poll | None = None
+        self._poll_fds: list[int] = []
         self._lock = threading.Lock()
         self.error: BaseException | None = None
         self.t0 = time.monotonic() - emulator.time
@@ -335,6 +359,16 @@ class EmulatorServer:
         pump wakes at once (a lockstep step waits on the device's frames up to ``t``)."""
         self._target_time = max(self._target_time, t)
         self._wake.set()
+        self._nudge()
+
+    def _nudge(self) -> None:
+        """Wake the lockstep pump's poll."""
+        with self._pipe_lock:  # never a write to a closed (and maybe reused) descriptor
+            if self._wake_w >= 0:
+                try:
+                    os.write(self._wake_w, b"!")
+                except BlockingIOError:
+                    pass  # full: it is awake anyway
 
     def call(self, fn, *args):
         """Run ``fn(emulator, *args)`` under the pump's lock (e.g. operator input)."""
@@ -345,6 +379,12 @@ class EmulatorServer:
         """Start the pump thread."""
         self._stop.clear()
         self._wake.clear()
+        with self._pipe_lock:
+            if self._wake_r < 0:
+                self._wake_r, self._wake_w = os.pipe()
+                os.set_blocking(self._wake_r, False)
+                os.set_blocking(self._wake_w, False)
+                self._poll_fds = []  # a new pipe: register again
         self._thread = threading.Thread(target=self._run, name="bihap-emulator", daemon=True)
         self._thread.start()
 
@@ -352,8 +392,15 @@ class EmulatorServer:
         """Stop the pump thread (the transport stays open; close it yourself)."""
         self._stop.set()
         self._wake.set()
+        self._nudge()
         if self._thread is not None:
             self._thread.join(2.0)
+        if not self.running():
+            with self._pipe_lock:
+                for fd in (self._wake_r, self._wake_w):
+                    if fd >= 0:
+                        os.close(fd)
+                self._wake_r = self._wake_w = -1
 
     def running(self) -> bool:
         """True while the pump thread is alive."""
@@ -363,6 +410,29 @@ class EmulatorServer:
         """Real time (``time.monotonic()``) of device time ``t`` (real-time mode)."""
         return self.t0 + t
 
+    def _idle_wait(self) -> None:
+        """Lockstep: sleep until host bytes, a new time or stop, at most
+        :data:`LOCKSTEP_IDLE_WAIT` (a transport without descriptors: one ``period``)."""
+        fds = self.transport.fds() if hasattr(self.transport, "fds") else []
+        if not fds:
+            self._wake.wait(self.period)
+            self._wake.clear()
+            return
+        if self._poll_fds != fds:
+            self._poller = select.poll()
+            for fd in (self._wake_r, *fds):
+                self._poller.register(fd, select.POLLIN)
+            self._poll_fds = fds
+        if self._wake.is_set():  # set before this wait: run now
+            self._wake.clear()
+        else:
+            self._poller.poll(1000 * LOCKSTEP_IDLE_WAIT)
+            self._wake.clear()
+        try:
+            os.read(self._wake_r, 4096)
+        except BlockingIOError:
+            pass
+
     def _run(self) -> None:
         self.t0 = t0 = time.monotonic() - self.emulator.time
         sessions, transport = self.sessions, self.transport
@@ -371,6 +441,7 @@ class EmulatorServer:
                 sessions.open(peer, time.monotonic())
         try:
             while not self._stop.is_set():
+                self.wakes += 1
                 opened, closed, chunks = transport.poll()
                 now = time.monotonic()
                 with self._lock:
@@ -417,9 +488,12 @@ class EmulatorServer:
                     with self._lock:
                         sessions.close(peer)
                 if not chunks:
-                    # (in-flight chunks are due at most one period late)
-                    self._wake.wait(self.period)
-                    self._wake.clear()
+                    if self.lockstep:
+                        self._idle_wait()
+                    else:
+                        # (in-flight chunks are due at most one period late)
+                        self._wake.wait(self.period)
+                        self._wake.clear()
         except BaseException as exc:  # reported by the caller; the device "crashed"
             self.error = exc
             raise
