@@ -146,3 +146,30 @@ def test_on_wait_for_target_an_observation_waits_for_its_target_before_any_targe
     action = np.asarray(got[0].action)
     assert np.allclose(action, np.clip(_expected(m, -0.8), -1, 1), atol=1e-6)  # the target's goal,
     assert not np.allclose(action, np.clip(_expected(m, 1.2), -1, 1), atol=1e-3)  # not the sim's
+
+
+def test_target_wait_is_wall_time_under_a_frozen_sim_clock(launch_node, probe) -> None:
+    """Under sim time with the clock standing still (a lockstep graph waits for this very answer
+    before the next tick), a held observation is still answered after ``target_wait`` s of wall
+    time. Its check ran on a sim-time timer, which never fired: the game graph's first step
+    waited for the sim's watchdog instead (~60 s)."""
+    from rosgraph_msgs.msg import Clock
+
+    from bihap_msgs.msg import HandCommand, HandObservation
+
+    cmds = probe.subscribe("/bihap/hand/command", HandCommand)
+    launch_node("bihap_policy", "policy_node",
+                params={"use_sim_time": True, "wait_for_target": True, "target_wait": 0.5})
+    probe.wait_for_subscription_match(cmds, timeout=60.0)
+    clock = probe.publisher("/clock", Clock, wait_for_subscribers=1, timeout=60.0)
+    tick = Clock()
+    tick.clock.sec = 100
+    clock.publish(tick)  # sim time 100 s, and it stays there
+    obs_pub = probe.publisher("/bihap/hand/observation", HandObservation, wait_for_subscribers=1, timeout=60.0)
+    m = _observation(7)
+    m.header.stamp.sec = 100
+    obs_pub.publish(m)  # once: a second observation would make the node answer the first at once
+    got = cmds.wait_for(1, timeout=30.0)
+    assert [c.step for c in got] == [7]
+    action = np.asarray(got[0].action)
+    assert np.allclose(action, np.clip(_expected(m, 1.2), -1, 1), atol=1e-6)  # no target: the sim's goal

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -192,3 +193,21 @@ def test_realtime_mode_steps_on_its_own_and_rejects_bad_mode(launch_node, probe)
 @pytest.fixture(autouse=True)
 def _quiet_gym_warning(monkeypatch) -> None:
     monkeypatch.setenv("PYTHONWARNINGS", "ignore")
+
+
+def test_the_lockstep_watchdog_counts_from_the_first_observation(launch_node, probe) -> None:
+    """Observation 0 unanswered: the sim steps ``lockstep_timeout`` after it, not up to twice
+    that (the watchdog timer, started with the node, used to find observation 0 not yet late on
+    its first firing and look again only a whole period later: ~60 s for the game graph's first
+    step with the 30 s timeout)."""
+    timeout = 5.0
+    commander = Commander(probe, _actions(1), answer=False)
+    launch_node("bihap_sim", "sim_node", params={"mode": "lockstep", "seed": SEED, "lockstep_timeout": timeout})
+    commander.connect()
+    first = commander.log.wait_for(1, timeout=30.0)[0]
+    t0 = time.monotonic()
+    second = commander.log.wait_for(2, timeout=4 * timeout)[1]
+    gap = time.monotonic() - t0
+    assert (first.step, second.step) == (0, 1)
+    # (the old timer: 2 x timeout less the sim's wait for its commander, typically > 8 s here)
+    assert 0.8 * timeout <= gap < 1.3 * timeout, gap

@@ -28,6 +28,7 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -82,7 +83,10 @@ class PolicyNode(Node):
         self.cmd_pub = self.create_publisher(HandCommand, "/bihap/hand/command", recorded_stream_qos())
         self.diagnostics = DiagnosticsPublisher(self, "cpu")
         self.create_timer(1.0, self._publish_diagnostics)
-        self.create_timer(0.01, self._check_held)
+        # target_wait is wall time: under sim time a node-clock timer stands still with the
+        # clock it waits on (a lockstep graph whose first target never came waited for the sim's
+        # watchdog instead, ~60 s)
+        self.create_timer(0.01, self._check_held, clock=Clock(clock_type=ClockType.STEADY_TIME))
         meta = self.policy.metadata
         self.get_logger().info(f"policy_node up: {path or 'shipped policy'} "
                                f"(env steps {meta.get('env_steps', '?')})")

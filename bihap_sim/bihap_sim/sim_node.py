@@ -159,7 +159,7 @@ class SimNode(Node):
         with self._lock:
             self._reset(seed, yaw if yaw is not None else self._initial_yaw())
             self._publish_state(self.sim.state())
-            self._published_at = time.monotonic()
+            self._mark_published()
         resp.success, resp.message, resp.episode, resp.seed_used = True, f"reset with seed {seed}", self._episode, seed
         return resp
 
@@ -203,7 +203,17 @@ class SimNode(Node):
         self._start_timer.cancel()
         with self._lock:
             self._publish_state(self.sim.state())
-            self._published_at = time.monotonic()
+            self._mark_published()
+
+    def _mark_published(self) -> None:
+        """An observation went out: its answer is due within ``lockstep_timeout`` from now. The
+        watchdog timer is re-armed too: its period is the timeout, so a timer left running from
+        before (e.g. from the node's start while it waited for a commander) would find the answer
+        not yet late and look again only a whole period later (observation 0 of a game graph
+        waited ~60 s, not 30)."""
+        self._published_at = time.monotonic()
+        if self.mode == "lockstep":
+            self._watchdog.reset()
 
     def _commander_ready(self) -> bool:
         """Observation 0 will reach the commander and its answer will reach us
@@ -246,8 +256,7 @@ class SimNode(Node):
         self._last_action = action
         st = self._step_once(action)
         self._publish_state(st)
-        self._published_at = time.monotonic()
-        self._watchdog.reset()
+        self._mark_published()
         max_steps = int(self.get_parameter("max_steps").value)
         if max_steps and self._total_steps >= max_steps:
             self._finished = True

@@ -238,7 +238,9 @@ def run_over_graph(opts: Options) -> dict:
         "step_wall_ms_median": info.get("step_wall_ms_median"), "barrier_part_ms": info.get("barrier_part_ms"),
         "barrier_misses": info.get("barrier_misses"), "ef_unreadable": info.get("ef_unreadable"),
         "barrier_missed_steps": info.get("barrier_missed_steps"),
-        "warm_up_misses": info.get("warm_up_misses"), "exit_codes": info.get("exit_codes"),
+        "warm_up_misses": info.get("warm_up_misses"), "warm_up_republished": info.get("warm_up_republished"),
+        "timeout_warnings": info.get("timeout_warnings"),
+        "exit_codes": info.get("exit_codes"),
         "total_s": round(time.monotonic() - t0, 1),
     }
 

@@ -117,6 +117,14 @@ from bihap_eval.graph.client import EventsNode
 from bihap_eval.graph.runner import Graph, GraphClient, NodeSpec, Progress, wait_on_condition
 from bihap_sim.hand_sim import CONTROL_DT
 
+#: Log lines of a step that waited out a timeout instead of its answer (each node throttles them
+#: to one a second or two, so counts are lower bounds): the sim stepped without a command, the
+#: policy answered without its step's EF_t
+TIMEOUT_WARNINGS = {"sim_node": ("no command for step",), "policy_node": ("no target stamped at or after",)}
+
+#: s (wall) the warm-up waits for the policy's answer before it sends the step's EF_t again
+WARM_UP_REPUBLISH = 0.25
+
 #: Hz, the emulated IMU's rate in this graph: one sample a lockstep step, on the step's end (see the
 #: module docstring: the conductor uses no other)
 IMU_RATE = 1.0 / CONTROL_DT
@@ -202,6 +210,8 @@ class GameConductor:
         self.dropped_episodes: set[int] = set()
         self.step_wall: list[float] = []
         self._ef_reader = StampedTailReader(7)
+        self._last_release: tuple[int, float, float] | None = None  # (stamp ns, yaw, monotonic s) of the last EF_t
+        self.warm_up_republished = 0
         self.ef_unreadable = 0
         # its own node on rclpy's events executor (the conductor takes ~12 messages a step; the
         # classic executor rebuilds its wait set for each); the service calls between trials go
@@ -218,6 +228,7 @@ class GameConductor:
 
         qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
         self._PoseStamped = PoseStamped
+        self._node = node
         self.pub = node.create_publisher(PoseStamped, TARGET_TOPIC, recorded_stream_qos())
         # no QoS-event handlers on these subscriptions (the nodes' own endpoints still report
         # incompatible QoS), and EF_t (8 a step) arrives as bytes: only its stamp and
@@ -230,6 +241,16 @@ class GameConductor:
                                  event_callbacks=ev)
         node.create_subscription(Float64, "/bihap/operator/hand_yaw", self._on_hand, qos, event_callbacks=ev)
         node.create_timer(0.05, self._on_timer)
+
+    def target_reaches_policy(self) -> bool:
+        """The EF_t this conductor publishes will reach the policy: the graph shows the policy
+        node subscribing to it, and every subscription the graph shows is matched to the
+        publisher. (An EF_t published before that is lost, and the policy waits its
+        ``target_wait``, 10 s, for the warm-up's first step.)"""
+        readers = self._node.get_subscriptions_info_by_topic(TARGET_TOPIC)
+        if not any(r.node_name == "policy_node" for r in readers):
+            return False
+        return self.pub.get_subscription_count() >= len(readers)
 
     def close(self) -> None:
         """Stop the conductor's node."""
@@ -287,12 +308,20 @@ class GameConductor:
     def _on_timer(self) -> None:
         with self._cond:
             self._try_release(check_timeout=True)
+            last = self._last_release
+            if (self.episode is None and self.b.pending is None and last is not None
+                    and time.monotonic() - last[2] > WARM_UP_REPUBLISH):
+                # warm-up: the policy has not answered the last EF_t; the first one can be lost
+                # (published the moment the publisher matched, before the policy's reader had
+                # matched it back), and the policy would wait its target_wait (10 s) for it
+                self._publish(last[0], last[1])
+                self.warm_up_republished += 1
 
     # ------------------------------------------------------------ barrier
     def _missing(self, ns: int) -> list[str]:
         b = self.b
         out = []
-        if b.ef_count - b.ef_base < EF_PER_STEP or b.ef_yaw is None:
+        if (b.ef_count - b.ef_base < EF_PER_STEP or b.ef_yaw is None) and not self._before_device():
             out.append("ef")
         if b.score_ns < ns and not (b.score_finished and b.score_trial == self.stop_trial):
             out.append("score")
@@ -301,6 +330,13 @@ class GameConductor:
         if b.hand_count - b.hand_base < 1:
             out.append("hand")
         return out
+
+    def _before_device(self) -> bool:
+        """The warm-up (any episode) before the device's first EF_t: the emulator's time starts
+        at the first /clock tick, which therefore brings no sample, and the bridge may still be
+        connecting. Such a step is answered with the device's rest yaw (0) at once: it waited for
+        a sample that could not come (~60 s for the game graph's first step until session 14)."""
+        return self.episode is None and self.b.ef_yaw is None
 
     def _try_release(self, check_timeout: bool = False) -> None:
         """Release the pending step when complete (or after the barrier timeout). Caller holds the lock."""
@@ -327,13 +363,13 @@ class GameConductor:
             return
         if self.hold or (self.episode is not None and episode != self.episode):
             return
-        if b.ef_yaw is None:
+        if b.ef_yaw is None and not self._before_device():
             return
         for m in missing:
             b.misses[m] += 1
         if missing:
             b.missed_steps.append((episode, _step, "+".join(missing)))
-        self._publish(ns, b.ef_yaw)
+        self._publish(ns, 0.0 if b.ef_yaw is None else b.ef_yaw)
         b.ef_base, b.hand_base = b.ef_count, b.hand_count
         b.pending = None
         self.released += 1
@@ -343,6 +379,7 @@ class GameConductor:
             b.part_ms[part].append(1e3 * at)
 
     def _publish(self, stamp_ns: int, yaw: float) -> None:
+        self._last_release = (stamp_ns, yaw, time.monotonic())
         self.pub.publish(fill_yaw_pose(self._PoseStamped(), stamp_ns, yaw, "bihap_device_origin"))
 
     def release_now(self) -> None:
@@ -426,16 +463,21 @@ def run_graph(opts: Options, plans: list[TrialPlan], duration: float | None, war
     info: dict[str, Any] = {"bag": str(bag)}
     t_start = time.monotonic()
     with Graph(work, verbose=not opts.quiet) as graph:
-        graph.start_all(graph_specs(work.resolve(), bag, opts.checkpoint, base,
-                                    bag_metadata(plans, duration, warmup)))
-        client = GraphClient("bihap_game_experiment")
         cond: GameConductor | None = None
+        client: GraphClient | None = None
         try:
+            # the conductor before the nodes: the sim sends observation 0 once the subscriptions
+            # the graph shows are matched, and one that appeared later missed it (the policy then
+            # waited its target_wait, 10 s, for the warm-up's first EF_t)
             cond = GameConductor()
+            graph.start_all(graph_specs(work.resolve(), bag, opts.checkpoint, base,
+                                        bag_metadata(plans, duration, warmup)))
+            client = GraphClient("bihap_game_experiment")
             rec = graph.get("recorder")
             cond.wait(lambda: cond.obs_count > 0, 180.0, "the sim published no observation", graph)
             for topic in (POSE_TOPIC, TARGET_TOPIC, "/clock"):
                 rec.wait_for_output(rf"recording {topic} ", timeout=90.0)
+            cond.wait(cond.target_reaches_policy, 60.0, "the policy's EF_t subscription did not match", graph)
             # warm-up: the loop runs (any episode) until the device's EF_t flows in full bursts
             cond.episode = None
             cond.release_now()
@@ -448,6 +490,7 @@ def run_graph(opts: Options, plans: list[TrialPlan], duration: float | None, war
             cond.wait(lambda: cond.b.pending is not None and not cond._missing(cond.b.pending[2]), 30.0,
                       "the warm-up's last step did not complete", graph)
             info["warm_up_misses"] = dict(cond.b.misses)
+            info["warm_up_republished"] = cond.warm_up_republished
             cond.b.misses = {k: 0 for k in cond.b.misses}
             info["startup_s"] = round(time.monotonic() - t_start, 2)
             game_cfg0 = _game_config("discrete", duration, warmup)
@@ -526,8 +569,12 @@ def run_graph(opts: Options, plans: list[TrialPlan], duration: float | None, war
         finally:
             if cond is not None:
                 cond.close()
-            client.close()
+            if client is not None:
+                client.close()
         info["exit_codes"] = graph.stop()
+        info["timeout_warnings"] = {
+            name: sum(graph.get(name).output().count(text) for text in texts)
+            for name, texts in TIMEOUT_WARNINGS.items()}
     return info
 
 
