@@ -46,7 +46,14 @@ from bihap_sim.hand_sim import CONTROL_DT, N_ACTIONS, HandSim, SimState
 from bihap_sim.params import MODES, PARAMETERS, check_initial_yaw, sim_node_config
 from bihap_sim.rotations import wxyz_to_xyzw
 
-__all__ = ["SimNode", "MODES", "main"]
+__all__ = ["SimNode", "MODES", "main", "START_SETTLE"]
+
+#: s (wall) the commander must stay ready before observation 0 goes out. Matching is per side:
+#: our writer can match a reader before that reader has matched us back, and a sample sent in
+#: between is lost to it (observation 0 missed the policy or the game's conductor in about one
+#: quick game of four, and the graph waited ``lockstep_timeout`` or the policy's ``target_wait``);
+#: both sides of a localhost match complete within milliseconds of each other.
+START_SETTLE = 0.5
 
 
 def _stamp(seconds: float) -> Time:
@@ -90,6 +97,7 @@ class SimNode(Node):
         self.create_timer(1.0, self._publish_diagnostics)
         self._reset(self._take_seed(), self._initial_yaw())
         self._started = self._finished = False
+        self._ready_since: float | None = None  # wall time the commander was first seen ready
         self._tick = 0
         self._published_at = time.monotonic()
         if self.mode == "realtime":
@@ -197,8 +205,15 @@ class SimNode(Node):
         """Publish the first observation once a commander is matched (or at once if not waiting)."""
         if self._started:
             return
-        if bool(self.get_parameter("wait_for_commander").value) and not self._commander_ready():
-            return
+        if bool(self.get_parameter("wait_for_commander").value):
+            now = time.monotonic()
+            if not self._commander_ready():
+                self._ready_since = None
+                return
+            if self._ready_since is None:
+                self._ready_since = now
+            if now - self._ready_since < START_SETTLE:
+                return
         self._started = True
         self._start_timer.cancel()
         with self._lock:
