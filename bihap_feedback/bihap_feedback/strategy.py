@@ -80,6 +80,11 @@ class FeedbackOutput:
 
 _MIN_DT = 1e-6  # s: closer time stamps are treated as a repeated sample
 
+#: What one update changes, saved before each step so that a repeated stamp replaces that step
+_STEP_FIELDS = ("_t_last", "_goal_last", "_object_last", "_error_last", "_error_rate", "_object_rate",
+                "_torque_last", "_vibration_last", "_state", "_adapted", "_last_workload")
+_STEP_ESTIMATORS = ("_workload", "_band", "_overshoot", "_stall", "_washout")  # scalar state only
+
 
 def _lowpass(prev: float, x: float, dt: float, time_constant: float) -> float:
     """One step of a first-order low-pass (exact for a zero-order-held input)."""
@@ -137,6 +142,7 @@ class FeedbackStrategy:
         self._washout.reset()
         self._adapted = adapt(self._params, self._params.workload_reference)
         self._last_workload = self._params.workload_reference
+        self._before: tuple[dict, dict] | None = None  # the state before the last step
 
     @property
     def state(self) -> TaskState:
@@ -156,7 +162,8 @@ class FeedbackStrategy:
         """One control step.
 
         Args:
-            t: time of the sample (s), monotone; going backwards resets the strategy.
+            t: time of the sample (s), monotone; going backwards resets the strategy; the
+                last step's stamp again (within 1 µs) replaces that step.
             goal_yaw: goal yaw (rad), wrapped or unwrapped.
             object_yaw: object yaw (rad), wrapped or unwrapped.
             dropped: the simulator reports the object dropped.
@@ -171,6 +178,13 @@ class FeedbackStrategy:
         ):
             return self.invalid(t, goal_yaw=goal_yaw, object_yaw=object_yaw, dropped=dropped)
         dropped = bool(dropped)
+        if self._before is not None and self._t_last is not None and abs(t - self._t_last) < _MIN_DT:
+            # a repeated stamp (an event-driven caller: a pose, then the goal at the same time)
+            # replaces the step at that stamp, so the output is the one a single call with the
+            # newest inputs gives, however many calls came (the workload used the torque of the
+            # call before, and the band and overshoot memories moved on)
+            self._restore_step()
+        before = self._step_state()
 
         error = wrap_angle(goal_yaw - object_yaw)
         dt = 0.0
@@ -180,6 +194,7 @@ class FeedbackStrategy:
                 self.reset()
             elif dt > p.max_update_gap:
                 self._restart_history()
+        self._before = before
         first = self._t_last is None
 
         if first:
@@ -201,8 +216,8 @@ class FeedbackStrategy:
                 raw_rate = wrap_angle(error - self._error_last) / dt
                 self._error_rate = _lowpass(self._error_rate, raw_rate, dt, tc)
         else:
-            # A repeated (or sub-microsecond) time stamp: rates and timers stay as they
-            # are, and the next difference is taken against the last differenced sample.
+            # (a guard: a repeated or sub-microsecond stamp replaced its step above, so no
+            # difference is ever taken over a dt this small)
             dt = 0.0
 
         if first or dt > 0.0:
@@ -327,6 +342,19 @@ class FeedbackStrategy:
         )
 
     # ------------------------------------------------------------------ helpers
+    def _step_state(self) -> tuple[dict, dict]:
+        return ({n: getattr(self, n) for n in _STEP_FIELDS},
+                {n: vars(getattr(self, n)).copy() for n in _STEP_ESTIMATORS})
+
+    def _restore_step(self) -> None:
+        fields, estimators = self._before
+        for name, value in fields.items():
+            setattr(self, name, value)
+        for name, saved in estimators.items():
+            state = vars(getattr(self, name))
+            state.clear()
+            state.update(saved)
+
     def _restart_history(self) -> None:
         """After a long gap: rates, windows and timers restart; workload/washout kept."""
         self._t_last = None

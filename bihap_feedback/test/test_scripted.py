@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from fb_script import DT, compress, run_script
 
@@ -275,7 +276,32 @@ def test_set_params_validates():
 def test_repeated_and_tiny_time_steps_keep_rates_finite():
     s = FeedbackStrategy()
     s.update(0.0, 0.5, 0.0)
-    o = s.update(5e-324, 0.5, 1.0)            # a denormal step: treated as a repeat
+    o = s.update(5e-324, 0.5, 1.0)            # a denormal step: a repeat, it replaces the first
     assert math.isfinite(o.error_rate) and o.error_rate == 0.0
-    o = s.update(0.04, 0.5, 0.04)              # differenced against t = 0: 1 rad/s
-    assert o.object_rate == pytest.approx(1.0 * (1 - math.exp(-0.04 / 0.06)))
+    o = s.update(0.04, 0.5, 0.04)              # differenced against the replaced sample (1.0 at t ~ 0)
+    assert o.object_rate == pytest.approx((0.04 - 1.0) / 0.04 * (1 - math.exp(-0.04 / 0.06)))
+
+
+def _fields(o):
+    return (o.state, o.torque, o.vibration_amplitude, o.error, o.error_rate, o.object_rate, o.workload,
+            o.theta_s, o.theta_n, o.stiffness, o.damping)
+
+
+def test_a_repeated_stamp_replaces_its_step():
+    """However many calls share a stamp, the output is the one a single call with the newest
+    inputs gives (an event-driven node steps on a pose and again on the goal at the same stamp;
+    the workload used to take the torque of the call before: 709 of 2,000 repeats differed)."""
+    rng = np.random.default_rng(3)
+    once, many = FeedbackStrategy(), FeedbackStrategy()
+    goal = 0.0
+    for k in range(2000):
+        t = 0.04 * k
+        if k % 50 == 0:
+            goal = float(rng.uniform(-1.5, 1.5))
+        obj = goal + float(rng.normal(scale=0.4))
+        for _ in range(int(rng.integers(0, 3))):  # earlier calls at this stamp, other inputs
+            many.update(t, float(rng.uniform(-1.5, 1.5)), float(rng.uniform(-1.5, 1.5)),
+                        flywheel_speed=float(rng.normal(scale=50.0)))
+        a = once.update(t, goal, obj, flywheel_speed=10.0)
+        b = many.update(t, goal, obj, flywheel_speed=10.0)
+        assert _fields(a) == _fields(b), k

@@ -63,9 +63,10 @@ step), its subscriptions carry no QoS-event handlers and EF_t arrives as bytes (
 and the orientation are read).
 What the barrier does not fix: the feedback node steps on pose k with the goal in force before
 it (the in-process loop uses the goal scored from pose k; the same value unless the goal moves)
-and, when the goal moves, once more on goal k at the same stamp (its strategy is not idempotent
-on a repeated stamp: the workload uses the torque of the call before; until session 13 its
-keep-alive timer also stepped on most ticks before pose k arrived, on pose k-1); the emulator
+and, when the goal moves, once more on goal k at the same stamp; since session 14 that second
+step replaces the first (``FeedbackStrategy.update``: a repeated stamp replaces its step), so the
+command for the step is the in-process one, but the bridge has already sent the first (until
+session 13 its keep-alive timer also stepped on most ticks before pose k arrived, on pose k-1); the emulator
 holds the operator's hand yaw for the whole 40 ms step (the in-process loop interleaves operator
 and device every 1 ms); the torque samples of a step reach the operator stamped at the
 tick they arrive in. Those are the graph's inherent 25 Hz couplings, and small races
