@@ -197,6 +197,7 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
                 try:
                     node = make_node()
                 except (ValueError, ParameterException, *bad_parameter_errors) as exc:
+                    _destroy_node_under_construction(exc)
                     if stop.signalled is None:
                         return exit_bad_parameters(name, exc, allowed)
                     return EXIT_OK  # interrupted during start-up
@@ -222,6 +223,26 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return code
+
+
+def _destroy_node_under_construction(exc: BaseException) -> None:
+    """Destroy the rclpy node whose constructor raised ``exc`` (found in the traceback's frames)
+    while the context is still up, as a running node is. Left to the garbage collector, it went
+    after the context, at interpreter exit, and one bad-parameter start of the device bridge in a
+    CI run hung there for 90 s after printing its line. Only ``rclpy.node.Node.destroy_node``:
+    a subclass's own clean-up may need what the constructor never made."""
+    from rclpy.node import Node  # noqa: PLC0415 - lazy: rclpy-free at import time
+
+    tb = exc.__traceback__
+    while tb is not None:
+        candidate = tb.tb_frame.f_locals.get("self")
+        if isinstance(candidate, Node):
+            try:
+                Node.destroy_node(candidate)
+            except Exception:  # noqa: BLE001 - the exit code and the one line stand either way
+                pass
+            return
+        tb = tb.tb_next
 
 
 def _uses_sim_time(node: object) -> bool:
