@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+from bihap_common.graph_match import reaches_wanted_reader
+
 __all__ = ["commander_ready"]
 
 NodeId = tuple[str, str]
@@ -27,7 +29,6 @@ def commander_ready(command_publishers_matched: int, commanders: Iterable[NodeId
     Ready when a command publisher is matched, a commander also subscribes to observations, and
     every observation subscription the graph shows is matched.
     """
-    readers = list(observation_readers)
-    if command_publishers_matched <= 0 or not set(commanders) & set(readers):
+    if command_publishers_matched <= 0:
         return False
-    return observation_readers_matched >= len(readers)
+    return reaches_wanted_reader(observation_readers, observation_readers_matched, commanders)

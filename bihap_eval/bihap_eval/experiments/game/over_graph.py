@@ -106,6 +106,7 @@ from typing import Any
 import numpy as np
 
 from bihap_common.angles import yaw_from_quaternion
+from bihap_common.graph_match import reaches_wanted_reader
 from bihap_common.qos import recorded_stream_qos
 from bihap_common.serialized_stamped import StampedTailReader
 from bihap_common.stamps import stamp_to_ns
@@ -248,10 +249,8 @@ class GameConductor:
         node subscribing to it, and every subscription the graph shows is matched to the
         publisher. (An EF_t published before that is lost, and the policy waits its
         ``target_wait``, 10 s, for the warm-up's first step.)"""
-        readers = self._node.get_subscriptions_info_by_topic(TARGET_TOPIC)
-        if not any(r.node_name == "policy_node" for r in readers):
-            return False
-        return self.pub.get_subscription_count() >= len(readers)
+        readers = [r.node_name for r in self._node.get_subscriptions_info_by_topic(TARGET_TOPIC)]
+        return reaches_wanted_reader(readers, self.pub.get_subscription_count(), ["policy_node"])
 
     def close(self) -> None:
         """Stop the conductor's node."""
