@@ -155,7 +155,6 @@ def bridge_config(values: dict, key: bytes | None = None) -> BridgeConfig:
     return cfg
 
 
-
 def stock_config(values: dict) -> StockConfig:
     """The StockConfig (transport 'stock') that the parameter ``values`` describe (validated): the
     firmware values (gains, limits, washout) go to the host's torque -> velocity path and the board."""
@@ -184,7 +183,6 @@ def check_transport(values: dict) -> str:
 
 
 # ------------------------------------------------------------------ device_emulator
-
 
 
 @dataclass

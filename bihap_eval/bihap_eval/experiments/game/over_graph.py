@@ -410,8 +410,6 @@ def bag_metadata(plans: list[TrialPlan], duration: float | None, warmup: float |
 
 def graph_specs(work: Path, bag: Path, checkpoint: str, seed: int, metadata: dict[str, str] | None = None) -> list:
     """The experiment's nodes (recorder first, so it stops last); ``metadata`` goes into the bag."""
-
-
     link = work / "device.pty"
     return [
         NodeSpec("bihap_eval", "recorder", params={"output": str(bag), "poll_period": 0.1, "topics": RECORDED,
