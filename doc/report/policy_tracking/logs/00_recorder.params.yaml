@@ -1,4 +1,4 @@
 /**:
   ros__parameters:
-    output: /tmp/exp10/out/report3/bags/policy_tracking
+    output: /tmp/rep15/out/report17/bags/policy_tracking
     poll_period: 0.1
