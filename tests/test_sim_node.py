@@ -110,7 +110,20 @@ def _run_lockstep(launch_node, probe, seed: int, actions: np.ndarray):
     commander.log.wait_for(1, timeout=120.0, predicate=lambda m: m.step == n)
     clock.wait_for(1, timeout=30.0, predicate=lambda c: _stamp_ns(c.clock) == last_tick_ns)
     sim.stop()
-    return commander.log.snapshot(), clock.snapshot()
+    return _without_resends(commander.log.snapshot()), clock.snapshot()
+
+
+def _without_resends(msgs: list) -> list:
+    """The log less the sim's re-sends of an unanswered observation 0 (``START_RESEND``: the same
+    message again, checked identical here), which a slow answer on a loaded machine can cause."""
+    out: list = []
+    for m in msgs:
+        if out and (m.episode, m.step, _stamp_ns(m.header.stamp)) == \
+                (out[-1].episode, out[-1].step, _stamp_ns(out[-1].header.stamp)):
+            assert np.array_equal(_obs_vector(m), _obs_vector(out[-1]))
+            continue
+        out.append(m)
+    return out
 
 
 def test_lockstep_answers_step_by_step_and_matches_core_bit_for_bit(launch_node, probe) -> None:
@@ -148,16 +161,15 @@ def test_malformed_commands_are_rejected_never_applied(launch_node, probe) -> No
     commander.send(0, [math.nan] + [0.0] * 19)  # NaN
     commander.send(0, [2.0] + [0.0] * 19)    # out of range
     commander.send(0, actions[0])            # the valid one
-    msgs = commander.log.wait_for(2, timeout=30.0)
-    assert msgs[1].step == 1
-    assert np.array_equal(_obs_vector(msgs[1]), _core_run(SEED, actions)[1])  # only the valid one applied
+    second = commander.log.wait_for(1, timeout=30.0, predicate=lambda m: m.step == 1)[0]
+    assert np.array_equal(_obs_vector(second), _core_run(SEED, actions)[1])  # only the valid one applied
 
     def rejected(arr: DiagnosticArray) -> bool:
         return any(kv.key == "rejected" and kv.value == "3" for st in arr.status for kv in st.values)
 
     diags.wait_for(1, timeout=30.0, predicate=rejected)
     assert sim.is_running()
-    assert isinstance(msgs[1], HandObservation)
+    assert isinstance(second, HandObservation)
 
 
 def test_reset_service_returns_to_the_seeded_state(launch_node, probe) -> None:
@@ -167,14 +179,14 @@ def test_reset_service_returns_to_the_seeded_state(launch_node, probe) -> None:
     commander = Commander(probe, actions)
     launch_node("bihap_sim", "sim_node", params={"mode": "lockstep", "seed": 1, "max_steps": 5})
     commander.connect()
-    commander.log.wait_for(6, timeout=60.0)
+    commander.log.wait_for(1, timeout=60.0, predicate=lambda m: m.step == 5)
     req = ResetSim.Request()
     req.seed = 9
     req.initial_yaw = math.nan
     resp = probe.call(ResetSim, "/bihap/sim/reset", req)
     assert resp.success and resp.seed_used == 9 and resp.episode == 1
-    after = commander.log.wait_for(7, timeout=30.0)[6]
-    assert after.step == 0 and after.episode == 1
+    after = commander.log.wait_for(1, timeout=30.0, predicate=lambda m: m.episode == 1)[0]
+    assert after.step == 0
     assert np.array_equal(_obs_vector(after), _core_run(9, actions[:0])[0])
 
 
@@ -206,8 +218,46 @@ def test_the_lockstep_watchdog_counts_from_the_first_observation(launch_node, pr
     commander.connect()
     first = commander.log.wait_for(1, timeout=30.0)[0]
     t0 = time.monotonic()
-    second = commander.log.wait_for(2, timeout=4 * timeout)[1]
+    second = commander.log.wait_for(1, timeout=4 * timeout, predicate=lambda m: m.step == 1)[0]
     gap = time.monotonic() - t0
     assert (first.step, second.step) == (0, 1)
     # (the old timer: 2 x timeout less the sim's wait for its commander, typically > 8 s here)
     assert 0.8 * timeout <= gap < 1.3 * timeout, gap
+
+
+def test_an_unanswered_observation_0_is_sent_again_unchanged(launch_node, probe) -> None:
+    """A commander that never got observation 0 (its reader had not matched the sim's writer
+    yet, or its answer was lost the other way) gets the same message again START_RESEND later
+    and its answer steps the sim, instead of the graph waiting ``lockstep_timeout`` (30 s)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from bihap_sim.sim_node import START_RESEND
+
+    actions = _actions(2)
+    commander = Commander(probe, actions, answer=False)  # the first copy is "lost"
+    diags = probe.subscribe("/diagnostics", DiagnosticArray)
+    launch_node("bihap_sim", "sim_node", params={"mode": "lockstep", "seed": SEED, "lockstep_timeout": 30.0})
+    commander.connect()
+    first = commander.log.wait_for(1, timeout=30.0)[0]
+    t0 = time.monotonic()
+    copy = commander.log.wait_for(2, timeout=10 * START_RESEND)[1]
+    waited = time.monotonic() - t0
+    assert (copy.episode, copy.step, _stamp_ns(copy.header.stamp)) == (0, 0, _stamp_ns(first.header.stamp))
+    assert np.array_equal(_obs_vector(copy), _obs_vector(first))
+    assert 0.5 * START_RESEND <= waited, waited  # not at once: only an unanswered one is re-sent
+    commander.answer = True
+    commander.send(0, actions[0])  # the answer to the copy
+    second = commander.log.wait_for(1, timeout=10.0, predicate=lambda m: m.step == 1)[0]
+    assert np.array_equal(_obs_vector(second), _core_run(SEED, actions)[1])
+    assert time.monotonic() - t0 < 10.0  # the old sim stepped only after its 30 s timeout
+
+    def counted(arr) -> bool:
+        kv = {v.key: v.value for st in arr.status for v in st.values}
+        return int(kv.get("start_resends", "0")) >= 1 and kv.get("timeouts") == "0"
+
+    diags.wait_for(1, timeout=30.0, predicate=counted)
+    # answered: no more copies of observation 0 (a copy already in flight may still arrive)
+    n0 = len([m for m in commander.log.snapshot() if m.step == 0])
+    commander.log.wait_for(1, timeout=10.0, predicate=lambda m: m.step == 2)
+    time.sleep(2.5 * START_RESEND)  # (an absence cannot be waited for as an event)
+    assert len([m for m in commander.log.snapshot() if m.step == 0]) <= n0 + 1

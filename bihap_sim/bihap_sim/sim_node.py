@@ -5,7 +5,8 @@ Modes (parameter ``mode``):
   holding the latest valid command.
 - ``lockstep``: publish observation k and ``/clock``, wait for the HandCommand answering k
   (up to ``lockstep_timeout`` s, then step with the last command and count a warning), step.
-  Deterministic for a seed; runs as fast as the graph answers.
+  Deterministic for a seed; runs as fast as the graph answers. Observation 0 alone is sent
+  again, unchanged, every :data:`START_RESEND` s while unanswered (counted ``start_resends``).
 
 Topics: subscribes ``/bihap/hand/command`` (bihap_msgs/HandCommand) and
 ``/bihap/end_effect_target`` (geometry_msgs/PoseStamped, goal yaw); publishes
@@ -46,7 +47,7 @@ from bihap_sim.hand_sim import CONTROL_DT, N_ACTIONS, HandSim, SimState
 from bihap_sim.params import MODES, PARAMETERS, check_initial_yaw, sim_node_config
 from bihap_sim.rotations import wxyz_to_xyzw
 
-__all__ = ["SimNode", "MODES", "main", "START_SETTLE"]
+__all__ = ["SimNode", "MODES", "main", "START_SETTLE", "START_RESEND"]
 
 #: s (wall) the commander must stay ready before observation 0 goes out. Matching is per side:
 #: our writer can match a reader before that reader has matched us back, and a sample sent in
@@ -54,6 +55,15 @@ __all__ = ["SimNode", "MODES", "main", "START_SETTLE"]
 #: quick game of four, and the graph waited ``lockstep_timeout`` or the policy's ``target_wait``);
 #: both sides of a localhost match complete within milliseconds of each other.
 START_SETTLE = 0.5
+
+#: s (wall) after which an unanswered observation 0 is sent again, the same message with the same
+#: stamp (no new /clock tick), until it is answered or ``lockstep_timeout`` steps on. The graph
+#: shows only our side of each match: the commander's reader may not have matched our writer yet
+#: (observation 0 is dropped there) or its command writer may not have matched our reader (its
+#: answer is lost), and START_SETTLE cannot see either; a clean game run at cdea067 waited the 30 s
+#: lockstep timeout at its first step. A commander answers the copy; an answer to both is one
+#: stale command. Only observation 0: later steps run on matched endpoints.
+START_RESEND = 1.0
 
 
 def _stamp(seconds: float) -> Time:
@@ -79,7 +89,7 @@ class SimNode(Node):
         self._next_seed = self._seed
         self._goal_yaw: float | None = None
         self.counters = {"steps": 0, "commands": 0, "rejected": 0, "stale": 0, "timeouts": 0, "resets": 0,
-                         "drops": 0, "goals_rejected": 0}
+                         "drops": 0, "goals_rejected": 0, "start_resends": 0}
         self._last_reject = ""
         self._last_command_at: float | None = None  # monotonic time of the last valid command
         self._started_at = time.monotonic()
@@ -100,6 +110,8 @@ class SimNode(Node):
         self._ready_since: float | None = None  # wall time the commander was first seen ready
         self._tick = 0
         self._published_at = time.monotonic()
+        self._first_obs: HandObservation | None = None  # observation 0 until it is answered
+        self._resend_timer = None
         if self.mode == "realtime":
             self.create_timer(self.config.control_period, self._realtime_tick)
         else:
@@ -179,6 +191,7 @@ class SimNode(Node):
         self._last_action = np.zeros(N_ACTIONS)
         self._pending = None
         self._last_state = st
+        self._first_obs = None  # a reset's observation is a new one: observation 0 is not re-sent
 
     def _step_once(self, action: np.ndarray) -> SimState:
         st = self.sim.step(action)
@@ -217,8 +230,22 @@ class SimNode(Node):
         self._started = True
         self._start_timer.cancel()
         with self._lock:
-            self._publish_state(self.sim.state())
+            self._first_obs = self._publish_state(self.sim.state())
             self._mark_published()
+        self._resend_timer = self.create_timer(START_RESEND, self._resend_first_observation)
+
+    def _resend_first_observation(self) -> None:
+        """Observation 0 still unanswered after START_RESEND: send the same message again."""
+        with self._lock:
+            msg = self._first_obs
+            if msg is None or self._finished:
+                self._resend_timer.cancel()
+                return
+            self.obs_pub.publish(msg)
+            self.counters["start_resends"] += 1
+            if self.counters["start_resends"] == 1:
+                self.get_logger().info(f"observation 0 unanswered for {START_RESEND:g} s: sent again "
+                                       "(an endpoint of the commander not matched yet)")
 
     def _mark_published(self) -> None:
         """An observation went out: its answer is due within ``lockstep_timeout`` from now. The
@@ -268,6 +295,7 @@ class SimNode(Node):
 
     def _lockstep_advance(self, action: np.ndarray) -> None:
         """Step once and publish (caller holds the lock)."""
+        self._first_obs = None  # answered (or given up on): no more re-sends
         self._last_action = action
         st = self._step_once(action)
         self._publish_state(st)
@@ -278,7 +306,9 @@ class SimNode(Node):
             self.get_logger().info(f"lockstep finished after {self._total_steps} steps")
 
     # ------------------------------------------------------------ publishing
-    def _publish_state(self, st: SimState) -> None:
+    def _publish_state(self, st: SimState) -> HandObservation:
+        """Publish /clock (lockstep), pose, observation and joint states of ``st``; returns the
+        observation message."""
         if self.mode == "lockstep":
             # one /clock tick per published observation, from 0.04 s on (rclpy reads t = 0 as
             # "no time yet"; a reset observation gets a tick of its own, never a repeated stamp)
@@ -315,6 +345,7 @@ class SimNode(Node):
             js.name = self.sim.joint_names
             js.position, js.velocity = o[0:24].tolist(), o[24:48].tolist()
             self.js_pub.publish(js)
+        return msg
 
     def _publish_diagnostics(self) -> None:
         with self._lock:

@@ -214,6 +214,7 @@ class GameConductor:
         self._ef_reader = StampedTailReader(7)
         self._last_release: tuple[int, float, float] | None = None  # (stamp ns, yaw, monotonic s) of the last EF_t
         self.warm_up_republished = 0
+        self.repeated_observations = 0  # copies of an observation already seen (the sim's start re-send)
         self.ef_unreadable = 0
         # its own node on rclpy's events executor (the conductor takes ~12 messages a step; the
         # classic executor rebuilds its wait set for each); the service calls between trials go
@@ -260,6 +261,11 @@ class GameConductor:
     def _on_obs(self, msg: Any) -> None:
         with self._cond:
             ns = stamp_to_ns(msg.header.stamp)
+            if (int(msg.episode), int(msg.step), ns) == self.last_obs:
+                # the sim's re-send of an unanswered observation 0 (sim_node.START_RESEND): the
+                # step is already pending or released; the policy answers the copy itself
+                self.repeated_observations += 1
+                return
             self.last_obs = (int(msg.episode), int(msg.step), ns)
             self.obs_count += 1
             if msg.object_dropped:
@@ -489,6 +495,7 @@ def run_graph(opts: Options, plans: list[TrialPlan], duration: float | None, war
                       "the warm-up's last step did not complete", graph)
             info["warm_up_misses"] = dict(cond.b.misses)
             info["warm_up_republished"] = cond.warm_up_republished
+            info["repeated_observations"] = cond.repeated_observations
             cond.b.misses = {k: 0 for k in cond.b.misses}
             info["startup_s"] = round(time.monotonic() - t_start, 2)
             game_cfg0 = _game_config("discrete", duration, warmup)
