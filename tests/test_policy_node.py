@@ -128,6 +128,12 @@ def test_on_wait_for_target_an_observation_waits_for_its_target_before_any_targe
         return any(kv.key == "observations" and kv.value == "1" for st in arr.status for kv in st.values)
 
     diags.wait_for(1, timeout=30.0, predicate=received)  # the node has it (and has not answered it)
+    obs_pub.publish(m)  # the sim's re-send of an unanswered observation 0: the same step, still held
+
+    def held_copy(arr) -> bool:
+        return any(kv.key == "repeated_observations" and kv.value == "1" for st in arr.status for kv in st.values)
+
+    diags.wait_for(1, timeout=30.0, predicate=held_copy)  # (the old node answered the first at once)
     # the target publisher appears only after the observation was sent; the target is re-sent
     # until an answer comes (the node's reader may match after ours)
     tgt_pub = probe.publisher("/bihap/end_effect_target", PoseStamped, wait_for_subscribers=1, timeout=60.0)

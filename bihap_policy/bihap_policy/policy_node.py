@@ -70,7 +70,8 @@ class PolicyNode(Node):
         except PolicyLoadError as exc:  # a bad checkpoint parameter: run_node prints the one line, exit 2
             raise ValueError(f"checkpoint: {exc}") from None
         self.counters = {"observations": 0, "commands": 0, "malformed": 0, "stale_target": 0,
-                         "no_target": 0, "targets_rejected": 0, "nonfinite_action": 0, "target_wait_expired": 0}
+                         "no_target": 0, "targets_rejected": 0, "nonfinite_action": 0, "target_wait_expired": 0,
+                         "repeated_observations": 0}
         self._last_error = ""
         self._targets = TargetBuffer()
         self._held: tuple[HandObservation, float] | None = None  # observation waiting for its target
@@ -106,8 +107,14 @@ class PolicyNode(Node):
 
     def _on_obs(self, msg: HandObservation) -> None:
         self.counters["observations"] += 1
-        if self._held is not None:  # a newer observation supersedes one still waiting
-            self._answer(self._held[0])
+        if self._held is not None:
+            if _same_observation(self._held[0], msg):
+                # the sim's re-send of an unanswered observation 0 (sim_node.START_RESEND) while
+                # it waits here for its target: still the same step. (A copy of one already
+                # answered is answered again below: that answer may be the one that was lost.)
+                self.counters["repeated_observations"] += 1
+                return
+            self._answer(self._held[0])  # a newer observation supersedes one still waiting
             self._held = None
         # Always held in lockstep, never only "while an EF_t publisher is seen": the graph cache
         # learns of a new publisher asynchronously, so a policy that asked it answered the first
@@ -184,6 +191,12 @@ class PolicyNode(Node):
         values["latency_p50_ms"] = f"{lat[0]:.3f}"
         values["latency_p99_ms"] = f"{lat[1]:.3f}"
         self.diagnostics.publish_status("bihap_policy: policy_node", WARN if bad else OK, message, values)
+
+
+def _same_observation(a: HandObservation, b: HandObservation) -> bool:
+    """The same step of the same episode with the same stamp (a re-sent copy)."""
+    return (a.episode, a.step, a.header.stamp.sec, a.header.stamp.nanosec) == \
+        (b.episode, b.step, b.header.stamp.sec, b.header.stamp.nanosec)
 
 
 def main(args: list[str] | None = None) -> int:
