@@ -239,6 +239,7 @@ def run_over_graph(opts: Options) -> dict:
         "barrier_misses": info.get("barrier_misses"), "ef_unreadable": info.get("ef_unreadable"),
         "barrier_missed_steps": info.get("barrier_missed_steps"),
         "warm_up_misses": info.get("warm_up_misses"), "warm_up_republished": info.get("warm_up_republished"),
+        "repeated_observations": info.get("repeated_observations"),
         "timeout_warnings": info.get("timeout_warnings"),
         "exit_codes": info.get("exit_codes"),
         "total_s": round(time.monotonic() - t0, 1),
