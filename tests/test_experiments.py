@@ -102,12 +102,13 @@ def test_game_quick_over_the_graph_prints_table_iii_from_the_bag(tmp_path: Path,
         assert 0 <= x["fit_count"] <= x["scored_steps"]
     assert r["steps_per_s"] > 0
     assert r["ef_unreadable"] == 0  # the conductor read every EF_t's bytes
-    # the policy never waited out its target_wait: the warm-up's first step (no device sample can
-    # exist for it) used to wait for it and then for the sim's lockstep watchdog (~60 s). (The
-    # sim's own count is reported, not asserted: its observation 0 can still miss a policy whose
-    # reader had not matched it back, a 30 s wait in about one quick run of four.)
-    assert r["timeout_warnings"]["policy_node"] == 0, r["timeout_warnings"]
-    assert set(r["timeout_warnings"]) == {"sim_node", "policy_node"}
+    # neither node waited out a timeout: the policy's target_wait (the warm-up's first step, for
+    # which no device sample can exist, used to wait for it and then for the sim's lockstep
+    # watchdog, ~60 s), nor the sim's lockstep_timeout (its observation 0 missed a policy whose
+    # endpoint had not matched it back, a 30 s wait in about one quick run of four, until the sim
+    # re-sent an unanswered observation 0: sim_node.START_RESEND)
+    assert r["timeout_warnings"] == {"sim_node": 0, "policy_node": 0}, r["timeout_warnings"]
+    assert r["repeated_observations"] is not None
     m = r["model"]
     assert m["n"] == 20 and {"beta", "se", "p"} <= set(m["feedback"])
 
