@@ -216,3 +216,17 @@ def test_invalid_configs_are_rejected_with_the_field_named(changes, field):
 def test_config_from_mapping_ignores_unknown_keys():
     cfg = GameConfig.from_mapping({"scene": "continuous", "rate": 25.0, "trial_duration": 30})
     assert cfg.scene == "continuous" and cfg.trial_duration == 30.0 and isinstance(cfg.trial_duration, float)
+
+
+def test_the_game_graphs_start_up_warm_up_holds_the_goal_at_the_start_goal(tmp_path):
+    """The warm-up before the first trial keeps the goal at the start goal for as long as the game
+    allows (the parameter's maximum): a start-up that waits for the device must not show the
+    simulated operator a target the cube cannot follow (its hand wound up to +1.5 rad in a run
+    whose device data came late, and the bridge took its zero there)."""
+    from bihap_eval.experiments.game.over_graph import WARM_UP_HOLD_S, WARM_UP_TRIAL, graph_specs
+    from bihap_eval.game.params import PARAMETERS
+
+    game = next(s for s in graph_specs(tmp_path, tmp_path / "bag", "", 0) if s.executable == "game")
+    assert game.params["trial"] == WARM_UP_TRIAL
+    longest = next(p for p in PARAMETERS if p.name == "warmup")
+    assert game.params["warmup"] == WARM_UP_HOLD_S == longest.max

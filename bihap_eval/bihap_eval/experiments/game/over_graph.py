@@ -141,6 +141,14 @@ GOAL_TOPIC = "/bihap/task/goal"
 SCORE_TOPIC = "/bihap/game/score"
 #: GameScore.trial of the warm-up before the first trial (trials are numbered from 0)
 WARM_UP_TRIAL = 2**31 - 1
+#: s: the warm-up trial's unscored lead-in, the game parameter's maximum: for the whole start-up
+#: warm-up the goal holds at the start goal (the centre) and the simulated operator stays at rest.
+#: With the game's default 2 s, a warm-up that lasted longer (the device's first data came only
+#: after 115 steps in one clean run at 744064d) showed the operator its first target while the
+#: cube, answered with yaw 0 until the device spoke, could not follow: the operator's hand wound
+#: up to +1.5 rad, the bridge took its zero there, and every trial's reset to rest read as
+#: EF_t = -1.5 rad (91 of 100 trials dropped the cube).
+WARM_UP_HOLD_S = 3600.0
 RECORDED = [POSE_TOPIC, GOAL_TOPIC, SCORE_TOPIC, TARGET_TOPIC, DEVICE_TARGET_TOPIC,
             "/bihap/feedback/command", "/bihap/device/torque_sensor", "/bihap/operator/hand_yaw", "/clock"]
 
@@ -434,7 +442,7 @@ def graph_specs(work: Path, bag: Path, checkpoint: str, seed: int, metadata: dic
             "target_timeout": 0.5, "torch_threads": 1}),
         NodeSpec("bihap_feedback", "feedback_node", use_sim_time=True),
         NodeSpec("bihap_eval", "game", use_sim_time=True, params={
-            "trigger": "pose", "seed": int(seed), "trial": WARM_UP_TRIAL}),
+            "trigger": "pose", "seed": int(seed), "trial": WARM_UP_TRIAL, "warmup": WARM_UP_HOLD_S}),
         NodeSpec("bihap_eval", "simulated_operator", use_sim_time=True, params={
             "clock": "lockstep", "subject": "A", "seed": int(seed), "initial_yaw": 0.0}),
     ]
