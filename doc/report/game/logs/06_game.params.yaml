@@ -4,3 +4,4 @@
     trial: 2147483647
     trigger: pose
     use_sim_time: true
+    warmup: 3600.0
