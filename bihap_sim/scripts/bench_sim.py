@@ -68,7 +68,8 @@ def topic_rate(steps: int) -> dict:
     proc.send_signal(signal.SIGINT)
     proc.wait(timeout=20)
     ex.shutdown()
-    node.destroy_node()
+    th.join(timeout=10.0)  # spin returns after shutdown: a daemon thread left in rclpy at exit aborts
+    node.destroy_node()    # the interpreter ("terminate called without an active exception")
     rclpy.shutdown()
     n = len(times) - 1
     return {"lockstep_steps_per_s": n / (times[-1] - times[0]) if n > 0 else 0.0, "steps": n}
