@@ -402,3 +402,18 @@ def test_stamps_as_integer_nanoseconds_and_float_seconds() -> None:
     assert stamp_to_ns(stamp) == 1_700_000_000_040_000_001  # exact: no float on the way
     assert stamp_to_seconds(stamp) == pytest.approx(1_700_000_000.04, abs=1e-6)
     assert stamp_to_ns(SimpleNamespace(sec=0, nanosec=999_999_999)) == 999_999_999
+
+
+def test_observation_key_is_episode_step_and_stamp_ns() -> None:
+    from types import SimpleNamespace
+
+    from bihap_common.stamps import observation_key
+
+    def obs(episode, step, sec, nanosec):
+        return SimpleNamespace(episode=episode, step=step, header=SimpleNamespace(stamp=SimpleNamespace(
+            sec=sec, nanosec=nanosec)))
+
+    assert observation_key(obs(2, 0, 4, 40_000_000)) == (2, 0, 4_040_000_000)
+    assert observation_key(obs(2, 0, 4, 40_000_000)) == observation_key(obs(2, 0, 4, 40_000_000))
+    assert observation_key(obs(2, 0, 4, 40_000_000)) != observation_key(obs(2, 0, 4, 80_000_000))
+    assert observation_key(obs(2, 0, 4, 40_000_000)) != observation_key(obs(3, 0, 4, 40_000_000))

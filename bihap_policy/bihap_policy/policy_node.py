@@ -37,7 +37,7 @@ from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import run_node
 from bihap_common.params import declare_parameters
 from bihap_common.qos import recorded_stream_qos
-from bihap_common.stamps import stamp_to_ns
+from bihap_common.stamps import observation_key, stamp_to_ns
 from bihap_msgs.msg import HandCommand, HandObservation
 from bihap_policy.obs_builder import ObservationError, build_goal, build_observation
 from bihap_policy.params import PARAMETERS, policy_node_config
@@ -108,7 +108,7 @@ class PolicyNode(Node):
     def _on_obs(self, msg: HandObservation) -> None:
         self.counters["observations"] += 1
         if self._held is not None:
-            if _same_observation(self._held[0], msg):
+            if observation_key(self._held[0]) == observation_key(msg):
                 # the sim's re-send of an unanswered observation 0 (sim_node.START_RESEND) while
                 # it waits here for its target: still the same step. (A copy of one already
                 # answered is answered again below: that answer may be the one that was lost.)
@@ -191,12 +191,6 @@ class PolicyNode(Node):
         values["latency_p50_ms"] = f"{lat[0]:.3f}"
         values["latency_p99_ms"] = f"{lat[1]:.3f}"
         self.diagnostics.publish_status("bihap_policy: policy_node", WARN if bad else OK, message, values)
-
-
-def _same_observation(a: HandObservation, b: HandObservation) -> bool:
-    """The same step of the same episode with the same stamp (a re-sent copy)."""
-    return (a.episode, a.step, a.header.stamp.sec, a.header.stamp.nanosec) == \
-        (b.episode, b.step, b.header.stamp.sec, b.header.stamp.nanosec)
 
 
 def main(args: list[str] | None = None) -> int:

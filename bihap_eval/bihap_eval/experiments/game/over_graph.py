@@ -109,7 +109,7 @@ from bihap_common.angles import yaw_from_quaternion
 from bihap_common.graph_match import reaches_wanted_reader
 from bihap_common.qos import recorded_stream_qos
 from bihap_common.serialized_stamped import StampedTailReader
-from bihap_common.stamps import stamp_to_ns
+from bihap_common.stamps import observation_key, stamp_to_ns
 from bihap_eval.bags.storage import read_bag_decoded
 from bihap_eval.experiments.cli import Options
 from bihap_eval.experiments.tables import fill_yaw_pose
@@ -268,13 +268,13 @@ class GameConductor:
     # ------------------------------------------------------------ inputs
     def _on_obs(self, msg: Any) -> None:
         with self._cond:
-            ns = stamp_to_ns(msg.header.stamp)
-            if (int(msg.episode), int(msg.step), ns) == self.last_obs:
+            key = observation_key(msg)
+            if key == self.last_obs:
                 # the sim's re-send of an unanswered observation 0 (sim_node.START_RESEND): the
                 # step is already pending or released; the policy answers the copy itself
                 self.repeated_observations += 1
                 return
-            self.last_obs = (int(msg.episode), int(msg.step), ns)
+            self.last_obs = key
             self.obs_count += 1
             if msg.object_dropped:
                 self.dropped_episodes.add(int(msg.episode))
