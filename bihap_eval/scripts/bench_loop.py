@@ -9,7 +9,8 @@ process is the test side (an rclpy node) *and* the device: a pty speaking the wi
 (:class:`bihap_device.emulator_server.PtyTransport` + the device's handshake,
 :class:`bihap_device.session.DeviceSessions`) that streams IMU 200 Hz, motor state 100 Hz and
 torque-sensor 500 Hz frames like the device, and time-stamps every torque frame the bridge
-writes. All times are ``time.monotonic()`` of this machine (one clock for every process).
+writes when it arrives (between its stream's 0.5 ms ticks it blocks on the pty; until session 16
+it slept 0.5 ms between polls, which added 0-0.5 ms to every command path's numbers). All times are ``time.monotonic()`` of this machine (one clock for every process).
 
 Paths (p50 / p99 over the samples, ms, and as a ratio to the bare hop's p50 / p99):
 
@@ -38,6 +39,7 @@ import json
 import math
 import os
 import random
+import select
 import signal
 import subprocess
 import sys
@@ -202,7 +204,11 @@ class BenchDevice:
             for peer in s.take_hangups():
                 tr.hangup(peer)
                 s.close(peer)
-            self._stop.wait(0.0005)
+            # block on the link until the stream's next tick: a torque frame the bridge writes is
+            # read (and time-stamped) when it arrives, as a device's UART interrupt would, not at
+            # the next 0.5 ms poll (that polling added 0-0.5 ms to every command path, up to
+            # session 15)
+            select.select(tr.fds(), [], [], max(0.0, t0 + k * 0.0005 - time.monotonic()))
 
 
 class Graph:
