@@ -138,6 +138,11 @@ def provenance_lines(result: dict) -> list[str]:
         lines.append(f"- bag: `{result['bag']}`; metrics: {result.get('metrics_source', '')}")
     if pv.get("checkpoint"):
         lines.append(f"- checkpoint: `{pv['checkpoint']}`")
+    machine = pv.get("machine") or {}
+    if machine.get("before") and machine.get("after"):
+        lines.append(f"- machine speed (`bihap_eval.experiments.machine`: the simulation core alone, no ROS): "
+                     f"{machine['before']['core_steps_per_s']} steps/s before the run, "
+                     f"{machine['after']['core_steps_per_s']} after")
     return lines
 
 

@@ -11,7 +11,10 @@ NAME is one of :data:`EXPERIMENTS`; each lives in its own module with
 The result is written to ``DIR/<name>.json`` (default DIR ``out/experiments``), with its
 provenance taken at the *start*: the command line, the git revision, whether the tree was dirty
 (and the sha256 of its diff), the checkpoint with its sha256, the seed and the start and end
-times, for ``./bihap report DIR``. A dirty tree is refused unless ``--allow-dirty`` (then the
+times, and the machine's speed before and after the run
+(:func:`bihap_eval.experiments.machine.machine_reference`: the simulation core's steps/s, so a
+rate measured on a slow minute of a shared machine is told apart from slow code), for
+``./bihap report DIR``. A dirty tree is refused unless ``--allow-dirty`` (then the
 diff hash is recorded). Paths inside the repository are written relative to it.
 ``--json`` prints it on stdout (progress goes to stderr). Exit code 0 on success, 1
 when the experiment failed, 2 on bad options, 130 on Ctrl-C (nodes stopped, the bag
@@ -30,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from bihap_common.provenance import code_state, sha256_file
+from bihap_eval.experiments.machine import machine_reference
 from bihap_eval.graph.runner import GraphError, git_revision, sigterm_as_interrupt
 from bihap_eval.workspace import workspace_root
 
@@ -163,6 +167,7 @@ def main(argv: list[str] | None = None) -> int:
               "the code that made it, or pass --allow-dirty (the diff's sha256 is then recorded)", file=sys.stderr)
         return 2
 
+    machine_before = machine_reference()
     undo = sigterm_as_interrupt()
     t0 = time.monotonic()
     try:
@@ -175,8 +180,10 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         undo()
-    result["provenance"] = {**prov, "finished": time.strftime("%Y-%m-%d %H:%M:%S")}
-    result["wall_s"] = round(time.monotonic() - t0, 1)
+    wall_s = round(time.monotonic() - t0, 1)
+    result["provenance"] = {**prov, "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
+                            "machine": {"before": machine_before, "after": machine_reference()}}
+    result["wall_s"] = wall_s
     result = relative_paths(jsonable(result), workspace_root())
     path = opts.out / f"{module.NAME.replace('-', '_')}.json"
     path.write_text(json.dumps(result, indent=1))
