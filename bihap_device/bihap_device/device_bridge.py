@@ -11,7 +11,7 @@ for ``transport:=stock``), at most ``state_rate`` Hz; at once on a link change; 
 while down, with why and since when; WARN for device faults, a refused configuration or an unauthenticated TCP link;
 orientation WARN when yaw comes from gyro integration). ``DeviceState.connected`` is
 true only while a session (a handshake the device answered) is up and frames arrive.
-Subscribes ``/bihap/feedback/command`` (bihap_msgs/FeedbackCommand). Service
+Subscribes ``/bihap/feedback/command`` (bihap_msgs/FeedbackCommand, read from its bytes). Service
 ``/bihap/device/recentre`` (std_srvs/Trigger).
 
 ``transport:=stock`` (the tethered stock-parts configuration): the same topics from a GY-95T
@@ -42,7 +42,7 @@ from std_srvs.srv import Trigger
 from bihap_common.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import run_node
 from bihap_common.params import allowed_texts, declare_parameters
-from bihap_common.serialized_stamped import checked_template
+from bihap_common.serialized_stamped import StampedTailReader, checked_template
 from bihap_msgs.msg import DeviceState, FeedbackCommand
 
 from . import protocol as p
@@ -68,6 +68,11 @@ deeper queue a bridge that fell behind a 200 Hz stream would render every torque
 depth x 5 ms late instead of catching up at once (the likely cause of a feed-forward rise time
 of 59 ms instead of ~18 ms in one device-torque test run on a loaded machine)."""
 
+
+COMMAND_FIELDS = StampedTailReader("3dB")
+"""A FeedbackCommand's fields after its header, read from its bytes: torque (N*m), vibration
+amplitude (0..1) and frequency (Hz), float64, then the task state (uint8) - the feedback node's
+``COMMAND_TAIL``, whose layout it checks against rclpy when it starts."""
 
 POSE_DOUBLES = 7      #: PoseStamped's trailing float64 fields: position (3), orientation (4)
 WRENCH_DOUBLES = 6    #: WrenchStamped's: force (3), torque (3)
@@ -160,10 +165,12 @@ class DeviceBridgeNode(Node):
         self.pub_state = self.create_publisher(DeviceState, "/bihap/device/state", 10)
         self.pub_torque = self.create_publisher(WrenchStamped, "/bihap/device/torque_sensor", 10)
         self._graph = GraphLook(self, self.pub_imu, self.pub_torque)
+        self._commands_unreadable = 0  # FeedbackCommand bytes that were not one (dropped)
         where = (f"GY-95T {self._values['imu_url']} + SimpleFOC {self._values['motor_url']}"
                  if self.transport == "stock" else str(self._values["url"]))
         self.diagnostics = DiagnosticsPublisher(self, where)
-        self.create_subscription(FeedbackCommand, "/bihap/feedback/command", self._on_command, COMMAND_QOS)
+        self.create_subscription(FeedbackCommand, "/bihap/feedback/command", self._on_command_bytes, COMMAND_QOS,
+                                 raw=True)
         self.create_service(Trigger, "/bihap/device/recentre", self._on_recentre)
         # DeviceState rides on the device's own reports (no 100 Hz timer waking the executor)
         self._state_pacer = ReportPacer(float(self._values["state_rate"]), 1.0 / STATE_KEEPALIVE_HZ)
@@ -329,6 +336,7 @@ class DeviceBridgeNode(Node):
         values = dict(s)
         values["imu_rate_hz"] = f"{(n_imu - i0) / dt:.1f}"
         values["torque_sensor_rate_hz"] = f"{(n_torque - q0) / dt:.1f}"
+        values["commands_unreadable"] = str(self._commands_unreadable)
         values["rtt_ms"] = "nan" if math.isnan(s["rtt_s"]) else f"{s['rtt_s'] * 1e3:.2f}"
         if s["orientation_source"] == "fused":
             ori_level, ori_message = OK, "fused orientation from the device IMU"
@@ -344,8 +352,25 @@ class DeviceBridgeNode(Node):
 
     # ------------------------------------------------------------------ ROS -> device
 
+    def _on_command_bytes(self, data: bytes) -> None:
+        """A FeedbackCommand as CDR bytes (``raw=True``): its torque and vibration read with one
+        ``struct.unpack_from`` (:data:`COMMAND_FIELDS`); rclpy's conversion of the message into
+        Python objects cost ~35 us a command, on the path from a pose to the torque frame (issue
+        18). Unreadable bytes are dropped and counted (``commands_unreadable`` on /diagnostics)."""
+        try:
+            torque, amplitude, frequency, _state = COMMAND_FIELDS.read(data)[2]
+        except ValueError as exc:
+            self._commands_unreadable += 1
+            self.get_logger().warn(f"unreadable feedback command dropped: {exc}", throttle_duration_sec=1.0)
+            return
+        self._set_command(torque, amplitude, frequency)
+
     def _on_command(self, msg: FeedbackCommand) -> None:
-        if not self.core.set_command(msg.torque, msg.vibration_amplitude, msg.vibration_frequency):
+        """A decoded FeedbackCommand (the subscription takes bytes: :meth:`_on_command_bytes`)."""
+        self._set_command(msg.torque, msg.vibration_amplitude, msg.vibration_frequency)
+
+    def _set_command(self, torque: float, amplitude: float, frequency: float) -> None:
+        if not self.core.set_command(torque, amplitude, frequency):
             self.get_logger().warn("feedback command rejected (NaN/Inf)", throttle_duration_sec=1.0)
 
     def _on_recentre(self, request, response):

@@ -94,6 +94,15 @@ READ_CHUNK = 65536
 """Most bytes one read takes (one read takes everything that is there, up to this)."""
 
 
+def _plain_fd(port: serial.SerialBase) -> int | None:
+    """The file descriptor of a port that is one (a serial port, a pty); None for a socket
+    (``socket://``: pyserial's ``write`` sends all of it) or a port without one (``loop://``)."""
+    if _socket_of(port) is not None:
+        return None
+    fd = getattr(port, "fd", None)
+    return fd if isinstance(fd, int) and fd >= 0 else None
+
+
 class _Reader:
     """One wake and one system call per read burst on a port's file descriptor.
 
@@ -179,6 +188,7 @@ class SerialLink:
         self.resolved: str = ""
         """What the present (or last) connection opened: the resolved path, or the URL."""
         self._port: serial.SerialBase | None = None
+        self._write_fd: int | None = None  # the port's own file descriptor (serial port, pty), else None
         self._write_lock = threading.Lock()
         self._stop = threading.Event()
         self._drop = threading.Event()
@@ -220,7 +230,7 @@ class SerialLink:
                 self.stats.write_failures += 1
                 return False
             try:
-                port.write(data)
+                self._write(port, data)
             except (serial.SerialException, OSError, ValueError) as exc:
                 self.stats.write_failures += 1
                 self._error(f"write to {self.resolved}: {exc}")
@@ -228,6 +238,23 @@ class SerialLink:
                 return False
             self.stats.bytes_tx += len(data)
             return True
+
+    def _write(self, port: serial.SerialBase, data: bytes) -> None:
+        """One ``os.write`` on the port's descriptor when it takes everything (a command frame
+        always fits the driver's buffer); pyserial's ``write`` for the rest, or for ports without
+        one (sockets, ``loop://``). pyserial's posix ``write`` also waits in a ``select`` for the
+        descriptor to become writable again *after* every write that succeeded, and builds a
+        ``Timeout`` object: ~10 us per frame on the torque-command path (issue 18)."""
+        fd = self._write_fd
+        if fd is not None:
+            try:
+                n = os.write(fd, data)
+            except BlockingIOError:  # the driver's buffer is full: pyserial waits for room
+                n = 0
+            if n == len(data):
+                return
+            data = data[n:]
+        port.write(data)
 
     # ------------------------------------------------------------------ thread
 
@@ -261,7 +288,7 @@ class SerialLink:
 
     def _close(self) -> None:
         with self._write_lock:
-            port, self._port = self._port, None
+            port, self._port, self._write_fd = self._port, None, None
         if port is not None:
             try:
                 port.close()
@@ -282,7 +309,7 @@ class SerialLink:
             delay = self.backoff_initial
             self._drop.clear()
             with self._write_lock:
-                self._port = port
+                self._port, self._write_fd = port, _plain_fd(port)
             self.stats.connects += 1
             if self._on_connect is not None:
                 hello = self._safe(self._on_connect)

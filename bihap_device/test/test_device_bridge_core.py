@@ -453,3 +453,40 @@ def test_an_unread_torque_stream_is_counted_not_decoded_and_decoded_again_once_r
     finally:
         core.stop()
         dev.close()
+
+
+def test_a_write_goes_to_the_ports_descriptor_and_falls_back_to_pyserial_when_it_is_full():
+    """SerialLink._write: one os.write on the port's descriptor when it takes the frame; when the
+    descriptor's buffer is full (non-blocking, as pyserial opens it) the frame goes through
+    pyserial's write, which waits for room, so nothing is lost either way."""
+    from bihap_device.link import SerialLink  # noqa: PLC0415 - beside the other link test's import
+
+    class Port:
+        def __init__(self) -> None:
+            self.written: list[bytes] = []
+
+        def write(self, data: bytes) -> int:
+            self.written.append(bytes(data))
+            return len(data)
+
+    r, w = os.pipe()
+    try:
+        os.set_blocking(w, False)
+        link = SerialLink("loop://", on_bytes=lambda _data: None)
+        port = Port()
+        link._write_fd = w
+        link._write(port, b"frame-1\x00")
+        assert os.read(r, 100) == b"frame-1\x00" and port.written == []
+        while True:  # fill the pipe
+            try:
+                os.write(w, b"x" * 4096)
+            except BlockingIOError:
+                break
+        link._write(port, b"frame-2\x00")
+        assert port.written == [b"frame-2\x00"]
+        link._write_fd = None  # a socket or loop:// port: pyserial only
+        link._write(port, b"frame-3\x00")
+        assert port.written == [b"frame-2\x00", b"frame-3\x00"]
+    finally:
+        os.close(r)
+        os.close(w)

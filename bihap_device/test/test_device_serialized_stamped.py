@@ -71,3 +71,28 @@ def test_rejects_big_endian_or_short_templates() -> None:
         SerializedStamped(bytes(template), POSE_DOUBLES)
     with pytest.raises(ValueError, match="cannot hold"):
         SerializedStamped(b"\x00\x01\x00\x00" + bytes(8), 2)
+
+
+@pytest.mark.parametrize("frame_id", ["", "a", "bihap_feedback", "x" * 31])
+def test_the_bridge_reads_a_feedback_commands_fields_from_its_bytes(frame_id) -> None:
+    """The bridge takes /bihap/feedback/command as bytes (device_bridge.COMMAND_FIELDS): every
+    frame-id length, the values rclpy serialised, read back exactly; bytes too short to be one are
+    a ValueError (the node drops and counts them)."""
+    from bihap_device.device_bridge import COMMAND_FIELDS  # noqa: PLC0415 - with the test's imports
+    from bihap_msgs.msg import FeedbackCommand  # noqa: PLC0415
+
+    msg = FeedbackCommand()
+    msg.header.frame_id, msg.header.stamp.sec, msg.header.stamp.nanosec = frame_id, 5, 6
+    msg.torque, msg.vibration_amplitude, msg.vibration_frequency = -0.0123, 0.75, 180.0
+    msg.task_state.state = 3
+    data = serialize_message(msg)
+    # what another process's rmw_fastrtps delivers: the payload padded to a multiple of 4 bytes
+    # (a FeedbackCommand ends in a uint8), the encapsulation options still 0
+    padded = data + b"\0" * (-len(data) % 4)
+    for raw in (data, padded):
+        sec, ns, (torque, amplitude, frequency, state) = COMMAND_FIELDS.read(raw)
+        assert (sec, ns, torque, amplitude, frequency, state) == (5, 6, -0.0123, 0.75, 180.0, 3)
+    with pytest.raises(ValueError):
+        COMMAND_FIELDS.read(data[:12])
+    with pytest.raises(ValueError):  # longer than any padding: not this message
+        COMMAND_FIELDS.read(data + b"\0" * 8)

@@ -139,6 +139,7 @@ class BenchDevice:
         self.imu_steps: list[tuple[float, float]] = []      # (monotonic s when written, new yaw)
         self.yaw = 0.0
         self._replies: list[p.Message] = []
+        self._rx_time = 0.0  # monotonic s at which the bytes being handled were read
         self._seq = p.Sequencer()
         self.sessions = DeviceSessions(DEVICE_ID, None, deliver=self._deliver,
                                        stamp=lambda m: self._seq.stamp(m, int(time.monotonic() * 1e6)),
@@ -147,8 +148,8 @@ class BenchDevice:
         self._thread = threading.Thread(target=self._run, name="bench-device", daemon=True)
 
     def _deliver(self, msg: p.Message) -> None:
-        if isinstance(msg, p.TorqueCommand):
-            self.torque_frames.append((time.monotonic(), float(msg.torque)))
+        if isinstance(msg, p.TorqueCommand):  # (time-stamped when its bytes were read: _rx_time)
+            self.torque_frames.append((self._rx_time, float(msg.torque)))
         elif isinstance(msg, p.Ping):
             self._replies.append(p.Pong(nonce=msg.nonce, ping_stamp_us=msg.stamp_us))
 
@@ -168,7 +169,7 @@ class BenchDevice:
         k = 0  # 2 kHz ticks: IMU every 10th, motor state every 20th, torque sensor every 4th
         while not self._stop.is_set():
             opened, closed, chunks = tr.poll()
-            now = time.monotonic()
+            now = self._rx_time = time.monotonic()
             for peer in opened:
                 s.open(peer, now)
             for peer in closed:
@@ -312,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
             torque = -torque
             cmd = FeedbackCommand()
             cmd.torque = torque
-            flips.append(time.monotonic())
+            flips.append(time.monotonic())  # (the message built first, as the bare hop's)
             cmd_pub.publish(cmd)
             time.sleep(0.02)
         time.sleep(0.2)
@@ -334,8 +335,10 @@ def main(argv: list[str] | None = None) -> int:
         for i in range(args.reversals * 4):
             if i % 4 == 0:
                 yaw = -yaw
+            msg = _pose(yaw)  # built before the clock is read, as the bare hop's
+            if i % 4 == 0:
                 jumps.append(time.monotonic())
-            pose_pub.publish(_pose(yaw))
+            pose_pub.publish(msg)
             time.sleep(0.04)
         time.sleep(0.3)
         lat, sign = _first_change_latencies(jumps, device.torque_frames)

@@ -1,7 +1,8 @@
 """ROS 2 node ``feedback_node``: a thin shell over :class:`~bihap_feedback.strategy.FeedbackStrategy`.
 
 Subscribes
-    /bihap/object/pose        geometry_msgs/PoseStamped   cube pose (best effort)
+    /bihap/object/pose        geometry_msgs/PoseStamped   cube pose (best effort; read from its bytes,
+                                                          like the target: ``_pose_bytes_yaw``)
     /bihap/task/goal          geometry_msgs/PoseStamped   task target (reliable, on change)
     /bihap/end_effect_target  geometry_msgs/PoseStamped   goal when no task goal is known and
                                                           ``goal_fallback_to_target`` (best effort)
@@ -55,7 +56,7 @@ from rclpy.time import Time
 from bihap_common.diagnostics import OK, WARN, DiagnosticsPublisher
 from bihap_common.node_main import run_node
 from bihap_common.params import declare_parameters
-from bihap_common.serialized_stamped import checked_template
+from bihap_common.serialized_stamped import StampedTailReader, checked_template
 from bihap_msgs.msg import DeviceState, FeedbackCommand, FeedbackState, HandObservation
 from bihap_msgs.msg import TaskState as TaskStateMsg
 
@@ -98,6 +99,22 @@ def _pose_yaw(msg: PoseStamped) -> float:
     return pose_yaw((p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
 
 
+_POSE_TAIL = StampedTailReader(7)
+"""A PoseStamped's position and orientation read from its CDR bytes (``raw=True``)."""
+
+
+def _pose_bytes_yaw(data: bytes) -> float:
+    """Yaw (rad) of a PoseStamped's CDR bytes, as :func:`_pose_yaw`; ``ValueError`` for bytes that
+    are not one (too short, not little-endian CDR).
+
+    The object pose (every simulator step) and the fallback end-effect target (200 Hz) are taken
+    as bytes: rclpy's conversion of a received PoseStamped into Python objects cost ~50 us of the
+    ~70 us that answering a pose took here (``rclpy.serialization.deserialize_message``, warm),
+    on the path from a pose to the device's torque frame (issue 18)."""
+    v = _POSE_TAIL.read(data)[2]
+    return pose_yaw(v[0:3], v[3:7])
+
+
 class FeedbackNode(Node):
     """Error-adaptive feedback node; parameters: every FeedbackParams field + NODE_PARAMS."""
 
@@ -125,7 +142,8 @@ class FeedbackNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
-        self.create_subscription(PoseStamped, "/bihap/object/pose", self._on_object, _STREAM_QOS)
+        self.create_subscription(PoseStamped, "/bihap/object/pose", self._on_object_bytes, _STREAM_QOS,
+                                 raw=True)
         self.create_subscription(PoseStamped, "/bihap/task/goal", self._on_task_goal, _GOAL_QOS)
         self._update_target_subscription()
         self.create_subscription(DeviceState, "/bihap/device/state", self._on_device, _STREAM_QOS)
@@ -150,14 +168,33 @@ class FeedbackNode(Node):
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
-    def _store_pose(self, msg: PoseStamped, name: str, topic: str) -> None:
-        if not self._inputs.store_yaw(name, _pose_yaw(msg), self._now_ns()):
+    def _store_yaw(self, yaw: float, name: str, topic: str, now: Time) -> None:
+        if not self._inputs.store_yaw(name, yaw, now.nanoseconds):
             self._reject(f"non-finite or zero-norm pose on {topic}")
 
-    def _on_object(self, msg: PoseStamped) -> None:
-        self._store_pose(msg, "object", "/bihap/object/pose")
+    def _store_pose_bytes(self, data: bytes, name: str, topic: str) -> bool:
+        """Store the yaw of a pose's bytes and step (event-driven); False for unreadable bytes
+        (dropped and counted, the input left as it was)."""
+        try:
+            yaw = _pose_bytes_yaw(data)
+        except ValueError as exc:
+            self._reject(f"unreadable message on {topic} (dropped): {exc}")
+            return False
+        now = self.get_clock().now()
+        self._store_yaw(yaw, name, topic, now)
         if self._event_driven:
-            self._step()
+            self._step(now=now)
+        return True
+
+    def _on_object_bytes(self, data: bytes) -> None:
+        self._store_pose_bytes(data, "object", "/bihap/object/pose")
+
+    def _on_object(self, msg: PoseStamped) -> None:
+        """A decoded object pose (the subscription takes bytes: :meth:`_on_object_bytes`)."""
+        now = self.get_clock().now()
+        self._store_yaw(_pose_yaw(msg), "object", "/bihap/object/pose", now)
+        if self._event_driven:
+            self._step(now=now)
 
     def _on_task_goal(self, msg: PoseStamped) -> None:
         ok, news = self._inputs.store_task_goal(_pose_yaw(msg), self._now_ns())
@@ -167,10 +204,8 @@ class FeedbackNode(Node):
         if self._event_driven and news:
             self._step()  # a repeat of the goal in force changes no input: no step, no command
 
-    def _on_target(self, msg: PoseStamped) -> None:
-        self._store_pose(msg, "target", "/bihap/end_effect_target")
-        if self._event_driven:
-            self._step()
+    def _on_target_bytes(self, data: bytes) -> None:
+        self._store_pose_bytes(data, "target", "/bihap/end_effect_target")
 
     def _on_device(self, msg: DeviceState) -> None:
         speed = float(msg.flywheel_speed)
@@ -187,7 +222,7 @@ class FeedbackNode(Node):
         wanted = self._inputs.wants_target(self._now_ns())
         if wanted and self._target_sub is None:
             self._target_sub = self.create_subscription(
-                PoseStamped, "/bihap/end_effect_target", self._on_target, _STREAM_QOS)
+                PoseStamped, "/bihap/end_effect_target", self._on_target_bytes, _STREAM_QOS, raw=True)
         elif not wanted and self._target_sub is not None:
             self.destroy_subscription(self._target_sub)
             self._target_sub = None
@@ -206,9 +241,11 @@ class FeedbackNode(Node):
                          self._last_step_was_event):
             self._step(event=False)
 
-    def _step(self, event: bool = True) -> None:
-        """Run the strategy and publish; ``event``: an input's arrival (else the timer's tick)."""
-        now = self.get_clock().now()
+    def _step(self, event: bool = True, now: Time | None = None) -> None:
+        """Run the strategy and publish; ``event``: an input's arrival (else the timer's tick);
+        ``now``: the node clock's time of that arrival (None: read it here)."""
+        if now is None:
+            now = self.get_clock().now()
         now_ns = now.nanoseconds
         if now_ns == 0:
             return  # use_sim_time before the first /clock: no time yet (a timer would not fire either)

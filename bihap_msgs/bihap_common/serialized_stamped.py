@@ -36,7 +36,10 @@ from typing import Any
 CDR_LITTLE_ENDIAN = b"\x00\x01"
 """The encapsulation kind of little-endian plain CDR (the first two bytes)."""
 _STAMP = struct.Struct("<iI")
+_STAMP_AND_LENGTH = struct.Struct("<iII")  # the stamp, then the frame id's length (with its NUL)
 _STAMP_OFFSET = 4
+#: CDR alignment of a tail's first field, by its struct code (bytes, relative to the CDR body)
+_ALIGNMENT = {"d": 8, "q": 8, "Q": 8, "f": 4, "i": 4, "I": 4, "l": 4, "L": 4, "h": 2, "H": 2}
 
 
 class SerializedStamped:
@@ -102,15 +105,25 @@ class StampedTailReader:
     """The stamp and the fixed-size tail fields of received CDR bytes (see the module).
 
     Args:
-        tail: as :class:`SerializedStamped`'s (PoseStamped 7: position, orientation).
+        tail: as :class:`SerializedStamped`'s (PoseStamped 7: position, orientation;
+            FeedbackCommand ``"3dB"``); no padding inside it (the :mod:`struct` format as written).
 
-    :meth:`read` raises ValueError for bytes that are not little-endian CDR or too short to
-    hold a stamp and the tail (a caller drops and counts them).
+    The tail is found from the frame id's length (the header is a stamp and a string), not from
+    the end of the bytes: rmw_fastrtps pads a payload that crosses processes to a multiple of 4
+    bytes without saying so in the encapsulation options (a FeedbackCommand, which ends in a
+    uint8, arrives as 48 bytes where ``serialize_message`` gives 45), so the end-relative
+    offset of the writer would read three bytes too far.
+
+    :meth:`read` raises ValueError for bytes that are not little-endian CDR, too short to hold a
+    stamp, the frame id and the tail, or longer than that by more than that padding (a caller
+    drops and counts them).
     """
 
     def __init__(self, tail: int | str) -> None:
         fmt = f"{tail}d" if isinstance(tail, int) else tail
         self._tail = struct.Struct("<" + fmt)
+        first = fmt.lstrip("0123456789")[:1]
+        self._align = _ALIGNMENT.get(first, 1)
         self._min_len = _STAMP_OFFSET + _STAMP.size + 4 + self._tail.size  # (+ the frame id's length)
 
     def read(self, data: bytes) -> tuple[int, int, tuple[Any, ...]]:
@@ -118,8 +131,14 @@ class StampedTailReader:
         if data[:2] != CDR_LITTLE_ENDIAN or len(data) < self._min_len:
             raise ValueError(f"not a little-endian CDR message with a stamp and {self._tail.format!r}: "
                              f"{len(data)} bytes, encapsulation {bytes(data[:4]).hex()}")
-        sec, nanosec = _STAMP.unpack_from(data, _STAMP_OFFSET)
-        return sec, nanosec, self._tail.unpack_from(data, len(data) - self._tail.size)
+        sec, nanosec, n = _STAMP_AND_LENGTH.unpack_from(data, _STAMP_OFFSET)
+        body = _STAMP.size + 4 + n  # after the frame id, counted from the CDR body's start (byte 4)
+        offset = _STAMP_OFFSET + -(-body // self._align) * self._align
+        extra = len(data) - offset - self._tail.size
+        if not 0 <= extra <= 3:
+            raise ValueError(f"not a message with a stamp, a frame id of {n} bytes and {self._tail.format!r}: "
+                             f"{len(data)} bytes")
+        return sec, nanosec, self._tail.unpack_from(data, offset)
 
 
 def checked_template(cls: type, tail: int | str, build: Callable[[str, int, int, Sequence[float]], Any],
