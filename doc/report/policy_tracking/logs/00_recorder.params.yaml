@@ -1,4 +1,4 @@
 /**:
   ros__parameters:
-    output: /tmp/rep15/out/report17/bags/policy_tracking
+    output: /tmp/w16/out/report21/bags/policy_tracking
     poll_period: 0.1
