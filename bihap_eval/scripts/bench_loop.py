@@ -26,6 +26,11 @@ Paths (p50 / p99 over the samples, ms, and as a ratio to the bare hop's p50 / p9
    between +-0.3 rad every 4 poses at 25 Hz, so each jump reverses the torque; also reported:
    ``reversal sign``, from that first changed frame to the first frame of the new sign (the
    bridge's slew limit).
+   ``pose -> torque frame floor``: the same topology with no work in it - a pose published ->
+   a relay process (events executor, raw messages) publishes a ready FeedbackCommand -> a second
+   relay writes a ready frame on a pty of this process's -> read here: what two rclpy hops and a
+   pty write cost on this machine at this minute; the path's ``p50_ratio_to_floor`` says what the
+   feedback node's and the bridge's own work adds.
 4. ``IMU frame -> EF_t``: an IMU frame written on the link -> the ``/bihap/end_effect_target``
    carrying it received (the device's yaw steps by 0.2 rad every 40 samples).
 
@@ -46,6 +51,7 @@ import sys
 import tempfile
 import threading
 import time
+import tty
 from pathlib import Path
 
 import numpy as np
@@ -86,6 +92,38 @@ ex.add_node(n)
 try:
     while rclpy.ok():
         ex.spin_once(timeout_sec=0.1)  # (EventsExecutor.spin() hangs in these rclpy wheels)
+except BaseException:
+    pass
+'''
+
+RELAY = r'''
+import os, sys, rclpy
+from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy, DurabilityPolicy
+from rclpy.serialization import serialize_message
+from geometry_msgs.msg import PoseStamped
+from bihap_msgs.msg import FeedbackCommand
+from bihap_common.node_main import make_executor
+stream = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                    durability=DurabilityPolicy.VOLATILE)
+command = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+role = sys.argv[1]
+rclpy.init()
+n = rclpy.create_node("bench_floor_" + role)
+if role == "pose_to_command":  # the feedback node's topology, no work: a pose in, a command out
+    pub = n.create_publisher(FeedbackCommand, "/bench/floor_command", 10)
+    ready = serialize_message(FeedbackCommand())
+    n.create_subscription(PoseStamped, "/bench/floor_pose", lambda _d: pub.publish(ready), stream, raw=True)
+else:                          # the bridge's: a command in, a frame written on a pty
+    fd = os.open(sys.argv[2], os.O_WRONLY | os.O_NOCTTY)
+    frame = bytes.fromhex(sys.argv[3])
+    n.create_subscription(FeedbackCommand, "/bench/floor_command", lambda _d: os.write(fd, frame), command,
+                          raw=True)
+ex = make_executor("events")
+ex.add_node(n)
+try:
+    while rclpy.ok():
+        ex.spin_once(timeout_sec=0.1)
 except BaseException:
     pass
 '''
@@ -285,6 +323,11 @@ def main(argv: list[str] | None = None) -> int:
         for kind, key in (("single", "bare_hop"), ("events", "bare_hop_events_executor")):
             results[key] = _pct(_bare_hops(node, graph, kind, args.reversals))
             print(f"[bench] {key}: {results[key]}", flush=True)
+        # ... and the floor of the pose -> torque path's topology: the same two hops and the pty
+        # write through two relay processes that do no work (events executor, raw messages)
+        results["pose_to_torque_frame_floor"] = _pct(_floor(node, graph, args.reversals))
+        print(f"[bench] pose -> torque frame floor (two no-work relays): {results['pose_to_torque_frame_floor']}",
+              flush=True)
 
         results["subscribe_all"] = bool(args.subscribe_all)
         if args.subscribe_all:
@@ -365,10 +408,13 @@ def main(argv: list[str] | None = None) -> int:
         results["device_bridge_threads_percent"] = {
             k: round(100 * (v - threads0.get(k, 0.0)) / (t_end - t_cpu0), 2) for k, v in threads1.items()}
         hop50, hop99 = results["bare_hop"]["p50_ms"], results["bare_hop"]["p99_ms"]
-        for key in ("command_to_frame", "pose_to_torque_frame", "imu_frame_to_ef_t"):
+        for key in ("command_to_frame", "pose_to_torque_frame", "imu_frame_to_ef_t", "pose_to_torque_frame_floor"):
             r = results[key]
             r["p50_ratio_to_bare_hop"] = r["p50_ms"] / hop50
             r["p99_ratio_to_bare_hop"] = r["p99_ms"] / hop99
+        floor, path = results["pose_to_torque_frame_floor"], results["pose_to_torque_frame"]
+        path["p50_ratio_to_floor"] = path["p50_ms"] / floor["p50_ms"]
+        path["p99_ratio_to_floor"] = path["p99_ms"] / floor["p99_ms"]
     finally:
         graph.stop()
         device.stop()
@@ -401,6 +447,61 @@ def _bare_hops(node, graph: Graph, kind: str, n: int) -> list[float]:
         time.sleep(0.01)
     time.sleep(0.2)
     return [(pongs[i] - sent[i]) / 2 for i in sent if i in pongs and i > 50]
+
+
+def _floor(node, graph: Graph, n: int) -> list[float]:
+    """Pose published -> frame read on a pty through two relay processes that do no work (s)."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    arrivals: list[float] = []
+    stop = threading.Event()
+
+    def read() -> None:
+        while not stop.is_set():
+            if select.select([master], [], [], 0.05)[0]:
+                os.read(master, 4096)
+                arrivals.append(time.monotonic())
+
+    reader = threading.Thread(target=read, name="bench-floor", daemon=True)
+    reader.start()
+    frame = p.encode(p.TorqueCommand(torque=0.01)).hex()
+    for role, extra in (("command_to_frame", [os.ttyname(slave), frame]), ("pose_to_command", [])):
+        graph.procs[f"floor_{role}"] = subprocess.Popen([sys.executable, "-c", RELAY, role, *extra], env=graph.env,
+                                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    pose_pub = node.create_publisher(PoseStamped, "/bench/floor_pose", STREAM_QOS)
+    _wait(lambda: node.count_subscribers("/bench/floor_pose") > 0
+          and node.count_subscribers("/bench/floor_command") > 0, 30, "floor relays discovery")
+    time.sleep(0.5)  # the relays' own endpoints match each other too
+    sent: list[float] = []
+    try:
+        for _ in range(n + 50):
+            msg = _pose(0.3)
+            n_before = len(arrivals)
+            sent.append(time.monotonic())
+            pose_pub.publish(msg)
+            time.sleep(0.04)  # the pose path's 25 Hz (an idle core wakes slower after a longer gap)
+            if len(arrivals) == n_before:
+                sent[-1] = math.nan  # lost (best effort) or late: not a sample
+    finally:
+        stop.set()
+        reader.join(1.0)
+        os.close(master)
+        os.close(slave)
+    return _match_arrivals(sent, arrivals)[50:]
+
+
+def _match_arrivals(sent: list[float], arrivals: list[float]) -> list[float]:
+    """For each send time (NaN: skip), the delay to the first arrival after it (s)."""
+    out, j = [], 0
+    for s in sent:
+        if math.isnan(s):
+            continue
+        while j < len(arrivals) and arrivals[j] < s:
+            j += 1
+        if j < len(arrivals):
+            out.append(arrivals[j] - s)
+            j += 1
+    return out
 
 
 def _first_change_latencies(events: list[float], frames: list[tuple[float, float]]) -> tuple[list[float], list[float]]:
