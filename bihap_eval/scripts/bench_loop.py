@@ -32,7 +32,7 @@ Paths (p50 / p99 over the samples, ms, and as a ratio to the bare hop's p50 / p9
    pty write cost on this machine at this minute; the path's ``p50_ratio_to_floor`` says what the
    feedback node's and the bridge's own work adds.
 4. ``IMU frame -> EF_t``: an IMU frame written on the link -> the ``/bihap/end_effect_target``
-   carrying it received (the device's yaw steps by 0.2 rad every 40 samples).
+   carrying it received (the device's yaw steps by 0.2 rad every 8 samples, 40 ms).
 
 CPU: each node process's CPU over the run (% of one core, from /proc), and the bridge's
 per-thread CPU. This is a benchmark, not a test: numbers depend on the machine and its load.
@@ -221,7 +221,7 @@ class BenchDevice:
             step = None
             while t0 + k * 0.0005 <= now:
                 if k % 10 == 0:
-                    if (k // 10) % 40 == 0:
+                    if (k // 10) % 8 == 0:  # a yaw step every 8th IMU sample (40 ms, the pose path's cadence)
                         self.yaw = 0.2 if self.yaw == 0.0 else 0.0
                         step = self.yaw
                     qx, qy, qz, qw = _yaw_quat(self.yaw)
@@ -396,7 +396,8 @@ def main(argv: list[str] | None = None) -> int:
                                  lambda m: ef.append((time.monotonic(), _yaw_of(m))), STREAM_QOS)
         time.sleep(0.5)
         n_steps0 = len(device.imu_steps)
-        _wait(lambda: len(device.imu_steps) >= n_steps0 + min(args.reversals, 100), 120, "IMU steps")
+        # as many samples as the other paths (until session 16: 100, so its p99 was the worst sample)
+        _wait(lambda: len(device.imu_steps) >= n_steps0 + args.reversals, 120, "IMU steps")
         results["imu_frame_to_ef_t"] = _pct(_imu_latencies(device.imu_steps[n_steps0:], ef))
         print(f"[bench] IMU frame -> EF_t: {results['imu_frame_to_ef_t']}", flush=True)
 
