@@ -363,13 +363,6 @@ class DeviceBridgeNode(Node):
             self._commands_unreadable += 1
             self.get_logger().warn(f"unreadable feedback command dropped: {exc}", throttle_duration_sec=1.0)
             return
-        self._set_command(torque, amplitude, frequency)
-
-    def _on_command(self, msg: FeedbackCommand) -> None:
-        """A decoded FeedbackCommand (the subscription takes bytes: :meth:`_on_command_bytes`)."""
-        self._set_command(msg.torque, msg.vibration_amplitude, msg.vibration_frequency)
-
-    def _set_command(self, torque: float, amplitude: float, frequency: float) -> None:
         if not self.core.set_command(torque, amplitude, frequency):
             self.get_logger().warn("feedback command rejected (NaN/Inf)", throttle_duration_sec=1.0)
 

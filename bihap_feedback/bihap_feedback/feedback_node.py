@@ -172,29 +172,21 @@ class FeedbackNode(Node):
         if not self._inputs.store_yaw(name, yaw, now.nanoseconds):
             self._reject(f"non-finite or zero-norm pose on {topic}")
 
-    def _store_pose_bytes(self, data: bytes, name: str, topic: str) -> bool:
-        """Store the yaw of a pose's bytes and step (event-driven); False for unreadable bytes
-        (dropped and counted, the input left as it was)."""
+    def _store_pose_bytes(self, data: bytes, name: str, topic: str) -> None:
+        """Store the yaw of a pose's bytes and step (event-driven); unreadable bytes are dropped
+        and counted, the input left as it was."""
         try:
             yaw = _pose_bytes_yaw(data)
         except ValueError as exc:
             self._reject(f"unreadable message on {topic} (dropped): {exc}")
-            return False
+            return
         now = self.get_clock().now()
         self._store_yaw(yaw, name, topic, now)
         if self._event_driven:
             self._step(now=now)
-        return True
 
     def _on_object_bytes(self, data: bytes) -> None:
         self._store_pose_bytes(data, "object", "/bihap/object/pose")
-
-    def _on_object(self, msg: PoseStamped) -> None:
-        """A decoded object pose (the subscription takes bytes: :meth:`_on_object_bytes`)."""
-        now = self.get_clock().now()
-        self._store_yaw(_pose_yaw(msg), "object", "/bihap/object/pose", now)
-        if self._event_driven:
-            self._step(now=now)
 
     def _on_task_goal(self, msg: PoseStamped) -> None:
         ok, news = self._inputs.store_task_goal(_pose_yaw(msg), self._now_ns())
