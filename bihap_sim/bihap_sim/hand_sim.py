@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -259,3 +260,22 @@ class HandSim:
     def close(self) -> None:
         """Release MuJoCo and renderer resources."""
         self._env.close()
+
+
+def core_rate(steps: int, seed: int = 0) -> float:
+    """Steps/s of :meth:`HandSim.step` with a zero action, ``steps`` steps after a reset with
+    ``seed`` (one thread, no ROS): the core's speed on this machine now (``bench_sim.py``, and the
+    machine speed every experiment records, ``bihap_eval.experiments.machine``). Raises
+    ``ValueError`` for ``steps < 1``."""
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1, got {steps}")
+    sim = HandSim()
+    try:
+        sim.reset(seed=seed)
+        action = np.zeros(N_ACTIONS)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sim.step(action)
+        return steps / (time.perf_counter() - t0)
+    finally:
+        sim.close()

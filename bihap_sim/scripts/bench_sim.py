@@ -14,19 +14,7 @@ import subprocess
 import threading
 import time
 
-import numpy as np
-
-from bihap_sim.hand_sim import HandSim
-
-
-def core_rate(steps: int) -> float:
-    sim = HandSim()
-    sim.reset(seed=0)
-    a = np.zeros(20)
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        sim.step(a)
-    return steps / (time.perf_counter() - t0)
+from bihap_sim.hand_sim import core_rate
 
 
 def topic_rate(steps: int) -> dict:

@@ -13,28 +13,15 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-
 #: Control steps of one measurement (~0.2-0.4 s on the 2-core CI machine)
 REFERENCE_STEPS = 200
 
 
 def machine_reference(steps: int = REFERENCE_STEPS) -> dict[str, float | int | str]:
-    """The simulation core's rate now: ``{"core_steps_per_s", "steps", "at"}`` (steps/s of
-    :meth:`HandSim.step` with a zero action after a reset with seed 0; ``at``: local time).
-    Raises ``ValueError`` for ``steps < 1``."""
-    if steps < 1:
-        raise ValueError(f"steps must be >= 1, got {steps}")
-    from bihap_sim.hand_sim import N_ACTIONS, HandSim  # noqa: PLC0415 - lazy: MuJoCo only when measured
+    """The simulation core's rate now: ``{"core_steps_per_s", "steps", "at"}``
+    (:func:`bihap_sim.hand_sim.core_rate`; ``at``: local time). Raises ``ValueError`` for
+    ``steps < 1``."""
+    from bihap_sim.hand_sim import core_rate  # noqa: PLC0415 - lazy: MuJoCo only when measured
 
-    sim = HandSim()
-    try:
-        sim.reset(seed=0)
-        action = np.zeros(N_ACTIONS)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            sim.step(action)
-        rate = steps / (time.perf_counter() - t0)
-    finally:
-        sim.close()
+    rate = core_rate(steps)
     return {"core_steps_per_s": round(rate, 1), "steps": int(steps), "at": time.strftime("%Y-%m-%d %H:%M:%S")}
