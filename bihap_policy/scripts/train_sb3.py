@@ -28,7 +28,8 @@ TD3 uses the same numbers with N(0, 0.2) action noise (our trainer's noise_eps) 
 defaults (policy delay 2, target noise 0.2 clipped at 0.5).
 
 ``DIR`` holds ``config.json`` (hyperparameters, seeds, evaluation protocol, package versions, git
-revision), ``sessions.log`` (one JSON line per start: time, revision, env steps at start),
+revision), ``sessions.log`` (one JSON line per start: time, revision, env steps at start, the
+session's ``--torch-threads``: compute only, a resumed run may change it),
 ``metrics.csv`` (one row per evaluation; the columns of our trainer's ``metrics.csv`` that
 ``scripts/compare_runs.py`` plots, and more), ``state.json`` (counters), ``last.zip`` (model +
 optimisers, ``model.save``), ``replay_buffer.pkl`` (``save_replay_buffer``; large, never committed)
@@ -117,7 +118,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--checkpoint-minutes", type=float, default=5.0, help="checkpoint interval (default 5)")
     p.add_argument("--progress-seconds", type=float, default=30.0, help="progress line interval (default 30)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--torch-threads", type=int, default=1,
+                   help="torch intra-op threads of this session (default 1; compute only, not part of the "
+                        "recipe: logged in sessions.log, a resumed run may change it)")
     args = p.parse_args(argv)
+    if not 1 <= args.torch_threads <= (os.cpu_count() or 1):
+        raise UsageError(f"--torch-threads must be in [1, {os.cpu_count() or 1}] (this machine's cores), "
+                         f"got {args.torch_threads}")
     if args.total_steps <= 0:
         raise UsageError(f"--total-steps must be positive, got {args.total_steps}")
     if args.seed is not None and not 0 <= args.seed < TRAIN_MAX:
@@ -174,7 +181,8 @@ def new_config(args: argparse.Namespace) -> dict[str, Any]:
                        "success": "distance at the last of 100 steps below 0.1 / 0.05 rad (upstream)"},
         "train_env_seeds": "session k resets first with (seed + 10007 k) mod 1e6, then continues its RNG",
         "recipe_source": "DLR-RM/rl-baselines3-zoo hyperparams/tqc.yml FetchPush-v1/FetchSlide-v1 (batch 512)",
-        "torch_threads": 1, "versions": versions(), "revision": code_revision(),
+        "torch_threads": args.torch_threads,  # the first session's; each session's in sessions.log
+        "versions": versions(), "revision": code_revision(),
         "created_utc": _utc(), "command": [PROG, *args.argv],
     }
 
@@ -424,9 +432,9 @@ def load_run(run_dir: Path, cfg: dict, env, state: dict) -> tuple[Any, str]:
     return model, f"missing: empty buffer, {learning_starts} random steps before training resumes"
 
 
-def log_session(run_dir: Path, state: dict, total: int, note: str) -> None:
+def log_session(run_dir: Path, state: dict, total: int, note: str, torch_threads: int = 1) -> None:
     line = {"env_steps": int(state["env_steps"]), **code_revision(), "utc": _utc(), "session": state["sessions"],
-            "total_steps": total, "replay_buffer": note, "learner": PROG}
+            "total_steps": total, "replay_buffer": note, "learner": PROG, "torch_threads": torch_threads}
     with open(run_dir / "sessions.log", "a") as f:
         f.write(json.dumps(line) + "\n")
 
@@ -453,7 +461,7 @@ def train(args: argparse.Namespace, *, stop_at: int | None = None) -> int:
     if not resume and not cfg_path.exists():
         run_dir.mkdir(parents=True, exist_ok=True)
         atomic_text(cfg_path, json.dumps(cfg, indent=2) + "\n")
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.torch_threads)
     env = make_env(ENV_CFG)  # HandManipulateBlockRotateZ-v1, max_episode_steps=100, upstream reward and goals
     if resume:
         state = json.loads(state_path.read_text())
@@ -466,7 +474,7 @@ def train(args: argparse.Namespace, *, stop_at: int | None = None) -> int:
         model, note = build_model(cfg, env), "new"
         trim_metrics(run_dir / "metrics.csv", 0)
     model.set_random_seed(session_seed(cfg["seed"], state["sessions"]))
-    log_session(run_dir, state, args.total_steps, note)
+    log_session(run_dir, state, args.total_steps, note, args.torch_threads)
     print(f"[{PROG}] {'resumed' if resume else 'new run'} {run_dir}: {cfg['algo']} on {cfg['env_id']}, "
           f"{state['env_steps']:,} of {args.total_steps:,} env steps, {state['wall_time_s']:.0f} s so far; "
           f"replay buffer {note}", flush=True)

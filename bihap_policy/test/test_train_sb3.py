@@ -6,11 +6,13 @@ from __future__ import annotations
 import csv
 import importlib.util
 import json
+import os
 import signal
 from pathlib import Path
 
 import pytest
 
+THREADS = min(2, os.cpu_count() or 1)
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "train_sb3.py"
 TINY = ["--eval-every-steps", "200", "--eval-episodes", "2", "--seed", "3", "--quiet", "--set", "learning_starts=100",
         "batch_size=16", "buffer_size=2000", "net_arch=[16,16]", "n_quantiles=5"]
@@ -47,13 +49,15 @@ def test_train_resume_stop_and_refusals(sb3, tmp_path, capsys) -> None:
     assert {"stable-baselines3", "sb3-contrib", "torch", "gymnasium-robotics"} <= set(cfg["versions"])
     assert cfg["revision"]["revision"]
 
-    # the same command with a larger budget resumes: counters continue, the replay buffer comes back
-    assert sb3.main([*base, "--total-steps", "400", "--quiet"]) == 0
+    # the same command with a larger budget resumes: counters continue, the replay buffer comes back;
+    # the session's torch threads are compute, not recipe: a resume may change them, and logs them
+    assert sb3.main([*base, "--total-steps", "400", "--quiet", "--torch-threads", str(THREADS)]) == 0
     second = _state(run)
     assert second["env_steps"] == 400 and second["updates"] > first["updates"]
     assert second["wall_time_s"] > first["wall_time_s"]
     sessions = [json.loads(x) for x in (run / "sessions.log").read_text().splitlines()]
     assert [s["env_steps"] for s in sessions] == [0, 300]
+    assert [s["torch_threads"] for s in sessions] == [1, THREADS] and cfg["torch_threads"] == 1
     assert sessions[1]["replay_buffer"].startswith("restored (300 transitions")
     assert [int(r["env_steps"]) for r in csv.DictReader((run / "metrics.csv").open())] == [200, 400]
 
@@ -73,7 +77,9 @@ def test_train_resume_stop_and_refusals(sb3, tmp_path, capsys) -> None:
                  ["--run-dir", str(run), "--total-steps", "500"],
                  ["--run-dir", str(run), "--algo", "ppo", "--total-steps", "500"],
                  [*base, "--total-steps", "500", "--seed", "1000000"],
-                 [*base, "--total-steps", "500", "--set", "learning_starts=50"]):
+                 [*base, "--total-steps", "500", "--set", "learning_starts=50"],
+                 [*base, "--total-steps", "500", "--torch-threads", "0"],
+                 [*base, "--total-steps", "500", "--torch-threads", "4096"]):
         assert sb3.main(argv) == 2, argv
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("train_sb3: error:"), err
