@@ -56,6 +56,9 @@ class TrainConfig:
     """Replay capacity in episodes (10^4 x 100 steps = 10^6 transitions)."""
     replay_k: int = 4
     """HER 'future' ratio: relabel with probability 1 - 1/(1 + k)."""
+    next_share: float = 0.0
+    """Share of the relabelled goals that are the next step's achieved goal instead of a future
+    one ("Next-Future", Özgür et al. 2025; 1/replay_k is the paper's one relabelling in k); 0: HER 'future'."""
     action_l2: float = 1.0
     """Weight of the squared-action penalty in the actor loss."""
     clip_obs: float = 200.0

@@ -55,7 +55,7 @@ class Trainer:
         lo, hi = spec.reward_range
         self.agent = DDPGAgent(cfg, (lo / (1.0 - cfg.gamma), hi / (1.0 - cfg.gamma)))
         self.buffer = HerReplayBuffer(cfg.buffer_episodes, cfg.episode_steps, 61, 7, 20, cfg.replay_k,
-                                      lambda ag, g: compute_reward(ag, g, spec))
+                                      lambda ag, g: compute_reward(ag, g, spec), next_share=cfg.next_share)
         self.counters = {"env_steps": 0, "episodes": 0, "wall_time_s": 0.0, "resumes": 0}
         self.evals: list[dict] = []
         self.best_score = -1.0

@@ -60,6 +60,53 @@ def test_her_relabelling_uses_future_achieved_goals() -> None:
     assert calls
 
 
+def _numbered_episode(T: int) -> Episode:
+    """obs[t, 0] = t and ag[t] = (t, t, ...): a sampled transition says its step and its goal's."""
+    obs = np.zeros((T + 1, 61))
+    obs[:, 0] = np.arange(T + 1)
+    ag = np.repeat(np.arange(T + 1, dtype=float)[:, None], 7, axis=1)
+    return Episode(obs, ag, np.full((T, 7), -1.0), np.zeros((T, 20)))
+
+
+def test_next_future_relabels_a_share_with_the_next_achieved_goal() -> None:
+    T = 50
+
+    def reward(ag, g):
+        return -(np.abs(ag - g).sum(-1) > 1e-9).astype(float)
+
+    everything_next = HerReplayBuffer(2, T, 61, 7, 20, replay_k=10_000, reward_fn=reward, next_share=1.0)
+    everything_next.add(_numbered_episode(T))
+    b = everything_next.sample(1024, np.random.default_rng(1))
+    assert np.array_equal(b.g[:, 0], b.obs[:, 0] + 1) and np.all(b.r == 0.0)  # every one a one-step success
+
+    share = HerReplayBuffer(2, T, 61, 7, 20, replay_k=10_000, reward_fn=reward, next_share=0.25)
+    share.add(_numbered_episode(T))
+    b = share.sample(4096, np.random.default_rng(2))
+    nxt = np.mean(b.g[:, 0] == b.obs[:, 0] + 1)
+    # 'future' draws t + 1 itself with probability 1 / (T - t): expected 0.25 + 0.75 H_T / T = 0.318
+    expected = 0.25 + 0.75 * np.mean(1.0 / (T - np.arange(T)))
+    assert abs(nxt - expected) < 0.04, (nxt, expected)
+    assert np.all(b.g[:, 0] > b.obs[:, 0]) and np.all(b.g[:, 0] <= T)  # never a past or present goal
+    with pytest.raises(ValueError, match="next_share"):
+        HerReplayBuffer(2, T, 61, 7, 20, replay_k=4, reward_fn=reward, next_share=1.5)
+
+
+def test_plain_future_samples_as_before_next_future_existed() -> None:
+    """next_share = 0 draws no extra random numbers: a resumed run keeps its sampling."""
+    T = 20
+    buf = HerReplayBuffer(3, T, 61, 7, 20, replay_k=4, reward_fn=lambda ag, g: np.zeros(len(g)))
+    for _ in range(3):
+        buf.add(_numbered_episode(T))
+    b = buf.sample(512, np.random.default_rng(7))
+    rng = np.random.default_rng(7)  # the sampling of HerReplayBuffer before next_share, written out
+    ep, t = rng.integers(0, 3, 512), rng.integers(0, T, 512)
+    g = buf.g[ep, t].copy()
+    her = rng.uniform(size=512) < buf.future_p
+    future = t + 1 + (rng.uniform(size=512) * (T - t)).astype(int)
+    g[her] = buf.ag[ep[her], future[her]]
+    assert np.array_equal(b.g, g) and np.array_equal(b.obs[:, 0], t)
+
+
 def test_input_pipeline_canonicalises_quaternions_for_legacy_policies() -> None:
     p = InputPipeline(canonical_quats=True)
     obs = np.zeros(61)
