@@ -10,13 +10,18 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
+#: Paths (from the checkout's top) whose changes are data, not code: the training runs'
+#: directories, which a running training rewrites every few minutes (checkpoints, curves).
+DATA_PATHS = ("bihap_policy/runs",)
+
 
 def code_state(cwd: Path | str | None = None) -> dict[str, Any]:
     """``{"revision", "dirty", "diff_sha256"}`` of the git checkout holding ``cwd``.
 
     revision: the full commit hash ("unknown" outside git); dirty: whether tracked files differ
     from that commit; diff_sha256: the sha256 of ``git diff HEAD`` (None when clean), so two
-    dirty runs can be told apart.
+    dirty runs can be told apart. Changes under :data:`DATA_PATHS` (training runs being written)
+    are not code and count for neither.
     """
     where = Path(cwd) if cwd is not None else Path(__file__).resolve().parent
 
@@ -26,7 +31,8 @@ def code_state(cwd: Path | str | None = None) -> dict[str, Any]:
 
     try:
         rev = git("rev-parse", "HEAD").strip()
-        diff = git("diff", "HEAD")  # the whole checkout: every package's code may run
+        # the whole checkout (every package's code may run), from its top whatever ``cwd`` is
+        diff = git("diff", "HEAD", "--", ":(top)", *(f":(top,exclude){d}" for d in DATA_PATHS))
     except (OSError, subprocess.SubprocessError):
         return {"revision": "unknown", "dirty": None, "diff_sha256": None}
     return {"revision": rev, "dirty": bool(diff),

@@ -392,6 +392,23 @@ def test_code_state_and_short_revision_see_a_dirty_checkout(tmp_path) -> None:
     assert short_revision(tmp_path).endswith("-dirty")
     assert len(sha256_file(tmp_path / "a.txt")) == 64
 
+    # a training run's files being rewritten are data, not code; asked from a subfolder, the
+    # whole checkout still counts
+    git("checkout", "-q", "a.txt")
+    run = tmp_path / "bihap_policy" / "runs" / "r1"
+    run.mkdir(parents=True)
+    (run / "state.json").write_text("{}\n")
+    (tmp_path / "bihap_policy" / "code.py").write_text("x = 1\n")
+    git("add", ".")
+    git("commit", "-q", "-m", "two")
+    (run / "state.json").write_text('{"env_steps": 5}\n')
+    assert code_state(tmp_path)["dirty"] is False and code_state(run)["dirty"] is False
+    (tmp_path / "a.txt").write_text("3\n")
+    assert code_state(run)["dirty"] is True
+    git("checkout", "-q", "a.txt")
+    (tmp_path / "bihap_policy" / "code.py").write_text("x = 2\n")
+    assert code_state(tmp_path / "bihap_policy")["dirty"] is True
+
 
 def test_stamps_as_integer_nanoseconds_and_float_seconds() -> None:
     from types import SimpleNamespace
