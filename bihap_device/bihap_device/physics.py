@@ -4,8 +4,9 @@ The motor is driven by SimpleFOC in *voltage torque mode*: the firmware sets the
 q-axis voltage Uq and there is no current loop. The equivalent DC-motor model is
 
     L di/dt = Uq - R i - Ke w
-    J dw/dt = Kt i - tau_f(w) - J dW/dt          (w: wheel speed relative to the body)
+    J dw/dt = Kt i - tau_f(w) - tau_g(theta) - J dW/dt   (w: wheel speed relative to the body)
     tau_f(w) = tau_c tanh(w / w_eps) + b w        (Coulomb, smoothed, + viscous)
+    tau_g(theta) = c sin(n theta)                 (cogging: n detents a revolution; c = 0 by default)
 
 and the torque the wheel puts on the body (what the hand and the rig's torque sensor
 feel) is the reaction  tau_body = -(Kt i - tau_f) = -J d(w + W)/dt, W the body's own
@@ -41,6 +42,8 @@ class MotorParams:
     kt: torque constant, N*m/A. ke: back-EMF constant, V*s/rad (= kt in SI).
     coulomb: Coulomb friction torque tau_c, N*m. viscous: viscous friction b, N*m*s/rad.
     coulomb_speed: smoothing speed w_eps of the Coulomb term, rad/s.
+    cogging: amplitude c of the cogging (detent) torque c*sin(n*theta) on the rotor, N*m (0: none).
+    cogging_periods: its periods n per revolution of the rotor.
     supply_voltage: battery voltage, V. battery_resistance: internal resistance, ohm.
     """
 
@@ -52,6 +55,8 @@ class MotorParams:
     coulomb: float = 1.0e-3
     viscous: float = 2.0e-6
     coulomb_speed: float = 0.5
+    cogging: float = 0.0
+    cogging_periods: int = 14
     supply_voltage: float = 12.2
     battery_resistance: float = 0.15
 
@@ -61,7 +66,9 @@ class MotorParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"MotorParams.{name} must be finite and > 0, got {value}")
-        for name in ("inductance", "coulomb", "viscous", "battery_resistance"):
+        if not (isinstance(self.cogging_periods, int) and self.cogging_periods >= 1):
+            raise ValueError(f"MotorParams.cogging_periods must be an integer >= 1, got {self.cogging_periods}")
+        for name in ("inductance", "coulomb", "viscous", "battery_resistance", "cogging"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"MotorParams.{name} must be finite and >= 0, got {value}")
@@ -133,6 +140,8 @@ class FlywheelMotor:
         p = self.params
         phi, gamma = self._matrices(dt)
         tau_ext = p.coulomb * math.tanh(self.speed / p.coulomb_speed) + p.inertia * body_accel
+        if p.cogging:
+            tau_ext += p.cogging * math.sin(p.cogging_periods * self.angle)
         speed0 = self.speed
         i0, w0, th0 = self.current, self.speed, self.angle
         i1 = phi[0] * i0 + phi[1] * w0 + phi[2] * th0 + gamma[0] * voltage + gamma[1] * tau_ext

@@ -38,6 +38,33 @@ def test_body_torque_is_minus_j_dw_dt():
     assert motor.body_torque < 0.0  # wheel spun up CCW -> body pushed CW
 
 
+def test_cogging_ripples_the_body_torque_at_its_detent_frequency():
+    """A wheel spinning at a constant voltage: no cogging, no ripple; with cogging c, the body
+    feels a ripple of about c at n x the rotation frequency (the wheel's inertia cannot follow it)."""
+    def spin(cogging: float) -> tuple[np.ndarray, float]:
+        motor = FlywheelMotor(MotorParams(cogging=cogging, cogging_periods=14))
+        for _ in range(20000):  # 2 s, 13 mechanical time constants: at the no-load speed
+            motor.step(3.0, 1e-4)
+        torques = []
+        for _ in range(4000):  # 0.4 s
+            motor.step(3.0, 1e-4)
+            torques.append(motor.body_torque)
+        return np.asarray(torques), motor.speed
+
+    plain, _ = spin(0.0)
+    assert np.ptp(plain) < 1e-6
+    ripple, speed = spin(2e-3)
+    amplitude = 0.5 * np.ptp(ripple)
+    assert 0.5 * 2e-3 < amplitude < 1.1 * 2e-3, amplitude
+    spectrum = np.abs(np.fft.rfft(ripple - ripple.mean()))
+    freq = np.fft.rfftfreq(ripple.size, 1e-4)[int(np.argmax(spectrum))]
+    assert freq == pytest.approx(14 * speed / (2 * math.pi), rel=0.05)
+    with pytest.raises(ValueError, match="cogging"):
+        FlywheelMotor(MotorParams(cogging=-1e-3))
+    with pytest.raises(ValueError, match="cogging_periods"):
+        FlywheelMotor(MotorParams(cogging_periods=0))
+
+
 def test_motor_params_are_validated():
     with pytest.raises(ValueError):
         FlywheelMotor(MotorParams(resistance=-1.0))

@@ -118,10 +118,13 @@ def paper_targets() -> dict[tuple[str, float, float], dict[str, float]]:
 
 
 def measure(fit: PlantFit, *, tests: int = 1, seed: int = FIT_SEED, mode: int = p.MODE_VELOCITY_PID,
-            duration_s: float = te.FULL["duration_s"]) -> dict[tuple[str, float, float], dict[str, Any]]:
-    """Mean metrics (and per-test values) of every condition on the emulated device ``fit``."""
+            duration_s: float = te.FULL["duration_s"],
+            options: EmulatorOptions | None = None) -> dict[tuple[str, float, float], dict[str, Any]]:
+    """Mean metrics (and per-test values) of every condition on the emulated device ``fit``
+    (``options``: the device instead of ``fit.options(mode)``, e.g. with a plant term the fit
+    does not have; the link delay stays ``fit``'s)."""
     out = {}
-    opts = fit.options(mode)
+    opts = options if options is not None else fit.options(mode)
     for cond in te.conditions():
         kind, a, w = cond
         per = []
