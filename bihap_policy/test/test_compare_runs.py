@@ -1,0 +1,43 @@
+"""scripts/compare_runs.py: one CSV row per periodic evaluation, with the learner named from the
+run's config.json and a Wilson 95 % interval on each success rate."""
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "compare_runs.py"
+
+
+@pytest.fixture(scope="module")
+def compare():
+    spec = importlib.util.spec_from_file_location("compare_runs", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _run(tmp_path: Path, name: str, config: dict) -> Path:
+    run = tmp_path / name
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"eval_episodes": 100, **config}))
+    (run / "metrics.csv").write_text("env_steps,wall_time_s,success_rate_0.1,success_rate_0.05\n"
+                                     "50000,100.0,0.3,0.1\n100000,200.0,0.5,0.25\n")
+    return run
+
+
+def test_rows_name_the_learner_and_carry_wilson_intervals(compare, tmp_path) -> None:
+    from bihap_policy.evaluation import rate_interval
+
+    ours = compare.curve_rows(_run(tmp_path, "ours", {"next_share": 0.0}))
+    nf = compare.curve_rows(_run(tmp_path, "nf", {"next_share": 0.25}))
+    tqc = compare.curve_rows(_run(tmp_path, "tqc", {"learner": "sb3-contrib TQC + HerReplayBuffer"}))
+    assert ours[0]["learner"] == "bihap_policy DDPG+HER"
+    assert nf[0]["learner"] == "bihap_policy DDPG+HER + Next-Future 0.25"
+    assert tqc[0]["learner"] == "sb3-contrib TQC + HerReplayBuffer"
+    assert [r["env_steps"] for r in nf] == [50000, 100000]
+    lo, hi = rate_interval(25, 100)
+    assert nf[1]["success_0.05_lo"] == pytest.approx(lo, abs=1e-4) and nf[1]["success_0.05_hi"] == pytest.approx(hi, abs=1e-4)
+    assert nf[1]["success_0.05_lo"] < 0.25 < nf[1]["success_0.05_hi"]
