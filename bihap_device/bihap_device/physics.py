@@ -9,7 +9,7 @@ q-axis voltage Uq and there is no current loop. The equivalent DC-motor model is
     tau_g(theta) = c sin(n theta)                 (cogging: n detents a revolution; c = 0 by default)
 
 and the torque the wheel puts on the body (what the hand and the rig's torque sensor
-feel) is the reaction  tau_body = -(Kt i - tau_f) = -J d(w + W)/dt, W the body's own
+feel) is the reaction  tau_body = -(Kt i - tau_f - tau_g) = -J d(w + W)/dt, W the body's own
 angular velocity about z (zero on the test rig).
 
 Motor parameters are **assumptions** (the paper gives none beyond J): a 2804-class
