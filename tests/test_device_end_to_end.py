@@ -119,11 +119,18 @@ def test_killing_the_bridge_zeroes_the_device_torque_within_200ms(launch_node, p
     server.start()
     try:
         bridge = _start_bridge(launch_node, link)
-        bridge.expected_exit = frozenset({-signal.SIGKILL})
         _command_publisher(probe, 0.008)
         if not wait_for(lambda: abs(emu.firmware.torque_command - 0.008) < 1e-6, 30.0):
             raise HarnessError("commanded torque never reached the emulator")
-        assert wait_for(lambda: emu.time > 0.5 and emu.firmware.watchdog_trips == 0, 5.0)
+        # the link live at the kill: rendering the command, a host frame within the last 50 ms. (On a
+        # loaded machine the 50 Hz publisher in this process can stall past the 200 ms watchdog before
+        # the kill; the device then trips and the next frame restores the command, as it should, so
+        # the trips are counted from here instead of asserted to be none.)
+        fw = emu.firmware
+        assert wait_for(lambda: emu.time > 0.5 and abs(fw.torque_command - 0.008) < 1e-6
+                        and emu.time - fw.last_host_time < 0.05, 10.0)
+        trips_before = fw.watchdog_trips
+        bridge.expected_exit = frozenset({-signal.SIGKILL})
         kill_time = time.monotonic()
         bridge.process.send_signal(signal.SIGKILL)
         bridge.stop()
@@ -132,7 +139,7 @@ def test_killing_the_bridge_zeroes_the_device_torque_within_200ms(launch_node, p
         after_last = emu.firmware.watchdog_trip_time - emu.firmware.last_host_time
         print(f"device torque zeroed {zeroed_after * 1e3:.0f} ms after the bridge was killed, "
               f"{after_last * 1e3:.0f} ms after the last host frame the device read")
-        assert emu.firmware.watchdog_trips == 1
+        assert emu.firmware.watchdog_trips == trips_before + 1
         # 200 ms after the last frame that arrived (<= the kill), at the 1 ms firmware tick
         # the watchdog: 200 ms after the last host frame, at the 1 ms firmware tick; that frame was
         # sent before the kill, read by the device's pump a few ms later at most on a busy machine
