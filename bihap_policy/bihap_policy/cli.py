@@ -48,7 +48,14 @@ def cmd_eval(args: argparse.Namespace) -> int:
         print(json.dumps(stats))
     else:
         for k, v in stats.items():
-            print(f"{k}: {v}")
+            if k != "by_required_rotation":
+                print(f"{k}: {v}")
+        print("by required rotation (initial upstream distance, rad): episodes, success at 0.1 / 0.05 rad, drops")
+        for b in stats["by_required_rotation"]:
+            lo, hi = b["success_rate_0.1_ci95"]
+            print(f"  [{b['initial_distance_lo']:.2f}, {b['initial_distance_hi']:.2f}): {b['episodes']}, "
+                  f"{b['success_rate_0.1']:.2f} [{lo:.2f}, {hi:.2f}] / {b['success_rate_0.05']:.2f}, "
+                  f"{b['drop_rate']:.2f}")
     return 0
 
 

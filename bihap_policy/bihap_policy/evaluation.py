@@ -13,6 +13,11 @@ upstream sign-sensitive rotation distance d_t (rad) after each step t = 1..100:
   the fraction of steps t0 < t <= 100 with d_t below :data:`HOLD_TOLERANCE` (0.028 rad, the
   game's 1.6 deg fit tolerance). Reported as the mean over the episodes that entered, with the
   number that entered; episodes entering at the last step have no remaining steps and are left out.
+- by required rotation: the same rates per bin of the *initial* distance d_0 (rad), the rotation
+  the upstream sign-sensitive test asks for: it reaches 2π because a cube turned the short way to
+  the goal's orientation has the opposite quaternion (upstream ``d_rot = 2 arccos(w)`` of the
+  difference, no absolute value), so with uniform start and goal yaws a quarter of the episodes ask
+  for more than π (:data:`ROTATION_BINS`).
 
 Intervals: Wilson score intervals for rates (statsmodels), percentile bootstrap (scipy, 2,000
 resamples, fixed seed) for means.
@@ -32,6 +37,8 @@ from bihap_sim.reward import goal_distance
 HOLD_ENTRY = 0.05
 #: rad: the game's fit tolerance (1.6 deg), the hold test's band.
 HOLD_TOLERANCE = 0.028
+#: rad: edges of the required-rotation bins (initial upstream distance): quarter turns up to 2π.
+ROTATION_BINS = (0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi, 2.0 * np.pi)
 #: ``--env`` choices -> the Gymnasium config that makes the standard task.
 ENVS: dict[str, TrainConfig] = {
     "upstream": TrainConfig(env_id=UPSTREAM_ENV_ID, goal_mode="uniform", episode_steps=100),
@@ -67,6 +74,26 @@ def hold_fraction(distances: np.ndarray) -> float | None:
     if inside.size == 0 or inside[0] >= distances.size - 1:
         return None
     return float(np.mean(distances[inside[0] + 1:] < HOLD_TOLERANCE))
+
+
+def by_required_rotation(initial: np.ndarray, final: np.ndarray, dropped: np.ndarray,
+                         edges: Sequence[float] = ROTATION_BINS) -> list[dict[str, Any]]:
+    """Success at 0.1 / 0.05 rad and drops, with Wilson intervals and counts, per bin
+    [lo, hi) of the initial distance ``initial`` (rad; the last bin includes its upper edge)."""
+    out = []
+    for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+        last = i == len(edges) - 2
+        m = (initial >= lo) & ((initial <= hi) if last else (initial < hi))
+        n = int(m.sum())
+        row: dict[str, Any] = {"initial_distance_lo": float(lo), "initial_distance_hi": float(hi), "episodes": n}
+        for name, hits in (("success_rate_0.1", final < 0.1), ("success_rate_0.05", final < 0.05),
+                           ("drop_rate", dropped)):
+            k = int(np.sum(hits & m))
+            row[name] = k / n if n else float("nan")
+            row[name + "_ci95"] = rate_interval(k, n) if n else [float("nan"), float("nan")]
+            row[name + "_count"] = k
+        out.append(row)
+    return out
 
 
 def summarize(final: np.ndarray, dropped: np.ndarray, holds: list[float | None]) -> dict[str, Any]:
@@ -106,6 +133,8 @@ def evaluate_standard_task(policy_fn: Callable[[np.ndarray, np.ndarray], np.ndar
     final = np.array([d[-1] for d in per_step])
     dropped = np.array([bool(e.ag[-1][2] < DROP_HEIGHT) for e in eps])
     out = summarize(final, dropped, [hold_fraction(d) for d in per_step])
+    initial = np.array([float(goal_distance(e.ag[0], e.g[0], "upstream")) for e in eps])
+    out["by_required_rotation"] = by_required_rotation(initial, final, dropped)
     out.update({"env": cfg.env_id, "seed_first": seed, "seed_last": seed + episodes - 1,
                 "distance": "upstream (Gymnasium-Robotics d_rot, sign-sensitive)"})
     return out

@@ -39,6 +39,23 @@ def test_summary_has_counts_and_intervals_that_contain_the_rates() -> None:
     assert hi == 1.0 and 0.9 < lo < 1.0  # 50 of 50: Wilson, not the degenerate [1, 1]
 
 
+def test_rates_by_required_rotation_bin_the_initial_distance() -> None:
+    from bihap_policy.evaluation import ROTATION_BINS, by_required_rotation
+
+    initial = np.array([0.3, 1.0, 2.0, 3.5, 6.0, 2.0 * np.pi])  # 2π itself falls in the last bin
+    final = np.array([0.01, 0.07, 0.5, 3.0, 0.02, 4.0])
+    dropped = np.array([False, False, True, True, False, False])
+    bins = by_required_rotation(initial, final, dropped)
+    assert [b["episodes"] for b in bins] == [2, 1, 1, 2] and len(bins) == len(ROTATION_BINS) - 1
+    assert bins[0]["success_rate_0.1_count"] == 2 and bins[0]["success_rate_0.05_count"] == 1
+    assert bins[1]["drop_rate"] == 1.0 and bins[3]["success_rate_0.1"] == 0.5
+    for b in bins:
+        lo, hi = b["success_rate_0.1_ci95"]
+        assert lo <= b["success_rate_0.1"] <= hi
+    empty = by_required_rotation(np.array([0.1]), np.array([0.0]), np.array([False]))
+    assert empty[2]["episodes"] == 0 and np.isnan(empty[2]["success_rate_0.1"])
+
+
 def test_seed_blocks_are_disjoint_and_named() -> None:
     assert block_of(5) == "training" and block_of(1_000_000 + 10_000) == "periodic"
     assert block_of(SELECTION_BASE + 199) == "selection" and block_of(REPORT_BASE) == "report"
@@ -56,6 +73,10 @@ def test_upstream_and_bihap_evaluations_give_the_same_episodes() -> None:
     for k in ("success_rate_0.1", "success_rate_0.05", "drop_rate", "final_distance_mean", "hold_episodes"):
         assert up[k] == ours[k], k
     assert up["env"] == "HandManipulateBlockRotateZ-v1" and ours["env"] == "BiHap/RotateZ-v0"
+    counts = [k for k in up["by_required_rotation"][0] if k == "episodes" or k.endswith("_count")]
+    assert [[b[k] for k in counts] for b in up["by_required_rotation"]] == \
+        [[b[k] for k in counts] for b in ours["by_required_rotation"]]
+    assert sum(b["episodes"] for b in up["by_required_rotation"]) == 4
 
 
 def test_selection_score_prefers_precision_and_penalises_drops() -> None:
