@@ -2,21 +2,15 @@
 run's config.json and a Wilson 95 % interval on each success rate."""
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "compare_runs.py"
-
 
 @pytest.fixture(scope="module")
-def compare():
-    spec = importlib.util.spec_from_file_location("compare_runs", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def compare(load_script):
+    return load_script("compare_runs")
 
 
 def _run(tmp_path: Path, name: str, config: dict) -> Path:

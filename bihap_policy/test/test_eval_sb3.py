@@ -2,24 +2,13 @@
 breakdown by required rotation), and clear errors for a missing model or config."""
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
-HERE = Path(__file__).resolve().parents[1] / "scripts"
 
-
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(name, HERE / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_a_tiny_tqc_run_is_measured_like_our_policies(tmp_path, capsys) -> None:
-    sb3, ev = _load("train_sb3"), _load("eval_sb3")
+def test_a_tiny_tqc_run_is_measured_like_our_policies(load_script, tmp_path, capsys) -> None:
+    sb3, ev = load_script("train_sb3"), load_script("eval_sb3")
     run = tmp_path / "tqc"
     assert sb3.main(["--run-dir", str(run), "--algo", "tqc", "--total-steps", "200", "--eval-every-steps", "1000",
                      "--eval-episodes", "2", "--seed", "3", "--quiet", "--set", "learning_starts=100", "batch_size=16",

@@ -4,7 +4,6 @@ and refuses arguments that disagree with the run's config.json."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import os
 import signal
@@ -13,17 +12,13 @@ from pathlib import Path
 import pytest
 
 THREADS = min(2, os.cpu_count() or 1)
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "train_sb3.py"
 TINY = ["--eval-every-steps", "200", "--eval-episodes", "2", "--seed", "3", "--quiet", "--set", "learning_starts=100",
         "batch_size=16", "buffer_size=2000", "net_arch=[16,16]", "n_quantiles=5"]
 
 
 @pytest.fixture(scope="module")
-def sb3():
-    spec = importlib.util.spec_from_file_location("train_sb3", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def sb3(load_script):
+    return load_script("train_sb3")
 
 
 def _state(run: Path) -> dict:
