@@ -86,26 +86,29 @@ def by_required_rotation(initial: np.ndarray, final: np.ndarray, dropped: np.nda
         m = (initial >= lo) & ((initial <= hi) if last else (initial < hi))
         n = int(m.sum())
         row: dict[str, Any] = {"initial_distance_lo": float(lo), "initial_distance_hi": float(hi), "episodes": n}
-        for name, hits in (("success_rate_0.1", final < 0.1), ("success_rate_0.05", final < 0.05),
-                           ("drop_rate", dropped)):
-            k = int(np.sum(hits & m))
-            row[name] = k / n if n else float("nan")
-            row[name + "_ci95"] = rate_interval(k, n) if n else [float("nan"), float("nan")]
-            row[name + "_count"] = k
+        row.update(_rates(final[m], dropped[m]))
         out.append(row)
+    return out
+
+
+def _rates(final: np.ndarray, dropped: np.ndarray) -> dict[str, Any]:
+    """Success at 0.1 / 0.05 rad and drop rate of episodes with final distances ``final`` (rad):
+    each rate, its Wilson interval and its count (NaN rates for no episodes)."""
+    n = int(final.size)
+    out: dict[str, Any] = {}
+    for name, hits in (("success_rate_0.1", final < 0.1), ("success_rate_0.05", final < 0.05),
+                       ("drop_rate", dropped)):
+        k = int(np.sum(hits))
+        out[name] = k / n if n else float("nan")
+        out[name + "_ci95"] = rate_interval(k, n) if n else [float("nan"), float("nan")]
+        out[name + "_count"] = k
     return out
 
 
 def summarize(final: np.ndarray, dropped: np.ndarray, holds: list[float | None]) -> dict[str, Any]:
     """Rates, means, their 95 % intervals and counts from per-episode results."""
     n = int(final.size)
-    out: dict[str, Any] = {"episodes": n}
-    for name, hits in (("success_rate_0.1", final < 0.1), ("success_rate_0.05", final < 0.05),
-                       ("drop_rate", dropped)):
-        k = int(np.sum(hits))
-        out[name] = k / n
-        out[name + "_ci95"] = rate_interval(k, n)
-        out[name + "_count"] = k
+    out: dict[str, Any] = {"episodes": n, **_rates(final, dropped)}
     out["final_distance_mean"] = float(final.mean())
     out["final_distance_mean_ci95"] = mean_interval(final)
     entered = [h for h in holds if h is not None]
