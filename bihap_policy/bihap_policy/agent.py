@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 
 from bihap_policy.config import TrainConfig
-from bihap_policy.features import INPUT_SIZE, InputPipeline
+from bihap_policy.features import InputPipeline
 from bihap_policy.her import Batch
 from bihap_policy.networks import Actor, Critic
 
@@ -27,9 +27,11 @@ class DDPGAgent:
     def __init__(self, cfg: TrainConfig, q_range: tuple[float, float]) -> None:
         self.cfg = cfg
         self.q_low, self.q_high = q_range
-        self.inputs = InputPipeline(cfg.clip_obs, cfg.norm_eps, cfg.norm_clip, cfg.canonical_quats)
-        self.actor = Actor(INPUT_SIZE, N_ACT, cfg.hidden)
-        self.critics = [Critic(INPUT_SIZE, N_ACT, cfg.hidden) for _ in range(2 if cfg.twin_critics else 1)]
+        self.inputs = InputPipeline(cfg.clip_obs, cfg.norm_eps, cfg.norm_clip, cfg.canonical_quats,
+                                    cfg.relative_quat)
+        n_in = self.inputs.size
+        self.actor = Actor(n_in, N_ACT, cfg.hidden)
+        self.critics = [Critic(n_in, N_ACT, cfg.hidden) for _ in range(2 if cfg.twin_critics else 1)]
         self.actor_targ = copy.deepcopy(self.actor)
         self.critics_targ = [copy.deepcopy(c) for c in self.critics]
         for net in [self.actor_targ, *self.critics_targ]:
@@ -103,6 +105,11 @@ class DDPGAgent:
         }
 
     def load_state_dict(self, d: dict) -> None:
+        """Restore :meth:`state_dict` output; a state with other inputs is a ``ValueError``."""
+        saved_relative = bool(d["inputs"].get("relative_quat", False))
+        if saved_relative != self.inputs.relative_quat:
+            raise ValueError(f"checkpoint inputs have relative_quat={saved_relative}, this run "
+                             f"relative_quat={self.inputs.relative_quat}: the networks' input sizes differ")
         self.actor.load_state_dict(d["actor"])
         self.actor_targ.load_state_dict(d["actor_targ"])
         for c, s in zip(self.critics, d["critics"]):

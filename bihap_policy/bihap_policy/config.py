@@ -28,6 +28,10 @@ class TrainConfig:
     canonical_quats: bool = False
     """Make quaternions canonical (w >= 0) in the policy inputs. Must be False for the upstream
     task (the sign matters there); runs before session 3 used True (loads as True)."""
+    relative_quat: bool = False
+    """Append the goal-relative quaternion q_g * conj(q_c) (4 values, the signed rotation still
+    to make) to the policy and critic inputs (bihap_policy.features.relative_quat); runs before
+    session 18 did not (loads as False)."""
     init_from: str = ""
     """A new run's networks, optimisers and normaliser start from this checkpoint (warm start,
     repository-relative path); its sha256 and env steps go to ``extra['init_from']``."""

@@ -1,4 +1,5 @@
-"""Actor and critic MLPs: 68 inputs, 3 hidden ReLU layers of 256, 20 tanh outputs (5 layers)."""
+"""Actor and critic MLPs: 68 inputs (72 with the goal-relative quaternion), 3 hidden ReLU layers
+of 256, 20 tanh outputs (5 layers)."""
 from __future__ import annotations
 
 from collections.abc import Sequence

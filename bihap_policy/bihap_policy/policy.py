@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from bihap_policy.features import INPUT_SIZE, InputPipeline
+from bihap_policy.features import InputPipeline
 from bihap_policy.networks import Actor
 
 #: The shipped, trained policy (see its metadata.json).
@@ -37,11 +37,11 @@ class Policy:
     @classmethod
     def from_payload(cls, payload: dict, hidden: tuple[int, ...], metadata: dict | None = None) -> "Policy":
         """Build from :meth:`DDPGAgent.actor_payload` output."""
-        actor = Actor(INPUT_SIZE, 20, hidden)
-        actor.load_state_dict({k: torch.as_tensor(v) for k, v in payload["actor"].items()})
-        actor.eval()
         inputs = InputPipeline()
         inputs.load_state_dict(payload["inputs"])
+        actor = Actor(inputs.size, 20, hidden)
+        actor.load_state_dict({k: torch.as_tensor(v) for k, v in payload["actor"].items()})
+        actor.eval()
         return cls(actor, inputs, dict(metadata or {}))
 
     @classmethod
