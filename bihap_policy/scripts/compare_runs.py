@@ -7,7 +7,8 @@ and optionally write them as one CSV with a 95 % interval on every point.
 CSV columns: run, learner, env_steps, wall_time_s, episodes (of that periodic evaluation),
 success_0.1 with its 95 % Wilson interval (lo/hi), the same at 0.05 rad. ``learner`` comes from the
 run's ``config.json`` (SB3 runs name theirs; our trainer's runs are "bihap_policy DDPG+HER", with
-" + Next-Future S" when the run relabels a share S from the next step).
+" + Next-Future S" when the run relabels a share S from the next step and " + goal-relative
+quaternion" when its inputs carry q_g * conj(q_c)).
 """
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ def curve_rows(run: Path) -> list[dict]:
     """One CSV row per periodic evaluation of ``run``."""
     config = json.loads((run / "config.json").read_text())
     learner = config.get("learner") or "bihap_policy DDPG+HER" + (
-        f" + Next-Future {config['next_share']:g}" if config.get("next_share") else "")
+        f" + Next-Future {config['next_share']:g}" if config.get("next_share") else "") + (
+        " + goal-relative quaternion" if config.get("relative_quat") else "")
     n = int(config.get("eval_episodes") or 0)
     out = []
     for r in csv.DictReader((run / "metrics.csv").open()):
