@@ -98,3 +98,47 @@ def plot_runs(run_dirs: list[Path], png_path: Path, window: int = 5) -> None:
     fig.tight_layout()
     fig.savefig(png_path, dpi=110)
     plt.close(fig)
+
+
+def plot_by_required_rotation(evaluations: list[tuple[str, dict]], png_path: Path) -> None:
+    """Grouped bars of success at 0.1 rad, at 0.05 rad and drops per required-rotation bin.
+
+    Args:
+        evaluations: (label, ``policy eval --json`` output with ``by_required_rotation``) pairs,
+            one bar colour each; every bar carries its 95 % Wilson interval, every bin its n.
+        png_path: the PNG to write.
+    """
+    import matplotlib  # noqa: PLC0415 - lazy: matplotlib is slow to import
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415 - lazy: matplotlib is slow to import
+
+    metrics = [("success_rate_0.1", "success at 0.1 rad"), ("success_rate_0.05", "success at 0.05 rad"),
+               ("drop_rate", "cube dropped")]
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), sharey=True)
+    width = 0.8 / max(len(evaluations), 1)
+    for i, (label, ev) in enumerate(evaluations):
+        bins = ev["by_required_rotation"]
+        x = np.arange(len(bins)) + (i - (len(evaluations) - 1) / 2) * width
+        for ax, (key, _) in zip(axes, metrics):
+            rate = np.array([b[key] for b in bins])
+            ci = np.array([b[f"{key}_ci95"] for b in bins])
+            ax.bar(x, rate, width, yerr=[rate - ci[:, 0], ci[:, 1] - rate], capsize=2, color=f"C{i}",
+                   label=f"{label} (n {ev['episodes']})")
+    bins = evaluations[0][1]["by_required_rotation"] if evaluations else []
+    ticks = [f"[{b['initial_distance_lo'] / np.pi:.1f}π, {b['initial_distance_hi'] / np.pi:.1f}π)\n"
+             f"n {b['episodes']}" for b in bins]
+    for ax, (_, title) in zip(axes, metrics):
+        ax.set_xticks(np.arange(len(bins)), ticks, fontsize=7)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("rotation the episode asks for (upstream distance at reset)", fontsize=8)
+        ax.set_ylim(0, 1.02)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].axhline(BAR_01, color="0.4", ls=":", lw=1)
+    axes[1].axhline(BAR_005, color="0.4", ls=":", lw=1)
+    axes[0].set_ylabel("rate, 95 % Wilson interval")
+    axes[0].legend(loc="upper right", fontsize=7)
+    fig.suptitle("where the policies fail: Gymnasium-Robotics HandManipulateBlockRotateZ-v1 by required rotation")
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
