@@ -21,6 +21,11 @@ class TrainConfig:
     """Reward: 'paper' (Eq. 4: -d + 1[d < threshold]) or 'sparse' (0 / -1)."""
     success_threshold: float = 0.05
     """Success threshold of the reward and of the HER bonus (rad)."""
+    drop_penalty: float = 0.0
+    """Training reward only: subtract this from every transition that ends with the cube dropped
+    (centre below bihap_sim.hand_sim.DROP_HEIGHT, 0.04 m), as OpenAI's Dactyl penalised drops.
+    Goal-independent, so HER relabelling keeps it; success, evaluation and the env's own reward
+    are unchanged. 0: the env's reward as it is (runs before session 18)."""
     goal_distance: str = "upstream"
     """Goal distance of reward, relabelling and evaluation: 'upstream' (Gymnasium-Robotics'
     sign-sensitive d_rot, the standard task) or 'paper' (sign-invariant). Runs before session 3

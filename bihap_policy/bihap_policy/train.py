@@ -34,13 +34,34 @@ from bihap_policy.checkpoint import (
     rng_states,
 )
 from bihap_policy.config import TrainConfig
-from bihap_policy.her import HerReplayBuffer
+from bihap_policy.her import HerReplayBuffer, RewardFn
 from bihap_policy.rollout import worker_main
+from bihap_sim.hand_sim import DROP_HEIGHT
 from bihap_sim.reward import RewardSpec, compute_reward
 
 CSV_FIELDS = ["env_steps", "episodes", "updates", "wall_time_s", "success_rate_0.1", "success_rate_0.05",
               "final_distance_mean", "train_success", "critic_loss", "actor_loss", "q_mean", "steps_per_s",
               "updates_per_s"]
+
+
+def training_reward(spec: RewardSpec, drop_penalty: float = 0.0) -> tuple[RewardFn, tuple[float, float]]:
+    """The learner's batch reward ``(achieved_goal, desired_goal) -> reward`` and its (min, max) per step.
+
+    The env's reward (``spec``), minus ``drop_penalty`` where the achieved goal's height (its
+    z, m) is below :data:`bihap_sim.hand_sim.DROP_HEIGHT`: the transition ended with the cube
+    off the palm. The penalty depends on the achieved goal only, so a relabelled goal keeps it.
+    """
+    if drop_penalty < 0.0 or not np.isfinite(drop_penalty):
+        raise ValueError(f"drop_penalty must be a finite value >= 0, got {drop_penalty}")
+    lo, hi = spec.reward_range
+
+    def reward(ag: np.ndarray, g: np.ndarray) -> np.ndarray:
+        r = compute_reward(ag, g, spec)
+        if drop_penalty:
+            r = r - drop_penalty * (np.asarray(ag)[..., 2] < DROP_HEIGHT)
+        return r
+
+    return reward, (lo - drop_penalty, hi)
 
 
 class Trainer:
@@ -52,10 +73,10 @@ class Trainer:
         self.cfg = cfg
         self.quiet = quiet
         spec = RewardSpec(cfg.reward_type, cfg.success_threshold, cfg.goal_distance)
-        lo, hi = spec.reward_range
+        reward_fn, (lo, hi) = training_reward(spec, cfg.drop_penalty)
         self.agent = DDPGAgent(cfg, (lo / (1.0 - cfg.gamma), hi / (1.0 - cfg.gamma)))
         self.buffer = HerReplayBuffer(cfg.buffer_episodes, cfg.episode_steps, 61, 7, 20, cfg.replay_k,
-                                      lambda ag, g: compute_reward(ag, g, spec), next_share=cfg.next_share)
+                                      reward_fn, next_share=cfg.next_share)
         self.counters = {"env_steps": 0, "episodes": 0, "wall_time_s": 0.0, "resumes": 0}
         self.evals: list[dict] = []
         self.best_score = -1.0

@@ -231,3 +231,35 @@ def test_bf16_support_is_read_from_the_cpu_flags() -> None:
     assert cpu_has_native_bf16(epyc) is False  # AVX2 only: the trainer warns about amp_bf16
     assert cpu_has_native_bf16(spr) is True
     assert cpu_has_native_bf16("") is False
+
+
+def test_drop_penalty_lowers_only_dropped_transitions_and_the_q_floor() -> None:
+    from bihap_policy.train import training_reward
+    from bihap_sim.hand_sim import DROP_HEIGHT
+    from bihap_sim.reward import RewardSpec, compute_reward
+
+    spec = RewardSpec("sparse", 0.1, "upstream")
+    rng = np.random.default_rng(3)
+    ag = np.zeros((64, 7))
+    ag[:, 2] = rng.uniform(0.0, 0.25, size=64)
+    ag[:, 3] = 1.0
+    g = np.zeros((64, 7))
+    g[:, 3:7] = [np.cos(0.02), 0, 0, np.sin(0.02)]  # within 0.1 rad of ag: success unless dropped
+    g[::2, 3:7] = [0.0, 0, 0, 1.0]  # pi away: failure either way
+    plain, plain_range = training_reward(spec)
+    penal, penal_range = training_reward(spec, 1.5)
+    dropped = ag[:, 2] < DROP_HEIGHT
+    assert dropped.any() and (~dropped).any()
+    np.testing.assert_array_equal(plain(ag, g), compute_reward(ag, g, spec))
+    np.testing.assert_allclose(penal(ag, g), compute_reward(ag, g, spec) - 1.5 * dropped)
+    assert plain_range == (-1.0, 0.0) and penal_range == (-2.5, 0.0)
+    with pytest.raises(ValueError, match="drop_penalty"):
+        training_reward(spec, -1.0)
+
+
+def test_a_drop_penalty_run_clips_its_td_target_to_the_wider_range(tmp_path) -> None:
+    from bihap_policy.train import Trainer
+
+    cfg = TrainConfig(drop_penalty=2.0, reward_type="sparse", gamma=0.98)
+    trainer = Trainer(tmp_path / "run", cfg, quiet=True)
+    assert trainer.agent.q_low == pytest.approx(-3.0 / 0.02) and trainer.agent.q_high == 0.0
