@@ -8,7 +8,7 @@ CSV columns: run, learner, env_steps, wall_time_s, episodes (of that periodic ev
 success_0.1 with its 95 % Wilson interval (lo/hi), the same at 0.05 rad. ``learner`` comes from the
 run's ``config.json`` (SB3 runs name theirs; our trainer's runs are "bihap_policy DDPG+HER", with
 " + Next-Future S" when the run relabels a share S from the next step and " + goal-relative
-quaternion" when its inputs carry q_g * conj(q_c)).
+quaternion" when its inputs carry q_g * conj(q_c), " + drop penalty P" when it trains with one).
 """
 from __future__ import annotations
 
@@ -29,7 +29,8 @@ def curve_rows(run: Path) -> list[dict]:
     config = json.loads((run / "config.json").read_text())
     learner = config.get("learner") or "bihap_policy DDPG+HER" + (
         f" + Next-Future {config['next_share']:g}" if config.get("next_share") else "") + (
-        " + goal-relative quaternion" if config.get("relative_quat") else "")
+        " + goal-relative quaternion" if config.get("relative_quat") else "") + (
+        f" + drop penalty {config['drop_penalty']:g}" if config.get("drop_penalty") else "")
     n = int(config.get("eval_episodes") or 0)
     out = []
     for r in csv.DictReader((run / "metrics.csv").open()):

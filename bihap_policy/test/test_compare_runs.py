@@ -30,6 +30,8 @@ def test_rows_name_the_learner_and_carry_wilson_intervals(compare, tmp_path) -> 
     tqc = compare.curve_rows(_run(tmp_path, "tqc", {"learner": "sb3-contrib TQC + HerReplayBuffer"}))
     rel = compare.curve_rows(_run(tmp_path, "rel", {"next_share": 0.0, "relative_quat": True}))
     assert rel[0]["learner"] == "bihap_policy DDPG+HER + goal-relative quaternion"
+    drop = compare.curve_rows(_run(tmp_path, "drop", {"relative_quat": True, "drop_penalty": 1.0}))
+    assert drop[0]["learner"] == "bihap_policy DDPG+HER + goal-relative quaternion + drop penalty 1"
     assert ours[0]["learner"] == "bihap_policy DDPG+HER"
     assert nf[0]["learner"] == "bihap_policy DDPG+HER + Next-Future 0.25"
     assert tqc[0]["learner"] == "sb3-contrib TQC + HerReplayBuffer"
