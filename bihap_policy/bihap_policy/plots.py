@@ -137,7 +137,8 @@ def plot_by_required_rotation(evaluations: list[tuple[str, dict]], png_path: Pat
     axes[0].axhline(BAR_01, color="0.4", ls=":", lw=1)
     axes[1].axhline(BAR_005, color="0.4", ls=":", lw=1)
     axes[0].set_ylabel("rate, 95 % Wilson interval")
-    axes[0].legend(loc="upper right", fontsize=7)
+    handles, labels = axes[0].get_legend_handles_labels()
+    axes[1].legend(handles, labels, loc="upper right", fontsize=7)  # the 0.05 rad bars stay low there
     fig.suptitle("where the policies fail: Gymnasium-Robotics HandManipulateBlockRotateZ-v1 by required rotation")
     fig.tight_layout()
     fig.savefig(png_path, dpi=110)
