@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from bihap_policy.config import TrainConfig
-from bihap_policy.rollout import DROP_HEIGHT, UPSTREAM_ENV_ID, evaluate_policy, make_env
+from bihap_policy.rollout import UPSTREAM_ENV_ID, cube_dropped, evaluate_policy, make_env
 from bihap_sim.reward import goal_distance
 
 #: rad: a hold episode starts once the cube is this close to the goal.
@@ -134,7 +134,7 @@ def evaluate_standard_task(policy_fn: Callable[[np.ndarray, np.ndarray], np.ndar
             e.close()
     per_step = [goal_distance(e.ag[1:], e.g, "upstream") for e in eps]  # d_t after steps 1..T
     final = np.array([d[-1] for d in per_step])
-    dropped = np.array([bool(e.ag[-1][2] < DROP_HEIGHT) for e in eps])
+    dropped = np.array([bool(cube_dropped(e.ag[-1])) for e in eps])
     out = summarize(final, dropped, [hold_fraction(d) for d in per_step])
     initial = np.array([float(goal_distance(e.ag[0], e.g[0], "upstream")) for e in eps])
     out["by_required_rotation"] = by_required_rotation(initial, final, dropped)

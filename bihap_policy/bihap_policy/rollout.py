@@ -22,6 +22,12 @@ from bihap_sim.reward import goal_distance
 UPSTREAM_ENV_ID = "HandManipulateBlockRotateZ-v1"
 
 
+def cube_dropped(achieved_goal: np.ndarray) -> np.ndarray:
+    """Achieved goals (..., 7; position in m) whose cube centre is below
+    :data:`bihap_sim.hand_sim.DROP_HEIGHT` (0.04 m): the cube is off the palm. Boolean, (...)."""
+    return np.asarray(achieved_goal)[..., 2] < DROP_HEIGHT
+
+
 def make_env(cfg: TrainConfig, goal_mode: str | None = None):
     """The training/evaluation environment for ``cfg``.
 
@@ -94,7 +100,7 @@ def evaluate_policy(envs: list, policy_fn, n_episodes: int, T: int, seed_base: i
         k += len(batch)
         eps, _ = run_episodes(batch, policy_fn, rng, T, explore=False, seeds=seeds)
         dists += [float(goal_distance(e.ag[-1], e.g[-1], distance)) for e in eps]
-        drops += [bool(e.ag[-1][2] < DROP_HEIGHT) for e in eps]
+        drops += [bool(cube_dropped(e.ag[-1])) for e in eps]
         if episodes_out is not None:
             episodes_out.extend(eps)
     d = np.asarray(dists)

@@ -35,8 +35,7 @@ from bihap_policy.checkpoint import (
 )
 from bihap_policy.config import TrainConfig
 from bihap_policy.her import HerReplayBuffer, RewardFn
-from bihap_policy.rollout import worker_main
-from bihap_sim.hand_sim import DROP_HEIGHT
+from bihap_policy.rollout import cube_dropped, worker_main
 from bihap_sim.reward import RewardSpec, compute_reward
 
 CSV_FIELDS = ["env_steps", "episodes", "updates", "wall_time_s", "success_rate_0.1", "success_rate_0.05",
@@ -47,9 +46,9 @@ CSV_FIELDS = ["env_steps", "episodes", "updates", "wall_time_s", "success_rate_0
 def training_reward(spec: RewardSpec, drop_penalty: float = 0.0) -> tuple[RewardFn, tuple[float, float]]:
     """The learner's batch reward ``(achieved_goal, desired_goal) -> reward`` and its (min, max) per step.
 
-    The env's reward (``spec``), minus ``drop_penalty`` where the achieved goal's height (its
-    z, m) is below :data:`bihap_sim.hand_sim.DROP_HEIGHT`: the transition ended with the cube
-    off the palm. The penalty depends on the achieved goal only, so a relabelled goal keeps it.
+    The env's reward (``spec``), minus ``drop_penalty`` where
+    :func:`bihap_policy.rollout.cube_dropped`: the transition ended with the cube off the palm.
+    The penalty depends on the achieved goal only, so a relabelled goal keeps it.
     """
     if drop_penalty < 0.0 or not np.isfinite(drop_penalty):
         raise ValueError(f"drop_penalty must be a finite value >= 0, got {drop_penalty}")
@@ -58,7 +57,7 @@ def training_reward(spec: RewardSpec, drop_penalty: float = 0.0) -> tuple[Reward
     def reward(ag: np.ndarray, g: np.ndarray) -> np.ndarray:
         r = compute_reward(ag, g, spec)
         if drop_penalty:
-            r = r - drop_penalty * (np.asarray(ag)[..., 2] < DROP_HEIGHT)
+            r = r - drop_penalty * cube_dropped(ag)
         return r
 
     return reward, (lo - drop_penalty, hi)

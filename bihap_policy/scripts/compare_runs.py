@@ -27,10 +27,10 @@ CSV_FIELDS = ["run", "learner", "env_steps", "wall_time_s", "episodes", "success
 def curve_rows(run: Path) -> list[dict]:
     """One CSV row per periodic evaluation of ``run``."""
     config = json.loads((run / "config.json").read_text())
-    learner = config.get("learner") or "bihap_policy DDPG+HER" + (
-        f" + Next-Future {config['next_share']:g}" if config.get("next_share") else "") + (
-        " + goal-relative quaternion" if config.get("relative_quat") else "") + (
-        f" + drop penalty {config['drop_penalty']:g}" if config.get("drop_penalty") else "")
+    changes = [f"Next-Future {config['next_share']:g}" if config.get("next_share") else "",
+               "goal-relative quaternion" if config.get("relative_quat") else "",
+               f"drop penalty {config['drop_penalty']:g}" if config.get("drop_penalty") else ""]
+    learner = config.get("learner") or " + ".join(["bihap_policy DDPG+HER", *filter(None, changes)])
     n = int(config.get("eval_episodes") or 0)
     out = []
     for r in csv.DictReader((run / "metrics.csv").open()):
