@@ -18,7 +18,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- From pip (no rosdep key, or a version the distro does not ship):
-       torch, mujoco<3.12, gymnasium-robotics==1.4.2, tqdm
+       torch, mujoco<3.12, gymnasium-robotics==1.4.2, tqdm;
+       stable-baselines3 and sb3-contrib for the library learner (scripts/train_sb3.py, sb3_inputs.py)
        (see requirements.in and the README "Full ROS 2 installs" section) -->
 
   <test_depend>python3-pytest</test_depend>

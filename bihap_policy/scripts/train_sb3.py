@@ -24,6 +24,10 @@ batch-512 one (measured, ``bihap_policy/README.md``), which would put 1 M env st
 ``--set batch_size=2048`` gives the Zoo's value. No observation normalisation and no
 TimeFeatureWrapper (that revision's Fetch entries use neither, later ones add the wrapper; our
 trainer sees no time feature either).
+``--set relative_quat=true`` (session 19) adds the goal-relative quaternion ``q_g * conj(q_c)`` to the
+actor's and critics' inputs, computed in the network from the sampled (relabelled) goal
+(``bihap_policy.sb3_inputs.GoalRelativeExtractor``): the one change of our trainer's
+``relative_quat`` arm, on this learner.
 TD3 uses the same numbers with N(0, 0.2) action noise (our trainer's noise_eps) and SB3's TD3
 defaults (policy delay 2, target noise 0.2 clipped at 0.5).
 
@@ -78,7 +82,7 @@ ACHIEVED_GOAL = slice(54, 61)  # upstream observation = qpos 24, qvel 24, object
 _COMMON = {
     "learning_rate": 1e-3, "buffer_size": 1_000_000, "batch_size": 512, "gamma": 0.95, "tau": 0.05,
     "learning_starts": 1000, "train_freq": 1, "gradient_steps": 1, "net_arch": [512, 512, 512],
-    "n_critics": 2, "n_sampled_goal": 4, "goal_selection_strategy": "future",
+    "n_critics": 2, "n_sampled_goal": 4, "goal_selection_strategy": "future", "relative_quat": False,
 }
 RECIPES: dict[str, dict[str, Any]] = {
     "tqc": {**_COMMON, "n_quantiles": 25, "top_quantiles_to_drop_per_net": 2, "ent_coef": "auto"},
@@ -169,7 +173,8 @@ def versions() -> dict[str, str]:
 def new_config(args: argparse.Namespace) -> dict[str, Any]:
     """The config.json of a new run from the arguments (defaults filled in)."""
     return {
-        "learner": f"{'sb3-contrib' if args.algo == 'tqc' else 'stable-baselines3'} {args.algo.upper()} + HerReplayBuffer",
+        "learner": (f"{'sb3-contrib' if args.algo == 'tqc' else 'stable-baselines3'} {args.algo.upper()} + HerReplayBuffer"
+                    + (" + goal-relative quaternion" if args.overrides.get("relative_quat") else "")),
         "algo": args.algo, "env_id": ENV_CFG.env_id, "episode_steps": ENV_CFG.episode_steps,
         "reward": "upstream sparse (Gymnasium-Robotics compute_reward)",
         "seed": DEFAULTS["seed"] if args.seed is None else args.seed,
@@ -233,6 +238,17 @@ def train_freq(value: Any) -> Any:
     return tuple(value) if isinstance(value, list) else value
 
 
+def policy_kwargs(hp: dict[str, Any]) -> dict[str, Any]:
+    """The networks' shape; ``relative_quat`` (runs from session 19 on that ask for it; older
+    configs lack the key: False) adds the goal-relative quaternion to both networks' inputs."""
+    kw: dict[str, Any] = {"net_arch": list(hp["net_arch"]), "n_critics": hp["n_critics"]}
+    if hp.get("relative_quat", False):
+        from bihap_policy.sb3_inputs import GoalRelativeExtractor  # noqa: PLC0415 - only runs that ask
+
+        kw["features_extractor_class"] = GoalRelativeExtractor
+    return kw
+
+
 def build_model(cfg: dict[str, Any], env) -> TQC | TD3:
     hp = cfg["hyperparameters"]
     common = {"learning_rate": hp["learning_rate"], "buffer_size": hp["buffer_size"], "batch_size": hp["batch_size"],
@@ -245,13 +261,12 @@ def build_model(cfg: dict[str, Any], env) -> TQC | TD3:
     if cfg["algo"] == "tqc":
         return TQC("MultiInputPolicy", env, ent_coef=hp["ent_coef"],
                    top_quantiles_to_drop_per_net=hp["top_quantiles_to_drop_per_net"],
-                   policy_kwargs={"net_arch": list(hp["net_arch"]), "n_critics": hp["n_critics"],
-                                  "n_quantiles": hp["n_quantiles"]}, **common)
+                   policy_kwargs={**policy_kwargs(hp), "n_quantiles": hp["n_quantiles"]}, **common)
     n = env.action_space.shape[0]
     return TD3("MultiInputPolicy", env, policy_delay=hp["policy_delay"], target_policy_noise=hp["target_policy_noise"],
                target_noise_clip=hp["target_noise_clip"],
                action_noise=NormalActionNoise(np.zeros(n), hp["action_noise_std"] * np.ones(n)),
-               policy_kwargs={"net_arch": list(hp["net_arch"]), "n_critics": hp["n_critics"]}, **common)
+               policy_kwargs=policy_kwargs(hp), **common)
 
 
 def session_seed(seed: int, session: int) -> int:
