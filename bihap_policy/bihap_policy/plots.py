@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +69,26 @@ def plot_learning_curve(csv_path: Path, png_path: Path, title: str | None = None
     plt.close(fig)
 
 
+def warm_start_offset(run_dir: Path) -> tuple[int, float]:
+    """(env steps, wall time in s) a warm-started run's own counters start after: its source's.
+
+    From ``config.json`` ``extra.init_from`` (``train.describe_init_source``); runs started before
+    its ``wall_time_s`` was recorded (session 19) read the source checkpoint's counters when the
+    file is there (paths relative to the repository root, as recorded). (0, 0.0) for a run from
+    scratch.
+    """
+    cfg_path = Path(run_dir) / "config.json"
+    init = json.loads(cfg_path.read_text()).get("extra", {}).get("init_from") if cfg_path.exists() else None
+    if not init:
+        return 0, 0.0
+    wall = init.get("wall_time_s")
+    if wall is None and Path(init.get("path", "")).is_file():
+        import torch  # noqa: PLC0415 - lazy: only old warm-started runs need it
+
+        wall = torch.load(init["path"], map_location="cpu", weights_only=False).get("counters", {}).get("wall_time_s")
+    return int(init.get("env_steps", 0)), float(wall or 0.0)
+
+
 def plot_runs(run_dirs: list[Path], png_path: Path, window: int = 5) -> None:
     """Several runs' learning curves on one figure (trailing means; 0.1 rad solid, 0.05 dashed)."""
     import matplotlib  # noqa: PLC0415 - lazy: matplotlib is slow to import
@@ -81,8 +102,9 @@ def plot_runs(run_dirs: list[Path], png_path: Path, window: int = 5) -> None:
         if not rows:
             continue
         colour = f"C{i}"
-        for ax, x in [(axes[0], [float(r["env_steps"]) / 1e6 for r in rows]),
-                      (axes[1], [float(r["wall_time_s"]) / 3600 for r in rows])]:
+        steps0, wall0 = warm_start_offset(Path(run))  # a warm-started run continues its source's axes
+        for ax, x in [(axes[0], [(steps0 + float(r["env_steps"])) / 1e6 for r in rows]),
+                      (axes[1], [(wall0 + float(r["wall_time_s"])) / 3600 for r in rows])]:
             for key, style in [("success_rate_0.1", "-"), ("success_rate_0.05", "--")]:
                 ax.plot(x, rolling_mean([float(r[key]) for r in rows], window), style, color=colour,
                         label=f"{Path(run).name}, {key.split('_')[-1]} rad")

@@ -269,7 +269,8 @@ class Trainer:
 
 
 def describe_init_source(path: Path) -> dict:
-    """Provenance of a warm-start checkpoint: path, sha256, env steps and its config's recipe."""
+    """Provenance of a warm-start checkpoint: path, sha256, env steps, updates, wall time (s) and
+    its config's recipe."""
 
     if not path.is_file():
         raise SystemExit(f"bihap train: init_from={path} does not exist")
@@ -278,6 +279,7 @@ def describe_init_source(path: Path) -> dict:
     src = TrainConfig.from_dict(d["config"]) if "config" in d else None
     return {"path": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             "env_steps": int(counters.get("env_steps", 0)), "updates": int(counters.get("updates", 0)),
+            "wall_time_s": float(counters.get("wall_time_s", 0.0)),
             "source_env_id": src.env_id if src else None,
             "source_goal_distance": src.goal_distance if src else None,
             "source_canonical_quats": src.canonical_quats if src else None}

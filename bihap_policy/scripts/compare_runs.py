@@ -8,7 +8,10 @@ CSV columns: run, learner, env_steps, wall_time_s, episodes (of that periodic ev
 success_0.1 with its 95 % Wilson interval (lo/hi), the same at 0.05 rad. ``learner`` comes from the
 run's ``config.json`` (SB3 runs name theirs; our trainer's runs are "bihap_policy DDPG+HER", with
 " + Next-Future S" when the run relabels a share S from the next step and " + goal-relative
-quaternion" when its inputs carry q_g * conj(q_c), " + drop penalty P" when it trains with one).
+quaternion" when its inputs carry q_g * conj(q_c), " + drop penalty P" when it trains with one,
+" + tiered reward" with the precision reward, " + warm start at N" when it continued another run's
+checkpoint of N env steps). A warm-started run's env steps and wall time continue its source's
+(``plots.warm_start_offset``), so every curve is on one axis.
 """
 from __future__ import annotations
 
@@ -18,7 +21,7 @@ import json
 from pathlib import Path
 
 from bihap_policy.evaluation import rate_interval
-from bihap_policy.plots import plot_runs
+from bihap_policy.plots import plot_runs, warm_start_offset
 
 CSV_FIELDS = ["run", "learner", "env_steps", "wall_time_s", "episodes", "success_0.1", "success_0.1_lo",
               "success_0.1_hi", "success_0.05", "success_0.05_lo", "success_0.05_hi"]
@@ -29,13 +32,17 @@ def curve_rows(run: Path) -> list[dict]:
     config = json.loads((run / "config.json").read_text())
     changes = [f"Next-Future {config['next_share']:g}" if config.get("next_share") else "",
                "goal-relative quaternion" if config.get("relative_quat") else "",
-               f"drop penalty {config['drop_penalty']:g}" if config.get("drop_penalty") else ""]
+               f"drop penalty {config['drop_penalty']:g}" if config.get("drop_penalty") else "",
+               "tiered reward" if config.get("reward_type") == "tiered" else ""]
+    steps0, wall0 = warm_start_offset(run)
+    if steps0:
+        changes.append(f"warm start at {steps0:,}")
     learner = config.get("learner") or " + ".join(["bihap_policy DDPG+HER", *filter(None, changes)])
     n = int(config.get("eval_episodes") or 0)
     out = []
     for r in csv.DictReader((run / "metrics.csv").open()):
-        row = {"run": run.name, "learner": learner, "env_steps": int(float(r["env_steps"])),
-               "wall_time_s": float(r["wall_time_s"]), "episodes": n}
+        row = {"run": run.name, "learner": learner, "env_steps": steps0 + int(float(r["env_steps"])),
+               "wall_time_s": round(wall0 + float(r["wall_time_s"]), 1), "episodes": n}
         for thr in ("0.1", "0.05"):
             rate = float(r[f"success_rate_{thr}"])
             lo, hi = rate_interval(round(rate * n), n) if n else (float("nan"), float("nan"))

@@ -39,3 +39,21 @@ def test_rows_name_the_learner_and_carry_wilson_intervals(compare, tmp_path) -> 
     lo, hi = rate_interval(25, 100)
     assert nf[1]["success_0.05_lo"] == pytest.approx(lo, abs=1e-4) and nf[1]["success_0.05_hi"] == pytest.approx(hi, abs=1e-4)
     assert nf[1]["success_0.05_lo"] < 0.25 < nf[1]["success_0.05_hi"]
+
+
+def test_a_warm_started_run_continues_its_sources_axes(compare, tmp_path) -> None:
+    ws = compare.curve_rows(_run(tmp_path, "ws", {
+        "relative_quat": True, "reward_type": "tiered",
+        "extra": {"init_from": {"path": "nowhere.pt", "env_steps": 694800, "wall_time_s": 8369.0}}}))
+    assert ws[0]["learner"] == ("bihap_policy DDPG+HER + goal-relative quaternion + tiered reward"
+                                " + warm start at 694,800")
+    assert [r["env_steps"] for r in ws] == [744800, 794800]
+    assert [r["wall_time_s"] for r in ws] == [8469.0, 8569.0]
+    # a run started before wall_time_s was recorded: read from the source checkpoint, else 0
+    old = _run(tmp_path, "old", {"extra": {"init_from": {"path": str(tmp_path / "missing.pt"), "env_steps": 10}}})
+    assert [r["wall_time_s"] for r in compare.curve_rows(old)] == [100.0, 200.0]
+    import torch
+
+    torch.save({"counters": {"env_steps": 10, "wall_time_s": 50.0}}, tmp_path / "src.pt")
+    src = _run(tmp_path, "src", {"extra": {"init_from": {"path": str(tmp_path / "src.pt"), "env_steps": 10}}})
+    assert [(r["env_steps"], r["wall_time_s"]) for r in compare.curve_rows(src)] == [(50010, 150.0), (100010, 250.0)]

@@ -115,6 +115,8 @@ def test_warm_start_copies_networks_and_records_provenance(tmp_path) -> None:
     cfg = json.loads((dst / "config.json").read_text())
     info = cfg["extra"]["init_from"]
     assert info["env_steps"] >= 100 and len(info["sha256"]) == 64
+    src_counters = torch.load(src / "last.pt", weights_only=False)["counters"]
+    assert info["wall_time_s"] == pytest.approx(src_counters["wall_time_s"]) and info["wall_time_s"] > 0
     a = torch.load(src / "last.pt", weights_only=False)["agent"]
     b = torch.load(dst / "last.pt", weights_only=False)
     assert b["counters"]["env_steps"] < 100 + 40  # its own counters, not the source's
