@@ -132,7 +132,6 @@ class Trainer:
         self._send_weights(weights_qs, force=True)
         start_wall = time.time() - self.counters["wall_time_s"]
         last_ckpt = time.time()
-        t_rate, steps_rate, upd_rate = time.time(), self.counters["env_steps"], self.agent.updates
         bar = _progress(total_steps, self.counters["env_steps"], self.quiet)
         interrupted = False
         old_handler = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
@@ -151,10 +150,6 @@ class Trainer:
                     if self.agent.updates % cfg.sync_every_updates < 10:
                         self._send_weights(weights_qs)
                 self.counters["wall_time_s"] = time.time() - start_wall
-                if time.time() - t_rate > 30:
-                    self._rates = ((self.counters["env_steps"] - steps_rate) / (time.time() - t_rate),
-                                   (self.agent.updates - upd_rate) / (time.time() - t_rate))
-                    t_rate, steps_rate, upd_rate = time.time(), self.counters["env_steps"], self.agent.updates
                 if time.time() - last_ckpt > 60 * cfg.checkpoint_minutes:
                     self.checkpoint()
                     last_ckpt = time.time()
@@ -233,8 +228,19 @@ class Trainer:
             elif kind == "error":
                 raise RuntimeError(f"rollout worker failed:\n{item[1]}")
 
+    def _eval_rates(self) -> tuple[float, float]:
+        """(env steps/s, updates/s) since the previous evaluation row (the run's start for the
+        first), wall time included: the rollout worker's evaluation episodes, which collect no
+        training steps, count in the interval they end, so the rates are the run's own average."""
+        prev = self.evals[-1] if self.evals else {"env_steps": 0, "updates": 0, "wall_time_s": 0.0}
+        dt = round(self.counters["wall_time_s"], 1) - float(prev["wall_time_s"])  # the rows' own wall times
+        if dt <= 0:
+            return float("nan"), float("nan")
+        return ((self.counters["env_steps"] - int(prev["env_steps"])) / dt,
+                (self.agent.updates - int(prev["updates"])) / dt)
+
     def _record_eval(self, stats: dict, bar) -> None:
-        rates = getattr(self, "_rates", (float("nan"), float("nan")))
+        rates = self._eval_rates()
         row = {"env_steps": self.counters["env_steps"], "episodes": self.counters["episodes"],
                "updates": self.agent.updates, "wall_time_s": round(self.counters["wall_time_s"], 1),
                "success_rate_0.1": stats["success_rate_0.1"], "success_rate_0.05": stats["success_rate_0.05"],

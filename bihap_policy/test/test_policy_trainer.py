@@ -36,6 +36,17 @@ def test_train_then_resume_continues_counters(tmp_path) -> None:
     rows = list(csv.DictReader((run / "metrics.csv").open()))
     steps = [int(r["env_steps"]) for r in rows]
     assert steps == sorted(steps) and len(rows) >= 2
+    # each row's rates are its interval's own averages (since the previous row), across the resume
+    prev = {"env_steps": 0, "updates": 0, "wall_time_s": 0.0}
+    for r in rows:
+        dt = float(r["wall_time_s"]) - float(prev["wall_time_s"])
+        if dt <= 0:  # two rows within one rounding step of wall time: no rate
+            assert np.isnan(float(r["steps_per_s"]))
+            prev = r
+            continue
+        assert float(r["steps_per_s"]) == pytest.approx((int(r["env_steps"]) - int(prev["env_steps"])) / dt, rel=1e-6)
+        assert float(r["updates_per_s"]) == pytest.approx((int(r["updates"]) - int(prev["updates"])) / dt, rel=1e-6)
+        prev = r
     # the checkpoint loads as an inference policy
     pol = Policy.load(run / "last.pt")
     a = pol.act(np.zeros(61), np.r_[np.zeros(3), 1.0, 0, 0, 0])
