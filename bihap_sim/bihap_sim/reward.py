@@ -17,9 +17,11 @@ PAPER_SUCCESS_THRESHOLD = 0.05
 #: Gymnasium-Robotics' default rotation threshold (rad).
 GYM_SUCCESS_THRESHOLD = 0.1
 
-REWARD_TYPES = ("paper", "sparse", "tiered")
+REWARD_TYPES = ("paper", "sparse", "tiered", "sparse_bonus")
 #: rad: the bands of the ``tiered`` reward (Gymnasium-Robotics' 0.1, the paper's 0.05, the game's 1.6 deg).
 TIERS = (0.1, 0.05, 0.028)
+#: The most the ``sparse_bonus`` reward adds to the sparse one (within every band below the threshold).
+PRECISION_BONUS = 0.5
 #: ``upstream``: Gymnasium-Robotics' sign-sensitive ``d_rot`` (the standard task's success test);
 #: ``paper``: the sign-invariant 2*arccos(|<q_a, q_b>|) of Eq. 4.
 DISTANCES = ("upstream", "paper")
@@ -36,6 +38,13 @@ class RewardSpec:
             [-1, 0]: sparse at every precision level at once (0.1, 0.05 and 0.028 rad), so a
             policy that already reaches 0.1 rad keeps a signal to get and stay closer.
             ``success_threshold`` still defines success.
+            ``"sparse_bonus"``: the sparse reward at ``success_threshold`` plus
+            :data:`PRECISION_BONUS` x (the share of the :data:`TIERS` bands below the threshold that
+            d lies in), in [-1, 0.5]: full pay for reaching the threshold, as ``sparse``, and a smaller
+            one for getting closer (at 0.1 rad: +0.25 within 0.05, +0.5 within 0.028 rad). Where
+            ``tiered`` pays a third for the 0.1 rad band, a policy trained with it gave up the long
+            rotations for precision on the short ones (session 19); this one keeps the sparse
+            reward's incentive to reach the threshold at all.
         success_threshold: success when the angular distance d < this (rad).
         distance: ``"upstream"`` (sign-sensitive, as ``HandManipulateBlockRotateZ-v1`` tests
             success) or ``"paper"`` (sign-invariant); see :func:`goal_distance`.
@@ -58,7 +67,14 @@ class RewardSpec:
         """(min, max) of one step's reward, for target-Q clipping."""
         if self.reward_type == "paper":
             return (-np.pi if self.distance == "paper" else -2.0 * np.pi, 1.0)
+        if self.reward_type == "sparse_bonus" and self.bonus_tiers:
+            return (-1.0, PRECISION_BONUS)
         return (-1.0, 0.0)
+
+    @property
+    def bonus_tiers(self) -> tuple[float, ...]:
+        """The :data:`TIERS` bands (rad) below the success threshold (``sparse_bonus`` pays for them)."""
+        return tuple(t for t in TIERS if t < self.success_threshold)
 
 
 def goal_distance(achieved_goal: np.ndarray, desired_goal: np.ndarray, distance: str = "upstream") -> np.ndarray:
@@ -93,4 +109,7 @@ def compute_reward(
     success = (d < spec.success_threshold).astype(np.float64)
     if spec.reward_type == "paper":
         return -d + success
+    if spec.reward_type == "sparse_bonus" and spec.bonus_tiers:
+        bonus = sum((d < t).astype(np.float64) for t in spec.bonus_tiers) / len(spec.bonus_tiers)
+        return success - 1.0 + PRECISION_BONUS * bonus
     return success - 1.0

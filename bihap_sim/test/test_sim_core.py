@@ -163,3 +163,19 @@ def test_tiered_reward_counts_the_precision_bands() -> None:
     r = compute_reward(a, g, RewardSpec("tiered", 0.05))
     assert np.allclose(r, [-1.0, -2 / 3, -1 / 3, 0.0])
     assert RewardSpec("tiered").reward_range == (-1.0, 0.0) and TIERS == (0.1, 0.05, 0.028)
+
+
+def test_sparse_bonus_keeps_full_pay_for_the_threshold_and_adds_precision() -> None:
+    g = np.zeros((4, 7))
+    g[:, 3:] = quat_from_yaw(0.0)
+    a = np.zeros((4, 7))
+    for i, d in enumerate((0.2, 0.07, 0.04, 0.01)):
+        a[i, 3:] = quat_from_yaw(d)
+    spec = RewardSpec("sparse_bonus", 0.1)
+    assert np.allclose(compute_reward(a, g, spec), [-1.0, 0.0, 0.25, 0.5])
+    assert spec.reward_range == (-1.0, 0.5) and spec.bonus_tiers == (0.05, 0.028)
+    # at 0.05 rad only the 0.028 band is below the threshold; at 0.02 it is the sparse reward
+    assert np.allclose(compute_reward(a, g, RewardSpec("sparse_bonus", 0.05)), [-1.0, -1.0, 0.0, 0.5])
+    tight = RewardSpec("sparse_bonus", 0.02)
+    assert np.allclose(compute_reward(a, g, tight), compute_reward(a, g, RewardSpec("sparse", 0.02)))
+    assert tight.reward_range == (-1.0, 0.0)
