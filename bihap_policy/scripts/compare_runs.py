@@ -9,7 +9,7 @@ success_0.1 with its 95 % Wilson interval (lo/hi), the same at 0.05 rad. ``learn
 run's ``config.json`` (SB3 runs name theirs; our trainer's runs are "bihap_policy DDPG+HER", with
 " + Next-Future S" when the run relabels a share S from the next step and " + goal-relative
 quaternion" when its inputs carry q_g * conj(q_c), " + drop penalty P" when it trains with one,
-" + tiered reward" with the precision reward, " + warm start at N" when it continued another run's
+" + tiered reward" / " + precision bonus" with those rewards, " + warm start at N" when it continued another run's
 checkpoint of N env steps). A warm-started run's env steps and wall time continue its source's
 (``plots.warm_start_offset``), so every curve is on one axis.
 """
@@ -23,6 +23,8 @@ from pathlib import Path
 from bihap_policy.evaluation import rate_interval
 from bihap_policy.plots import plot_runs, warm_start_offset
 
+#: Reward types that change the learner's name (the upstream runs' sparse one does not).
+REWARD_NAMES = {"tiered": "tiered reward", "sparse_bonus": "precision bonus"}
 CSV_FIELDS = ["run", "learner", "env_steps", "wall_time_s", "episodes", "success_0.1", "success_0.1_lo",
               "success_0.1_hi", "success_0.05", "success_0.05_lo", "success_0.05_hi"]
 
@@ -33,7 +35,7 @@ def curve_rows(run: Path) -> list[dict]:
     changes = [f"Next-Future {config['next_share']:g}" if config.get("next_share") else "",
                "goal-relative quaternion" if config.get("relative_quat") else "",
                f"drop penalty {config['drop_penalty']:g}" if config.get("drop_penalty") else "",
-               "tiered reward" if config.get("reward_type") == "tiered" else ""]
+               REWARD_NAMES.get(config.get("reward_type"), "")]
     steps0, wall0 = warm_start_offset(run)
     if steps0:
         changes.append(f"warm start at {steps0:,}")

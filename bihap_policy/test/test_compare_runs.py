@@ -48,6 +48,8 @@ def test_a_warm_started_run_continues_its_sources_axes(compare, tmp_path) -> Non
     assert ws[0]["learner"] == ("bihap_policy DDPG+HER + goal-relative quaternion + tiered reward"
                                 " + warm start at 694,800")
     assert [r["env_steps"] for r in ws] == [744800, 794800]
+    bonus = compare.curve_rows(_run(tmp_path, "bonus", {"relative_quat": True, "reward_type": "sparse_bonus"}))
+    assert bonus[0]["learner"] == "bihap_policy DDPG+HER + goal-relative quaternion + precision bonus"
     assert [r["wall_time_s"] for r in ws] == [8469.0, 8569.0]
     # a run started before wall_time_s was recorded: read from the source checkpoint, else 0
     old = _run(tmp_path, "old", {"extra": {"init_from": {"path": str(tmp_path / "missing.pt"), "env_steps": 10}}})
