@@ -20,7 +20,7 @@ class TrainConfig:
     reward_type: str = "paper"
     """Reward (``bihap_sim.reward.RewardSpec``): 'paper' (Eq. 4: -d + 1[d < threshold]), 'sparse'
     (0 / -1), 'tiered' (a third for each of the 0.1, 0.05, 0.028 rad bands) or 'sparse_bonus'
-    (sparse at the threshold, up to +0.5 for the bands below it)."""
+    (sparse at the threshold and a smaller pay for the bands below it, in [-1.5, 0])."""
     success_threshold: float = 0.05
     """Success threshold of the reward and of the HER bonus (rad)."""
     drop_penalty: float = 0.0

@@ -20,7 +20,8 @@ GYM_SUCCESS_THRESHOLD = 0.1
 REWARD_TYPES = ("paper", "sparse", "tiered", "sparse_bonus")
 #: rad: the bands of the ``tiered`` reward (Gymnasium-Robotics' 0.1, the paper's 0.05, the game's 1.6 deg).
 TIERS = (0.1, 0.05, 0.028)
-#: The most the ``sparse_bonus`` reward adds to the sparse one (within every band below the threshold).
+#: The ``sparse_bonus`` reward's precision pay: what a step within every band below the threshold
+#: earns over one just inside the threshold.
 PRECISION_BONUS = 0.5
 #: ``upstream``: Gymnasium-Robotics' sign-sensitive ``d_rot`` (the standard task's success test);
 #: ``paper``: the sign-invariant 2*arccos(|<q_a, q_b>|) of Eq. 4.
@@ -38,13 +39,16 @@ class RewardSpec:
             [-1, 0]: sparse at every precision level at once (0.1, 0.05 and 0.028 rad), so a
             policy that already reaches 0.1 rad keeps a signal to get and stay closer.
             ``success_threshold`` still defines success.
-            ``"sparse_bonus"``: the sparse reward at ``success_threshold`` plus
-            :data:`PRECISION_BONUS` x (the share of the :data:`TIERS` bands below the threshold that
-            d lies in), in [-1, 0.5]: full pay for reaching the threshold, as ``sparse``, and a smaller
-            one for getting closer (at 0.1 rad: +0.25 within 0.05, +0.5 within 0.028 rad). Where
-            ``tiered`` pays a third for the 0.1 rad band, a policy trained with it gave up the long
-            rotations for precision on the short ones (session 19); this one keeps the sparse
-            reward's incentive to reach the threshold at all.
+            ``"sparse_bonus"``: the sparse reward at ``success_threshold``, minus
+            :data:`PRECISION_BONUS`, plus :data:`PRECISION_BONUS` x (the share of the :data:`TIERS`
+            bands below the threshold that d lies in), in [-1.5, 0]: full pay (1) for reaching the
+            threshold, as ``sparse``, and a smaller one for getting closer (at 0.1 rad: -1.5
+            outside, -0.5 within 0.1, -0.25 within 0.05, 0 within 0.028 rad). Where ``tiered``
+            pays a third for the 0.1 rad band, a policy trained with it gave up the long rotations
+            for precision on the short ones (session 19); this one keeps the sparse reward's
+            incentive to reach the threshold at all. Non-positive, like every HER reward here: the
+            first definition (revision 32240ac, up to +0.5) let relabelled transitions pay and the
+            critic's Q drifted upward until the policy collapsed (``runs/cmp_relquat_bonus_ws``).
         success_threshold: success when the angular distance d < this (rad).
         distance: ``"upstream"`` (sign-sensitive, as ``HandManipulateBlockRotateZ-v1`` tests
             success) or ``"paper"`` (sign-invariant); see :func:`goal_distance`.
@@ -68,7 +72,7 @@ class RewardSpec:
         if self.reward_type == "paper":
             return (-np.pi if self.distance == "paper" else -2.0 * np.pi, 1.0)
         if self.reward_type == "sparse_bonus" and self.bonus_tiers:
-            return (-1.0, PRECISION_BONUS)
+            return (-1.0 - PRECISION_BONUS, 0.0)
         return (-1.0, 0.0)
 
     @property
@@ -111,5 +115,5 @@ def compute_reward(
         return -d + success
     if spec.reward_type == "sparse_bonus" and spec.bonus_tiers:
         bonus = sum((d < t).astype(np.float64) for t in spec.bonus_tiers) / len(spec.bonus_tiers)
-        return success - 1.0 + PRECISION_BONUS * bonus
+        return success - 1.0 - PRECISION_BONUS * (1.0 - bonus)
     return success - 1.0

@@ -172,10 +172,12 @@ def test_sparse_bonus_keeps_full_pay_for_the_threshold_and_adds_precision() -> N
     for i, d in enumerate((0.2, 0.07, 0.04, 0.01)):
         a[i, 3:] = quat_from_yaw(d)
     spec = RewardSpec("sparse_bonus", 0.1)
-    assert np.allclose(compute_reward(a, g, spec), [-1.0, 0.0, 0.25, 0.5])
-    assert spec.reward_range == (-1.0, 0.5) and spec.bonus_tiers == (0.05, 0.028)
+    r = compute_reward(a, g, spec)
+    assert np.allclose(r, [-1.5, -0.5, -0.25, 0.0]) and r.max() <= 0.0  # never positive (HER relabels)
+    assert np.isclose(r[1] - r[0], 1.0)  # reaching the threshold pays what the sparse reward pays
+    assert spec.reward_range == (-1.5, 0.0) and spec.bonus_tiers == (0.05, 0.028)
     # at 0.05 rad only the 0.028 band is below the threshold; at 0.02 it is the sparse reward
-    assert np.allclose(compute_reward(a, g, RewardSpec("sparse_bonus", 0.05)), [-1.0, -1.0, 0.0, 0.5])
+    assert np.allclose(compute_reward(a, g, RewardSpec("sparse_bonus", 0.05)), [-1.5, -1.5, -0.5, 0.0])
     tight = RewardSpec("sparse_bonus", 0.02)
     assert np.allclose(compute_reward(a, g, tight), compute_reward(a, g, RewardSpec("sparse", 0.02)))
     assert tight.reward_range == (-1.0, 0.0)
