@@ -2,12 +2,16 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 from pathlib import Path
 
 import numpy as np
 
 from bihap_policy.checkpoint import read_config_changes
+
+#: The repository root of a source checkout (run paths in configs are relative to it).
+_REPO_ROOT = Path(__file__).resolve().parents[2]
 
 BAR_01 = 0.90
 """Shipping bar: success at the last step with the 0.1 rad threshold."""
@@ -72,20 +76,27 @@ def plot_learning_curve(csv_path: Path, png_path: Path, title: str | None = None
 def warm_start_offset(run_dir: Path) -> tuple[int, float]:
     """(env steps, wall time in s) a warm-started run's own counters start after: its source's.
 
-    From ``config.json`` ``extra.init_from`` (``train.describe_init_source``); runs started before
-    its ``wall_time_s`` was recorded (session 19) read the source checkpoint's counters when the
-    file is there (paths relative to the repository root, as recorded). (0, 0.0) for a run from
-    scratch.
+    From ``config.json`` ``extra.init_from`` (``train.describe_init_source``), only when the source
+    trained on the run's own task (``source_env_id`` equal to the run's ``env_id``: a warm start
+    from another task is a new curve). Runs started before its ``wall_time_s`` was recorded
+    (session 19) read the source checkpoint's counters, the path taken as recorded (relative to the
+    repository root) when the file is there with the recorded sha256, else wall time 0. (0, 0.0)
+    for a run from scratch.
     """
     cfg_path = Path(run_dir) / "config.json"
-    init = json.loads(cfg_path.read_text()).get("extra", {}).get("init_from") if cfg_path.exists() else None
-    if not init:
+    cfg = json.loads(cfg_path.read_text()) if cfg_path.exists() else {}
+    init = cfg.get("extra", {}).get("init_from")
+    if not init or init.get("source_env_id", cfg.get("env_id")) != cfg.get("env_id"):
         return 0, 0.0
     wall = init.get("wall_time_s")
-    if wall is None and Path(init.get("path", "")).is_file():
-        import torch  # noqa: PLC0415 - lazy: only old warm-started runs need it
+    if wall is None:
+        src = Path(init.get("path", ""))
+        if not src.is_absolute() and not src.is_file():
+            src = _REPO_ROOT / src
+        if src.is_file() and (not init.get("sha256") or hashlib.sha256(src.read_bytes()).hexdigest() == init["sha256"]):
+            import torch  # noqa: PLC0415 - lazy: only old warm-started runs need it
 
-        wall = torch.load(init["path"], map_location="cpu", weights_only=False).get("counters", {}).get("wall_time_s")
+            wall = torch.load(src, map_location="cpu", weights_only=False).get("counters", {}).get("wall_time_s")
     return int(init.get("env_steps", 0)), float(wall or 0.0)
 
 

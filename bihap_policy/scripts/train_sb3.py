@@ -157,6 +157,8 @@ def parse_overrides(algo: str, items: list[str]) -> dict[str, Any]:
             out[key] = json.loads(raw)
         except json.JSONDecodeError:
             out[key] = raw
+        if isinstance(RECIPES[algo][key], bool) and not isinstance(out[key], bool):
+            raise UsageError(f"--set {key} takes true or false (JSON), got {raw!r}")
     return out
 
 
@@ -200,8 +202,10 @@ def check_config(saved: dict[str, Any], args: argparse.Namespace) -> None:
              if v is not None and saved.get(k) != v]
     if not diffs:
         hp = saved.get("hyperparameters", {})
-        diffs += [f"--set {k}={json.dumps(v)} (run has {json.dumps(hp.get(k))})"
-                  for k, v in args.overrides.items() if hp.get(k) != v]
+        # a key the run's config predates has the recipe's default (e.g. relative_quat: false)
+        default = RECIPES.get(saved.get("algo", args.algo), {})
+        diffs += [f"--set {k}={json.dumps(v)} (run has {json.dumps(hp.get(k, default.get(k)))})"
+                  for k, v in args.overrides.items() if hp.get(k, default.get(k)) != v]
     diffs += [f"{k} (config.json: {saved.get(k)!r}, this script: {v!r})"
               for k, v in (("env_id", ENV_CFG.env_id), ("episode_steps", ENV_CFG.episode_steps))
               if saved.get(k) != v]

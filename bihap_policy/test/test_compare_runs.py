@@ -54,8 +54,20 @@ def test_a_warm_started_run_continues_its_sources_axes(compare, tmp_path) -> Non
     # a run started before wall_time_s was recorded: read from the source checkpoint, else 0
     old = _run(tmp_path, "old", {"extra": {"init_from": {"path": str(tmp_path / "missing.pt"), "env_steps": 10}}})
     assert [r["wall_time_s"] for r in compare.curve_rows(old)] == [100.0, 200.0]
+    import hashlib
+
     import torch
 
     torch.save({"counters": {"env_steps": 10, "wall_time_s": 50.0}}, tmp_path / "src.pt")
-    src = _run(tmp_path, "src", {"extra": {"init_from": {"path": str(tmp_path / "src.pt"), "env_steps": 10}}})
+    digest = hashlib.sha256((tmp_path / "src.pt").read_bytes()).hexdigest()
+    src = _run(tmp_path, "src", {"extra": {"init_from": {"path": str(tmp_path / "src.pt"), "env_steps": 10,
+                                                         "sha256": digest}}})
     assert [(r["env_steps"], r["wall_time_s"]) for r in compare.curve_rows(src)] == [(50010, 150.0), (100010, 250.0)]
+    # another file at the recorded path (sha256 differs): its counters are not used
+    wrong = _run(tmp_path, "wrong", {"extra": {"init_from": {"path": str(tmp_path / "src.pt"), "env_steps": 10,
+                                                             "sha256": "0" * 64}}})
+    assert [r["wall_time_s"] for r in compare.curve_rows(wrong)] == [100.0, 200.0]
+    # a warm start from another task is a new curve, not a continuation
+    other = _run(tmp_path, "other", {"env_id": "HandManipulateBlockRotateZ-v1", "extra": {"init_from": {
+        "path": "x.pt", "env_steps": 1460000, "wall_time_s": 3480.0, "source_env_id": "BiHap/RotateZ-v0"}}})
+    assert [r["env_steps"] for r in compare.curve_rows(other)] == [50000, 100000]

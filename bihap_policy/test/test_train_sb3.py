@@ -69,6 +69,8 @@ def test_train_resume_stop_and_refusals(sb3, tmp_path, capsys) -> None:
                  ["--run-dir", str(run), "--algo", "td3", "--total-steps", "500"],
                  [*base, "--total-steps", "500", "--set", "batch_size=32"],
                  [*base, "--total-steps", "500", "--set", "no_such_key=1"],
+                 [*base, "--total-steps", "500", "--set", "relative_quat=False"],  # not JSON: refused
+                 [*base, "--total-steps", "500", "--set", "relative_quat=true"],   # the run has false
                  ["--run-dir", str(run), "--total-steps", "500"],
                  ["--run-dir", str(run), "--algo", "ppo", "--total-steps", "500"],
                  [*base, "--total-steps", "500", "--seed", "1000000"],
@@ -90,3 +92,14 @@ def test_train_resume_stop_and_refusals(sb3, tmp_path, capsys) -> None:
     assert sessions[3]["replay_buffer"].startswith("missing: empty buffer")
     assert sessions[4]["replay_buffer"].startswith("restored (71 transitions"), sessions[4]
     assert _state(run)["env_steps"] == 550
+
+
+def test_a_config_older_than_a_recipe_key_takes_its_default(sb3, tmp_path) -> None:
+    """Runs made before ``relative_quat`` existed (the committed TQC arm) resume, and a --set that
+    repeats the default is accepted; one that differs is refused."""
+    saved = sb3.new_config(sb3.parse_args(["--run-dir", str(tmp_path), "--algo", "tqc", "--total-steps", "10"]))
+    del saved["hyperparameters"]["relative_quat"]
+    base = ["--run-dir", str(tmp_path), "--algo", "tqc", "--total-steps", "10", "--set"]
+    sb3.check_config(saved, sb3.parse_args([*base, "relative_quat=false"]))
+    with pytest.raises(sb3.UsageError, match="relative_quat"):
+        sb3.check_config(saved, sb3.parse_args([*base, "relative_quat=true"]))
