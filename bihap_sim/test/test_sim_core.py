@@ -152,25 +152,27 @@ def test_goal_distance_matches_env_success() -> None:
     assert math.isclose(float(goal_distance(a, g)), 2 * math.pi - 0.02, abs_tol=1e-7)
 
 
+def _yaw_offsets(angles: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """(achieved, desired) goal arrays: the cube at each yaw (rad), the goal at yaw 0."""
+    g = np.zeros((len(angles), 7))
+    g[:, 3:] = quat_from_yaw(0.0)
+    a = np.zeros_like(g)
+    for i, d in enumerate(angles):
+        a[i, 3:] = quat_from_yaw(d)
+    return a, g
+
+
 def test_tiered_reward_counts_the_precision_bands() -> None:
     from bihap_sim.reward import TIERS
 
-    g = np.zeros((4, 7))
-    g[:, 3:] = quat_from_yaw(0.0)
-    a = np.zeros((4, 7))
-    for i, d in enumerate((0.2, 0.07, 0.04, 0.01)):
-        a[i, 3:] = quat_from_yaw(d)
+    a, g = _yaw_offsets((0.2, 0.07, 0.04, 0.01))
     r = compute_reward(a, g, RewardSpec("tiered", 0.05))
     assert np.allclose(r, [-1.0, -2 / 3, -1 / 3, 0.0])
     assert RewardSpec("tiered").reward_range == (-1.0, 0.0) and TIERS == (0.1, 0.05, 0.028)
 
 
 def test_sparse_bonus_keeps_full_pay_for_the_threshold_and_adds_precision() -> None:
-    g = np.zeros((4, 7))
-    g[:, 3:] = quat_from_yaw(0.0)
-    a = np.zeros((4, 7))
-    for i, d in enumerate((0.2, 0.07, 0.04, 0.01)):
-        a[i, 3:] = quat_from_yaw(d)
+    a, g = _yaw_offsets((0.2, 0.07, 0.04, 0.01))
     spec = RewardSpec("sparse_bonus", 0.1)
     r = compute_reward(a, g, spec)
     assert np.allclose(r, [-1.5, -0.5, -0.25, 0.0]) and r.max() <= 0.0  # never positive (HER relabels)
