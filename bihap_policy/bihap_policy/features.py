@@ -53,12 +53,21 @@ def relative_quat(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
     """
     qc = np.asarray(obs, dtype=np.float64)[..., _OBS_QUAT]
     qg = np.asarray(goal, dtype=np.float64)[..., _GOAL_QUAT]
-    w1, x1, y1, z1 = np.moveaxis(qg, -1, 0)
-    w2, x2, y2, z2 = np.moveaxis(qc * np.array([1.0, -1.0, -1.0, -1.0]), -1, 0)
-    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], axis=-1)
+    return np.stack(quat_mul_conj_parts(qg, qc), axis=-1)
+
+
+def quat_mul_conj_parts(qg, qc) -> tuple:
+    """The (w, x, y, z) parts of ``qg * conj(qc)`` for (..., 4) wxyz quaternions, each (...).
+
+    Indexing and arithmetic only, so numpy arrays and torch tensors both work (the SB3 extractor,
+    :mod:`bihap_policy.sb3_inputs`, stacks them with torch); callers stack the four parts.
+    """
+    w1, x1, y1, z1 = qg[..., 0], qg[..., 1], qg[..., 2], qg[..., 3]
+    w2, x2, y2, z2 = qc[..., 0], -qc[..., 1], -qc[..., 2], -qc[..., 3]
+    return (w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2)
 
 
 class RunningNormalizer:

@@ -16,7 +16,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from bihap_policy.features import GOAL_SIZE, OBS_SIZE, RELATIVE_SIZE
+from bihap_policy.features import GOAL_SIZE, OBS_SIZE, RELATIVE_SIZE, quat_mul_conj_parts
 
 #: The cube's quaternion in the upstream observation (wxyz), and the goal's in a 7-value goal.
 OBS_QUAT = slice(57, 61)
@@ -28,15 +28,10 @@ KEYS = ("achieved_goal", "desired_goal", "observation")
 def relative_quat_torch(q_c: th.Tensor, q_g: th.Tensor) -> th.Tensor:
     """``q_g * conj(q_c)`` of (..., 4) wxyz quaternion tensors (signs kept), (..., 4).
 
-    The torch twin of :func:`bihap_policy.features.relative_quat` (tested equal): its w is
+    :func:`bihap_policy.features.relative_quat`'s product on torch tensors: its w is
     ``cos(d / 2)`` with ``d`` Gymnasium-Robotics' rotation distance (rad).
     """
-    w1, x1, y1, z1 = q_g.unbind(-1)
-    w2, x2, y2, z2 = q_c[..., 0], -q_c[..., 1], -q_c[..., 2], -q_c[..., 3]
-    return th.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], dim=-1)
+    return th.stack(quat_mul_conj_parts(q_g, q_c), dim=-1)
 
 
 class GoalRelativeExtractor(BaseFeaturesExtractor):
