@@ -50,9 +50,13 @@ def atomic_save(obj: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def save_policy_file(path: Path, payload: dict, config: dict, metadata: dict) -> None:
-    """Write the inference-only policy (actor + normaliser + config + metadata)."""
-    atomic_save({"format": "bihap-policy-v1", "payload": payload, "config": config, "metadata": metadata}, path)
+def save_policy_file(path: Path, payload: dict, config: dict, metadata: dict,
+                     file_format: str = "bihap-policy-v1") -> None:
+    """Write the inference-only policy (actor + input pipeline + config + metadata).
+
+    ``file_format``: ``bihap-policy-v1`` for our actors, ``bihap_policy.sb3_actor.SB3_ACTOR_FORMAT``
+    for a library learner's (``Policy.load`` builds the matching input pipeline)."""
+    atomic_save({"format": file_format, "payload": payload, "config": config, "metadata": metadata}, path)
 
 
 CONFIG_CHANGES_FILE = "overrides.log"

@@ -77,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
     e = sub.add_parser("eval", help="success rates on standard RotateZ goals")
-    e.add_argument("--checkpoint", help="policy.pt or a training checkpoint (default: shipped policy)")
+    e.add_argument("--checkpoint", help="policy.pt, a training checkpoint or a train_sb3.py model .zip "
+                                        "(default: shipped policy)")
     e.add_argument("--env", choices=("upstream", "bihap"), default="upstream",
                    help="upstream: Gymnasium-Robotics HandManipulateBlockRotateZ-v1 itself; "
                         "bihap: BiHap/RotateZ-v0 configured as that task (same episodes)")

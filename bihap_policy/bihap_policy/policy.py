@@ -1,16 +1,22 @@
-"""Inference-only policy: actor weights + input normaliser, loaded from a checkpoint file."""
+"""Inference-only policy: actor weights + input pipeline, loaded from a checkpoint file.
+
+Three kinds of file load: a shipped ``policy.pt`` (ours or an exported library actor), one of our
+training checkpoints (``*.pt`` with ``agent``) and a library learner's SB3 ``.zip``
+(``scripts/train_sb3.py``; read by :mod:`bihap_policy.sb3_actor` with torch alone).
+"""
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
 
 from bihap_policy.features import InputPipeline
 from bihap_policy.networks import Actor
+from bihap_policy.sb3_actor import SB3_ACTOR_FORMAT, DictFlattenInputs, SB3ActorError, read_sb3_zip
 
 #: The shipped, trained policy (see its metadata.json).
 SHIPPED_POLICY = Path(__file__).resolve().parent / "data" / "rotate_z" / "policy.pt"
@@ -20,24 +26,37 @@ class PolicyLoadError(RuntimeError):
     """A checkpoint file is missing, unreadable or not a Bi-Hap policy."""
 
 
+class Inputs(Protocol):
+    """Raw (obs 61, goal 7) -> the actor's float32 input (..., size)."""
+
+    size: int
+
+    def __call__(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray: ...
+
+    def load_state_dict(self, d: dict) -> None: ...
+
+
 @dataclass
 class Policy:
     """Deterministic actor for raw (obs 61, goal 7) inputs.
 
     Attributes:
         actor: the actor network (eval mode).
-        inputs: the normaliser pipeline the trainer used.
+        inputs: the input pipeline the trainer used: our normaliser (:class:`InputPipeline`) or,
+            for a library learner's actor, SB3's flattened dict observation (:class:`DictFlattenInputs`).
         metadata: what the checkpoint says about itself (env id, steps, evaluation...).
     """
 
     actor: Actor
-    inputs: InputPipeline
+    inputs: Inputs
     metadata: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def from_payload(cls, payload: dict, hidden: tuple[int, ...], metadata: dict | None = None) -> "Policy":
-        """Build from :meth:`DDPGAgent.actor_payload` output."""
-        inputs = InputPipeline()
+    def from_payload(cls, payload: dict, hidden: tuple[int, ...], metadata: dict | None = None,
+                     library: bool = False) -> "Policy":
+        """Build from :meth:`DDPGAgent.actor_payload` output (``library``: from
+        :func:`bihap_policy.sb3_actor.read_sb3_zip`'s)."""
+        inputs: Inputs = DictFlattenInputs() if library else InputPipeline()
         inputs.load_state_dict(payload["inputs"])
         actor = Actor(inputs.size, 20, hidden)
         actor.load_state_dict({k: torch.as_tensor(v) for k, v in payload["actor"].items()})
@@ -46,10 +65,17 @@ class Policy:
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> "Policy":
-        """Load a policy file (``policy.pt``) or a training checkpoint (``*.pt`` with 'agent')."""
+        """Load a policy file (``policy.pt``), a training checkpoint (``*.pt`` with 'agent') or a
+        library learner's SB3 model (``*.zip``)."""
         path = Path(path) if path is not None else SHIPPED_POLICY
         if not path.is_file():
             raise PolicyLoadError(f"no policy checkpoint at {path}")
+        if path.suffix == ".zip":
+            try:
+                payload, config, meta = read_sb3_zip(path)
+            except SB3ActorError as exc:
+                raise PolicyLoadError(str(exc)) from exc
+            return cls.from_payload(payload, tuple(config["hidden"]), {**meta, "config": config}, library=True)
         try:
             d = torch.load(path, map_location="cpu", weights_only=False)
         except Exception as exc:  # noqa: BLE001 - any unreadable file is a load error
@@ -57,6 +83,7 @@ class Policy:
         if not isinstance(d, dict) or "config" not in d:
             raise PolicyLoadError(f"{path} is not a Bi-Hap policy checkpoint")
         hidden = tuple(d["config"]["hidden"])
+        library = d.get("format") == SB3_ACTOR_FORMAT
         if "agent" in d:  # a full training checkpoint
             agent = d["agent"]
             payload = {"actor": {k: v.numpy() for k, v in agent["actor"].items()}, "inputs": agent["inputs"]}
@@ -68,7 +95,7 @@ class Policy:
         if meta_file.is_file():
             meta = {**meta, **json.loads(meta_file.read_text())}
         meta.setdefault("config", d["config"])
-        return cls.from_payload(payload, hidden, meta)
+        return cls.from_payload(payload, hidden, meta, library=library)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:

@@ -7,9 +7,13 @@ success, drops, hold, 95 % intervals) and with the Table I/II tracking protocol,
 ``bihap_policy/data/rotate_z/policy.pt`` (actor + normaliser + config) and ``metadata.json``
 (env id/version, training steps and wall time, package versions, evaluation results, the
 commands that produced them, and the run's resume-time config changes from ``overrides.log``).
+A candidate is one of our training checkpoints (``*.pt``) or a library learner's SB3 model
+(``*.zip`` of ``scripts/train_sb3.py``); the latter ships as its exported actor
+(:mod:`bihap_policy.sb3_actor`), which the policy node runs with torch alone.
 """
 from __future__ import annotations
 
+import csv
 import datetime as dt
 import json
 import math
@@ -23,6 +27,7 @@ from bihap_common.provenance import sha256_file, short_revision
 from bihap_policy.checkpoint import package_versions, read_config_changes, read_sessions, save_policy_file
 from bihap_policy.evaluation import evaluate_standard_task
 from bihap_policy.policy import SHIPPED_POLICY, Policy
+from bihap_policy.sb3_actor import SB3_ACTOR_FORMAT, read_sb3_zip
 from bihap_policy.seeds import PERIODIC_EVAL_BASE, REPORT_BASE, SELECTION_BASE, TRAIN_MAX, block_of
 
 
@@ -46,9 +51,7 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE,
     """
     import bihap_sim  # noqa: PLC0415 - lazy: bihap_sim imports gymnasium (and MuJoCo)
 
-    d = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    if "agent" not in d:
-        raise ValueError(f"{checkpoint} is not a training checkpoint (no 'agent')")
+    source = _training_source(Path(checkpoint))
     chosen = None
     if selection is not None:
         chosen = json.loads(Path(selection).read_text())
@@ -59,19 +62,19 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE,
     policy = Policy.load(checkpoint)
     success = evaluate_standard_task(policy.act, "upstream", episodes, seed)
     tracking_rows = tracking(policy.act) if tracking is not None else None
-    agent = d["agent"]
-    payload = {"actor": {k: v.numpy() for k, v in agent["actor"].items()}, "inputs": agent["inputs"]}
-    counters = d["counters"]
+    counters = source["counters"]
     run_dir = Path(checkpoint).parent
     # only the changes the checkpoint was trained under (a best.pt can predate later ones)
     changes = [c for c in read_config_changes(run_dir) if c["env_steps"] <= counters["env_steps"]]
+    wall = counters.get("wall_time_s")
     meta = {
         "env_id": bihap_sim.ENV_ID, "env_version": bihap_sim.ENV_VERSION,
-        "train_env_id": d["config"]["env_id"],
+        "train_env_id": source["config"]["env_id"],
         "base_env": "gymnasium-robotics HandManipulateBlockRotateZ-v1 model",
-        "algorithm": "DDPG + HER (future, k=4)" + (" + twin critics" if d["config"].get("twin_critics") else ""),
-        "env_steps": counters["env_steps"], "episodes": counters["episodes"], "updates": counters["updates"],
-        "training_wall_time_s": round(counters["wall_time_s"], 1), "training_resumes": counters["resumes"],
+        "algorithm": source["algorithm"],
+        "env_steps": counters["env_steps"], "episodes": counters.get("episodes"), "updates": counters.get("updates"),
+        "training_wall_time_s": round(wall, 1) if wall is not None else None,
+        "training_resumes": counters.get("resumes"),
         "source_checkpoint": str(checkpoint), "source_checkpoint_sha256": sha256_of(checkpoint),
         "shipped_at": dt.datetime.now(dt.timezone.utc).isoformat(),
         "git_revision": short_revision(Path(__file__).resolve().parent), "training_sessions": read_sessions(run_dir),
@@ -83,10 +86,10 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE,
                        "command": f"./bihap policy eval --env upstream --checkpoint {checkpoint} "
                                   f"--episodes {episodes} --seed {seed} --json"},
         "tracking": {"rows": tracking_rows, "command": tracking_command} if tracking_rows is not None else None,
-        "train_config": d["config"],
+        "train_config": source["config"],
         "train_config_changes": changes,
     }
-    save_policy_file(out, payload, d["config"], meta)
+    save_policy_file(out, source["payload"], source["policy_config"], meta, source["format"])
     out.with_name("metadata.json").write_text(json.dumps(meta, indent=2) + "\n")
     return meta
 
@@ -98,10 +101,10 @@ def select(candidates: list[Path], *, episodes: int = 200, seed: int = SELECTION
         raise ValueError(f"seed {seed} is not in the selection block ({SELECTION_BASE}...)")
     rows = []
     for path in candidates:
-        d = torch.load(path, map_location="cpu", weights_only=False)
-        stats = evaluate_standard_task(Policy.load(path).act, "upstream", episodes, seed)
+        policy = Policy.load(path)  # ours (.pt) or a library learner's (.zip)
+        stats = evaluate_standard_task(policy.act, "upstream", episodes, seed)
         rows.append({"checkpoint": str(path), "sha256": sha256_of(path),
-                     "env_steps": int(d.get("counters", {}).get("env_steps", 0)), "scores": stats,
+                     "env_steps": int(policy.metadata.get("env_steps") or 0), "scores": stats,
                      "score": selection_score(stats)})
         print(f"[select] {path}: 0.1 rad {stats['success_rate_0.1']:.3f}, 0.05 rad "
               f"{stats['success_rate_0.05']:.3f}, hold {stats['hold_fraction']:.3f}, drops {stats['drop_rate']:.3f}")
@@ -111,6 +114,43 @@ def select(candidates: list[Path], *, episodes: int = 200, seed: int = SELECTION
             "reason": f"highest selection score {winner['score']:.4f} of {len(rows)} candidates",
             "git_revision": short_revision(Path(__file__).resolve().parent),
             "utc": dt.datetime.now(dt.timezone.utc).isoformat()}
+
+
+def _training_source(checkpoint: Path) -> dict:
+    """What :func:`ship` writes and records of ``checkpoint``: one of our training checkpoints
+    (``*.pt`` with ``agent``) or a library learner's SB3 model (``*.zip`` of ``train_sb3.py``,
+    its run's ``config.json`` and ``metrics.csv`` beside it).
+
+    Returns ``payload``, ``policy_config`` (what ``Policy.load`` needs), ``format``, ``config``
+    (the training config), ``counters`` (env steps, updates, wall time where known) and
+    ``algorithm`` (in words).
+    """
+    if checkpoint.suffix == ".zip":
+        payload, policy_config, src = read_sb3_zip(checkpoint)
+        cfg_path = checkpoint.parent / "config.json"
+        if not cfg_path.is_file():
+            raise ValueError(f"no config.json beside {checkpoint} (train_sb3.py writes one)")
+        cfg = json.loads(cfg_path.read_text())
+        counters = {"env_steps": src["env_steps"], "updates": src["updates"]}
+        metrics = checkpoint.parent / "metrics.csv"
+        if metrics.is_file():  # a periodic evaluation row at the model's step has the run's wall time
+            with metrics.open() as f:
+                for row in csv.DictReader(f):
+                    if int(float(row["env_steps"])) == src["env_steps"]:
+                        counters.update(episodes=int(float(row["episodes"])), wall_time_s=float(row["wall_time_s"]))
+        name = cfg.get("learner", cfg.get("algo", "sb3"))
+        if cfg.get("hyperparameters", {}).get("relative_quat"):
+            name += " + goal-relative quaternion"
+        return {"payload": payload, "policy_config": policy_config, "format": SB3_ACTOR_FORMAT, "config": cfg,
+                "counters": counters, "algorithm": name}
+    d = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    if not isinstance(d, dict) or "agent" not in d:
+        raise ValueError(f"{checkpoint} is not a training checkpoint (no 'agent') nor an SB3 model (.zip)")
+    agent = d["agent"]
+    return {"payload": {"actor": {k: v.numpy() for k, v in agent["actor"].items()}, "inputs": agent["inputs"]},
+            "policy_config": d["config"], "format": "bihap-policy-v1", "config": d["config"],
+            "counters": d["counters"],
+            "algorithm": "DDPG + HER (future, k=4)" + (" + twin critics" if d["config"].get("twin_critics") else "")}
 
 
 #: How ``select`` ranks candidates (selection block only).

@@ -1,0 +1,163 @@
+"""A library learner's actor as a Bi-Hap policy, read with torch alone (issue 12).
+
+``scripts/train_sb3.py`` trains sb3-contrib TQC or Stable-Baselines3 TD3 on the upstream RotateZ
+task and saves SB3 ``.zip`` models. This module turns such a model's *deterministic* actor into
+the networks :class:`bihap_policy.policy.Policy` runs, so a library learner's checkpoint can be
+evaluated, selected and shipped like ours, and driven by the policy node, without importing
+Stable-Baselines3 at run time:
+
+* :func:`read_sb3_zip` reads ``policy.pth`` and ``data`` straight out of the zip (a zip of
+  ``torch.save`` files and JSON); the actor's hidden layers follow from the weights' shapes;
+* :class:`DictFlattenInputs` builds the network input exactly as SB3's ``CombinedExtractor``
+  does (``achieved_goal`` 7, ``desired_goal`` 7, ``observation`` 61, in gymnasium's sorted key
+  order; no normalisation), plus the goal-relative quaternion (4) for runs trained with
+  :class:`bihap_policy.sb3_inputs.GoalRelativeExtractor`;
+* the deterministic action is ``tanh`` of the mean: TQC/SAC's ``latent_pi`` + ``mu`` (the
+  squashed Gaussian's mode), TD3's ``mu`` (which ends in ``Tanh``). The action space is
+  [-1, 1]^20, so SB3's rescaling is the identity. Both map onto :class:`bihap_policy.networks.Actor`
+  (Linear/ReLU layers, one output Linear, tanh) weight for weight.
+
+Supported: ReLU actors (SB3's default) with the default features extractor or the
+goal-relative one; anything else is refused with :class:`SB3ActorError`. A test compares
+:class:`Policy` actions with ``model.predict(deterministic=True)``.
+"""
+from __future__ import annotations
+
+import io
+import json
+import re
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from bihap_policy.features import GOAL_SIZE, OBS_SIZE, RELATIVE_SIZE, relative_quat
+
+#: ``format`` of a policy file that holds an exported library actor (``Policy.load`` reads it).
+SB3_ACTOR_FORMAT = "bihap-sb3-actor-v1"
+#: The achieved goal inside the upstream observation (cube position 3 + quaternion 4).
+ACHIEVED_GOAL = slice(54, 61)
+#: Width of SB3's flattened dict observation for this task.
+FLAT_SIZE = GOAL_SIZE + GOAL_SIZE + OBS_SIZE
+#: The goal-relative features extractor's module (``policy_kwargs`` of relative_quat runs).
+_RELATIVE_EXTRACTOR = "bihap_policy.sb3_inputs"
+_RELATIVE_CLASS = f"{_RELATIVE_EXTRACTOR}.GoalRelativeExtractor"
+
+
+class SB3ActorError(ValueError):
+    """A file is not an SB3 model of a kind this module can read (the message says why)."""
+
+
+class DictFlattenInputs:
+    """Raw (obs 61, goal 7) -> the library actor's input: 75 values (79 with ``relative_quat``).
+
+    Args:
+        relative_quat: append ``q_g * conj(q_c)`` (:func:`bihap_policy.features.relative_quat`).
+    """
+
+    def __init__(self, relative_quat: bool = False) -> None:
+        self.relative_quat = bool(relative_quat)
+
+    @property
+    def size(self) -> int:
+        """Length of one input: 75, or 79 with ``relative_quat``."""
+        return FLAT_SIZE + (RELATIVE_SIZE if self.relative_quat else 0)
+
+    def __call__(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """Inputs (..., :attr:`size`) as float32: [achieved goal, desired goal, observation(, rel)]."""
+        obs = np.asarray(obs, dtype=np.float32)
+        goal = np.asarray(goal, dtype=np.float32)
+        parts = [obs[..., ACHIEVED_GOAL], goal, obs]
+        if self.relative_quat:
+            parts.append(relative_quat(obs, goal).astype(np.float32))
+        return np.concatenate(parts, axis=-1)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"layout": ["achieved_goal", "desired_goal", "observation"], "relative_quat": self.relative_quat}
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        self.relative_quat = bool(d.get("relative_quat", False))
+
+
+def _linear_index(key: str) -> int:
+    return int(key.split(".")[-2])
+
+
+def actor_from_state_dict(sd: dict[str, torch.Tensor]) -> tuple[str, dict[str, np.ndarray], list[int]]:
+    """``(algo, weights of networks.Actor, hidden)`` from an SB3 policy's state dict.
+
+    TQC / SAC: ``actor.latent_pi.{0,2,...}`` then ``actor.mu``; TD3: ``actor.mu.{0,2,...}``
+    (its last Linear followed by Tanh). Raises :class:`SB3ActorError` for other layouts.
+    """
+    tqc = sorted({_linear_index(k) for k in sd if re.fullmatch(r"actor\.latent_pi\.\d+\.weight", k)})
+    td3 = sorted({_linear_index(k) for k in sd if re.fullmatch(r"actor\.mu\.\d+\.weight", k)})
+    if tqc and "actor.mu.weight" in sd:
+        algo, indices = "tqc", tqc
+        prefixes = [f"actor.latent_pi.{i}" for i in tqc] + ["actor.mu"]
+    elif td3:
+        algo, indices = "td3", td3
+        prefixes = [f"actor.mu.{i}" for i in td3]
+    else:
+        raise SB3ActorError("no SB3 actor in the state dict (expected actor.latent_pi.* + actor.mu "
+                            "(TQC/SAC) or actor.mu.* (TD3))")
+    if indices != list(range(0, 2 * len(indices), 2)):
+        raise SB3ActorError(f"unexpected actor layer indices {indices}: only Linear/activation pairs are read")
+    weights: dict[str, np.ndarray] = {}
+    for j, p in enumerate(prefixes):
+        for part in ("weight", "bias"):
+            if f"{p}.{part}" not in sd:
+                raise SB3ActorError(f"the actor's layer {p} has no {part}")
+            weights[f"net.{2 * j}.{part}"] = sd[f"{p}.{part}"].detach().cpu().float().numpy()
+    hidden = [int(weights[f"net.{2 * j}.weight"].shape[0]) for j in range(len(prefixes) - 1)]
+    return algo, weights, hidden
+
+
+def _uses_relative_extractor(policy_kwargs: Any) -> bool:
+    """Whether the saved ``policy_kwargs`` name the goal-relative features extractor (others refused)."""
+    if not isinstance(policy_kwargs, dict):
+        return False
+    ext = policy_kwargs.get("features_extractor_class")
+    act = policy_kwargs.get("activation_fn")
+    if act is not None and "ReLU" not in json.dumps(act):
+        raise SB3ActorError(f"only ReLU actors are read; the model's activation_fn is {act}")
+    if ext is None:
+        return False
+    # SB3 writes a class into ``data`` as its repr ("<class 'module.Name'>") or as a dict of its attributes
+    if isinstance(ext, str) and ext.strip("<>").split("'")[1:2] == [_RELATIVE_CLASS]:
+        return True
+    if isinstance(ext, dict) and ext.get("__module__") == _RELATIVE_EXTRACTOR:
+        return True
+    raise SB3ActorError(f"unsupported features extractor {ext!r}: only SB3's default and "
+                        f"{_RELATIVE_CLASS} are read")
+
+
+def read_sb3_zip(path: Path | str) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """``(payload, config, metadata)`` of the policy file for the SB3 model at ``path``.
+
+    payload: ``{"actor": Actor weights, "inputs": DictFlattenInputs state}``; config:
+    ``{"hidden", "algo", "relative_quat", "input_size"}``; metadata: env steps, updates and the
+    source model. Raises :class:`SB3ActorError` when the file is not a readable SB3 zip.
+    """
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as z:
+            sd = torch.load(io.BytesIO(z.read("policy.pth")), map_location="cpu", weights_only=True)
+            data = json.loads(z.read("data"))
+    except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError, RuntimeError) as exc:
+        raise SB3ActorError(f"{path} is not a readable SB3 model zip: {exc}") from exc
+    algo, weights, hidden = actor_from_state_dict(sd)
+    n_in = int(weights["net.0.weight"].shape[1])
+    relative = _uses_relative_extractor(data.get("policy_kwargs"))
+    inputs = DictFlattenInputs(relative)
+    if n_in != inputs.size:
+        raise SB3ActorError(f"{path}: the actor takes {n_in} inputs; the upstream RotateZ dict observation "
+                            f"{'with' if relative else 'without'} the goal-relative quaternion is {inputs.size}")
+    n_out = int(weights[f"net.{2 * len(hidden)}.weight"].shape[0])
+    if n_out != 20:
+        raise SB3ActorError(f"{path}: the actor has {n_out} outputs, the Shadow hand 20")
+    config = {"hidden": hidden, "algo": algo, "relative_quat": relative, "input_size": n_in}
+    meta = {"source": "sb3-model", "algo": algo, "env_steps": int(data.get("num_timesteps", 0)),
+            "updates": int(data.get("_n_updates", 0)), "source_model": str(path)}
+    return {"actor": weights, "inputs": inputs.state_dict()}, config, meta
