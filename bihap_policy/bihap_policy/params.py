@@ -12,7 +12,8 @@ from typing import Any
 from bihap_common.params import Param
 
 PARAMETERS: tuple[Param, ...] = (
-    Param("checkpoint", "", "policy.pt, training checkpoint or train_sb3.py model (.zip) to load; empty: the shipped policy", read_only=True),
+    Param("checkpoint", "", "policy.pt, training checkpoint or train_sb3.py model (.zip) to load; "
+          "empty: the shipped policy", read_only=True),
     Param("torch_threads", 1, "torch intra-op threads for inference (1 keeps latency flat on a busy machine)",
           1, 16, read_only=True),
     Param("target_timeout", 0.5, "EF_t targets older than this (s) before the observation are stale", 0.0, 60.0),

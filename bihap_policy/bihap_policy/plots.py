@@ -100,14 +100,24 @@ def warm_start_offset(run_dir: Path) -> tuple[int, float]:
     return int(init.get("env_steps", 0)), float(wall or 0.0)
 
 
-def plot_runs(run_dirs: list[Path], png_path: Path, window: int = 5) -> None:
-    """Several runs' learning curves on one figure (trailing means; 0.1 rad solid, 0.05 dashed)."""
+def plot_runs(run_dirs: list[Path], png_path: Path, window: int = 5, names: list[str] | None = None) -> None:
+    """Several runs' learning curves on one figure (trailing means; 0.1 rad solid, 0.05 dashed).
+
+    ``names``: one legend label per run (default: the run directory's name); the legend, one
+    entry per run and one per line style, sits below the two panels so it covers no curve.
+    """
     import matplotlib  # noqa: PLC0415 - lazy: matplotlib is slow to import
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415 - lazy: matplotlib is slow to import
+    from matplotlib.lines import Line2D  # noqa: PLC0415 - lazy, as above
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    if names is not None and len(names) != len(run_dirs):
+        raise ValueError(f"{len(names)} names for {len(run_dirs)} runs")
+    legend_rows = (len(run_dirs) + 3 + 1) // 2  # the runs and the three line styles, two columns
+    height = 3.8 + 0.17 * legend_rows
+    fig, axes = plt.subplots(1, 2, figsize=(10, height), sharey=True)
+    handles = []
     for i, run in enumerate(run_dirs):
         rows = list(csv.DictReader((Path(run) / "metrics.csv").open()))
         if not rows:
@@ -117,8 +127,8 @@ def plot_runs(run_dirs: list[Path], png_path: Path, window: int = 5) -> None:
         for ax, x in [(axes[0], [(steps0 + float(r["env_steps"])) / 1e6 for r in rows]),
                       (axes[1], [(wall0 + float(r["wall_time_s"])) / 3600 for r in rows])]:
             for key, style in [("success_rate_0.1", "-"), ("success_rate_0.05", "--")]:
-                ax.plot(x, rolling_mean([float(r[key]) for r in rows], window), style, color=colour,
-                        label=f"{Path(run).name}, {key.split('_')[-1]} rad")
+                ax.plot(x, rolling_mean([float(r[key]) for r in rows], window), style, color=colour)
+        handles.append(Line2D([], [], color=colour, label=names[i] if names else Path(run).name))
     for ax, label in [(axes[0], "env steps (millions)"), (axes[1], "wall time (h, 2-core CPU)")]:
         ax.axhline(BAR_01, color="0.4", ls=":", lw=1)
         ax.axhline(BAR_005, color="0.4", ls=":", lw=1)
@@ -126,9 +136,12 @@ def plot_runs(run_dirs: list[Path], png_path: Path, window: int = 5) -> None:
         ax.grid(alpha=0.3)
         ax.set_ylim(-0.02, 1.02)
     axes[0].set_ylabel(f"success at the last step (mean of {window} evals)")
-    axes[0].legend(loc="upper left", fontsize=7)
-    fig.suptitle("training runs (periodic evaluations on each run's own env, uniform goals); dotted: the bar")
-    fig.tight_layout()
+    handles += [Line2D([], [], color="0.3", ls="-", label="success at 0.1 rad"),
+                Line2D([], [], color="0.3", ls="--", label="success at 0.05 rad"),
+                Line2D([], [], color="0.4", ls=":", label="the bar (0.90 / 0.80)")]
+    fig.suptitle("training runs (periodic evaluations on each run's own env, uniform goals)")
+    fig.tight_layout(rect=(0, (0.17 * legend_rows + 0.1) / height, 1, 1))
+    fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=7, frameon=False)
     fig.savefig(png_path, dpi=110)
     plt.close(fig)
 

@@ -29,17 +29,31 @@ CSV_FIELDS = ["run", "learner", "env_steps", "wall_time_s", "episodes", "success
               "success_0.1_hi", "success_0.05", "success_0.05_lo", "success_0.05_hi"]
 
 
-def curve_rows(run: Path) -> list[dict]:
-    """One CSV row per periodic evaluation of ``run``."""
+def learner_name(run: Path) -> str:
+    """The learner of ``run`` in words: the library learner's own name, or our trainer's with the
+    changes its config makes (inputs, replay, reward, warm start)."""
     config = json.loads((run / "config.json").read_text())
     changes = [f"Next-Future {config['next_share']:g}" if config.get("next_share") else "",
                "goal-relative quaternion" if config.get("relative_quat") else "",
                f"drop penalty {config['drop_penalty']:g}" if config.get("drop_penalty") else "",
                REWARD_NAMES.get(config.get("reward_type"), "")]
-    steps0, wall0 = warm_start_offset(run)
+    steps0, _ = warm_start_offset(run)
     if steps0:
         changes.append(f"warm start at {steps0:,}")
-    learner = config.get("learner") or " + ".join(["bihap_policy DDPG+HER", *filter(None, changes)])
+    return config.get("learner") or " + ".join(["bihap_policy DDPG+HER", *filter(None, changes)])
+
+
+def legend_name(run: Path) -> str:
+    """The learner's name shortened for a legend ("ours" for our trainer) and the run's seed."""
+    config = json.loads((run / "config.json").read_text())
+    return f"{learner_name(run).replace('bihap_policy DDPG+HER', 'ours (DDPG+HER)')}, seed {config.get('seed', '?')}"
+
+
+def curve_rows(run: Path) -> list[dict]:
+    """One CSV row per periodic evaluation of ``run``."""
+    config = json.loads((run / "config.json").read_text())
+    steps0, wall0 = warm_start_offset(run)
+    learner = learner_name(run)
     n = int(config.get("eval_episodes") or 0)
     out = []
     for r in csv.DictReader((run / "metrics.csv").open()):
@@ -64,7 +78,7 @@ def main() -> None:
     if missing:
         raise SystemExit(f"no metrics.csv in: {', '.join(missing)}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    plot_runs(args.runs, args.out, args.window)
+    plot_runs(args.runs, args.out, args.window, names=[legend_name(r) for r in args.runs])
     print(f"wrote {args.out}")
     if args.csv:
         rows = [row for run in args.runs for row in curve_rows(run)]

@@ -71,3 +71,16 @@ def test_a_warm_started_run_continues_its_sources_axes(compare, tmp_path) -> Non
     other = _run(tmp_path, "other", {"env_id": "HandManipulateBlockRotateZ-v1", "extra": {"init_from": {
         "path": "x.pt", "env_steps": 1460000, "wall_time_s": 3480.0, "source_env_id": "BiHap/RotateZ-v0"}}})
     assert [r["env_steps"] for r in compare.curve_rows(other)] == [50000, 100000]
+
+
+def test_the_figure_names_each_run_once_by_its_learner_and_seed(compare, tmp_path) -> None:
+    from bihap_policy.plots import plot_runs
+
+    runs = [_run(tmp_path, "a", {"seed": 11, "relative_quat": True}),
+            _run(tmp_path, "b", {"seed": 11, "learner": "sb3-contrib TQC + HerReplayBuffer"})]
+    assert [compare.legend_name(r) for r in runs] == ["ours (DDPG+HER) + goal-relative quaternion, seed 11",
+                                                      "sb3-contrib TQC + HerReplayBuffer, seed 11"]
+    plot_runs(runs, tmp_path / "fig.png", names=[compare.legend_name(r) for r in runs])
+    assert (tmp_path / "fig.png").stat().st_size > 10_000
+    with pytest.raises(ValueError, match="1 names for 2 runs"):
+        plot_runs(runs, tmp_path / "x.png", names=["one"])
