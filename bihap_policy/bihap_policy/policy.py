@@ -16,7 +16,7 @@ import torch
 
 from bihap_policy.features import InputPipeline
 from bihap_policy.networks import Actor
-from bihap_policy.sb3_actor import SB3_ACTOR_FORMAT, DictFlattenInputs, SB3ActorError, read_sb3_zip
+from bihap_policy.sb3_actor import SB3_ACTOR_FORMAT, DictFlattenInputs, SB3ActorError, is_sb3_zip, read_sb3_zip
 
 #: The shipped, trained policy (see its metadata.json).
 SHIPPED_POLICY = Path(__file__).resolve().parent / "data" / "rotate_z" / "policy.pt"
@@ -70,7 +70,7 @@ class Policy:
         path = Path(path) if path is not None else SHIPPED_POLICY
         if not path.is_file():
             raise PolicyLoadError(f"no policy checkpoint at {path}")
-        if path.suffix == ".zip":
+        if path.suffix == ".zip" or is_sb3_zip(path):
             try:
                 payload, config, meta = read_sb3_zip(path)
             except SB3ActorError as exc:

@@ -17,8 +17,9 @@ Stable-Baselines3 at run time:
   [-1, 1]^20, so SB3's rescaling is the identity. Both map onto :class:`bihap_policy.networks.Actor`
   (Linear/ReLU layers, one output Linear, tanh) weight for weight.
 
-Supported: ReLU actors (SB3's default) with the default features extractor or the
-goal-relative one; anything else is refused with :class:`SB3ActorError`. A test compares
+Supported: TQC, SAC and TD3 actors with ReLU (SB3's default), no gSDE, actions in [-1, 1]^20, and
+the default features extractor or the goal-relative one; anything else is refused with
+:class:`SB3ActorError` rather than converted into a policy that acts differently. A test compares
 :class:`Policy` actions with ``model.predict(deterministic=True)``.
 """
 from __future__ import annotations
@@ -44,6 +45,8 @@ FLAT_SIZE = GOAL_SIZE + GOAL_SIZE + OBS_SIZE
 #: The goal-relative features extractor's module (``policy_kwargs`` of relative_quat runs).
 _RELATIVE_EXTRACTOR = "bihap_policy.sb3_inputs"
 _RELATIVE_CLASS = f"{_RELATIVE_EXTRACTOR}.GoalRelativeExtractor"
+#: SB3's default features extractor for dict observations.
+_DEFAULT_EXTRACTOR = "stable_baselines3.common.torch_layers.CombinedExtractor"
 
 
 class SB3ActorError(ValueError):
@@ -86,22 +89,28 @@ def _linear_index(key: str) -> int:
 
 
 def actor_from_state_dict(sd: dict[str, torch.Tensor]) -> tuple[str, dict[str, np.ndarray], list[int]]:
-    """``(algo, weights of networks.Actor, hidden)`` from an SB3 policy's state dict.
+    """``(layout, weights of networks.Actor, hidden)`` from an SB3 policy's state dict.
 
-    TQC / SAC: ``actor.latent_pi.{0,2,...}`` then ``actor.mu``; TD3: ``actor.mu.{0,2,...}``
-    (its last Linear followed by Tanh). Raises :class:`SB3ActorError` for other layouts.
+    layout "squashed-gaussian" (TQC / SAC): ``actor.latent_pi.{0,2,...}`` then ``actor.mu``, the
+    action ``tanh(mu)``; "deterministic" (TD3): ``actor.mu.{0,2,...}``, its last Linear followed
+    by Tanh. Raises :class:`SB3ActorError` for other layouts (gSDE's ``actor.log_std`` parameter
+    and ``Hardtanh``-clipped mean among them).
     """
-    tqc = sorted({_linear_index(k) for k in sd if re.fullmatch(r"actor\.latent_pi\.\d+\.weight", k)})
-    td3 = sorted({_linear_index(k) for k in sd if re.fullmatch(r"actor\.mu\.\d+\.weight", k)})
-    if tqc and "actor.mu.weight" in sd:
-        algo, indices = "tqc", tqc
-        prefixes = [f"actor.latent_pi.{i}" for i in tqc] + ["actor.mu"]
-    elif td3:
-        algo, indices = "td3", td3
-        prefixes = [f"actor.mu.{i}" for i in td3]
+    keys = set(sd)
+    latent = sorted({_linear_index(k) for k in keys if re.fullmatch(r"actor\.latent_pi\.\d+\.weight", k)})
+    mu_seq = sorted({_linear_index(k) for k in keys if re.fullmatch(r"actor\.mu\.\d+\.weight", k)})
+    if "actor.log_std" in keys:
+        raise SB3ActorError("the actor uses gSDE (use_sde=True): its mean is clipped and its noise "
+                            "state-dependent; only use_sde=False actors are read")
+    if latent and "actor.mu.weight" in keys and not mu_seq:
+        layout, indices = "squashed-gaussian", latent
+        prefixes = [f"actor.latent_pi.{i}" for i in latent] + ["actor.mu"]
+    elif mu_seq and not latent and not any(k.startswith("actor.log_std") for k in keys):
+        layout, indices = "deterministic", mu_seq
+        prefixes = [f"actor.mu.{i}" for i in mu_seq]
     else:
-        raise SB3ActorError("no SB3 actor in the state dict (expected actor.latent_pi.* + actor.mu "
-                            "(TQC/SAC) or actor.mu.* (TD3))")
+        raise SB3ActorError("no SB3 actor of a known layout in the state dict (expected actor.latent_pi.* + "
+                            "actor.mu (TQC/SAC) or actor.mu.* alone (TD3))")
     if indices != list(range(0, 2 * len(indices), 2)):
         raise SB3ActorError(f"unexpected actor layer indices {indices}: only Linear/activation pairs are read")
     weights: dict[str, np.ndarray] = {}
@@ -111,26 +120,75 @@ def actor_from_state_dict(sd: dict[str, torch.Tensor]) -> tuple[str, dict[str, n
                 raise SB3ActorError(f"the actor's layer {p} has no {part}")
             weights[f"net.{2 * j}.{part}"] = sd[f"{p}.{part}"].detach().cpu().float().numpy()
     hidden = [int(weights[f"net.{2 * j}.weight"].shape[0]) for j in range(len(prefixes) - 1)]
-    return algo, weights, hidden
+    return layout, weights, hidden
 
 
-def _uses_relative_extractor(policy_kwargs: Any) -> bool:
-    """Whether the saved ``policy_kwargs`` name the goal-relative features extractor (others refused)."""
-    if not isinstance(policy_kwargs, dict):
-        return False
-    ext = policy_kwargs.get("features_extractor_class")
-    act = policy_kwargs.get("activation_fn")
-    if act is not None and "ReLU" not in json.dumps(act):
+def _class_path(value: Any) -> str | None:
+    """``module.Name`` of a class as SB3 writes it into ``data`` (``"<class 'module.Name'>"``)."""
+    if isinstance(value, str):
+        m = re.fullmatch(r"<class '([\w.]+)'>", value.strip())
+        return m.group(1) if m else None
+    return None
+
+
+def _algo(data: dict[str, Any]) -> str:
+    """The algorithm's short name from the saved ``policy_class`` (``sb3_contrib.tqc.policies`` -> tqc)."""
+    cls = data.get("policy_class")
+    module = cls.get("__module__") if isinstance(cls, dict) else None
+    if not isinstance(module, str) or not module.endswith(".policies"):
+        raise SB3ActorError(f"the model's policy_class {str(cls)[:80]!r} names no SB3 algorithm")
+    return module.split(".")[-2]
+
+
+#: Which state-dict layout each algorithm's actor has.
+LAYOUTS = {"tqc": "squashed-gaussian", "sac": "squashed-gaussian", "td3": "deterministic"}
+
+
+def _check_model(data: dict[str, Any], layout: str) -> tuple[str, bool]:
+    """``(algo, relative_quat)`` of a model whose ``data`` this module can convert; refuses the rest.
+
+    Refused: another algorithm or one whose actor layout disagrees; gSDE; an activation other
+    than ReLU; a features extractor other than SB3's default (``CombinedExtractor``) or
+    :data:`_RELATIVE_CLASS`; an action space other than [-1, 1]^20 (SB3 would rescale).
+    """
+    algo = _algo(data)
+    if LAYOUTS.get(algo) != layout:
+        raise SB3ActorError(f"algorithm {algo!r} with a {layout} actor is not one this module reads "
+                            f"({', '.join(LAYOUTS)})")
+    kw = data.get("policy_kwargs") or {}
+    if not isinstance(kw, dict):
+        raise SB3ActorError(f"the model's policy_kwargs are not a mapping: {str(kw)[:80]!r}")
+    if data.get("use_sde") or kw.get("use_sde"):
+        raise SB3ActorError("the model uses gSDE (use_sde=True); only use_sde=False actors are read")
+    act = kw.get("activation_fn")
+    if act is not None and _class_path(act) != "torch.nn.modules.activation.ReLU":
         raise SB3ActorError(f"only ReLU actors are read; the model's activation_fn is {act}")
-    if ext is None:
+    ext = kw.get("features_extractor_class")
+    ext_path = _class_path(ext) if ext is not None else None
+    if ext is not None and ext_path not in (_DEFAULT_EXTRACTOR, _RELATIVE_CLASS):
+        raise SB3ActorError(f"unsupported features extractor {ext!r}: only SB3's default and "
+                            f"{_RELATIVE_CLASS} are read")
+    space = data.get("action_space")
+    try:
+        low = np.array(str(space["low"]).strip("[]").split(), dtype=float)
+        high = np.array(str(space["high"]).strip("[]").split(), dtype=float)
+    except (TypeError, KeyError, ValueError) as exc:
+        raise SB3ActorError(f"cannot read the model's action bounds: {exc}") from exc
+    if low.shape != (20,) or high.shape != (20,) or not (np.all(low == -1.0) and np.all(high == 1.0)):
+        raise SB3ActorError(f"the model's action space is not [-1, 1]^20 (low {low}, high {high}); "
+                            "SB3 would rescale its actions")
+    return algo, ext_path == _RELATIVE_CLASS
+
+
+def is_sb3_zip(path: Path | str) -> bool:
+    """Whether ``path`` is an SB3 model archive (top-level ``data`` and ``policy.pth``), whatever
+    its name; torch's own ``.pt`` files are zips too, with their entries under one folder."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
+    except (OSError, zipfile.BadZipFile):
         return False
-    # SB3 writes a class into ``data`` as its repr ("<class 'module.Name'>") or as a dict of its attributes
-    if isinstance(ext, str) and ext.strip("<>").split("'")[1:2] == [_RELATIVE_CLASS]:
-        return True
-    if isinstance(ext, dict) and ext.get("__module__") == _RELATIVE_EXTRACTOR:
-        return True
-    raise SB3ActorError(f"unsupported features extractor {ext!r}: only SB3's default and "
-                        f"{_RELATIVE_CLASS} are read")
+    return {"data", "policy.pth"} <= names
 
 
 def read_sb3_zip(path: Path | str) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
@@ -145,11 +203,13 @@ def read_sb3_zip(path: Path | str) -> tuple[dict[str, Any], dict[str, Any], dict
         with zipfile.ZipFile(path) as z:
             sd = torch.load(io.BytesIO(z.read("policy.pth")), map_location="cpu", weights_only=True)
             data = json.loads(z.read("data"))
-    except (OSError, KeyError, zipfile.BadZipFile, json.JSONDecodeError, RuntimeError) as exc:
+    except Exception as exc:  # noqa: BLE001 - any unreadable file (zip, pickle, JSON) is this error
         raise SB3ActorError(f"{path} is not a readable SB3 model zip: {exc}") from exc
-    algo, weights, hidden = actor_from_state_dict(sd)
+    if not isinstance(sd, dict) or not isinstance(data, dict):
+        raise SB3ActorError(f"{path} is not an SB3 model zip (policy.pth or data is not a mapping)")
+    layout, weights, hidden = actor_from_state_dict(sd)
+    algo, relative = _check_model(data, layout)
     n_in = int(weights["net.0.weight"].shape[1])
-    relative = _uses_relative_extractor(data.get("policy_kwargs"))
     inputs = DictFlattenInputs(relative)
     if n_in != inputs.size:
         raise SB3ActorError(f"{path}: the actor takes {n_in} inputs; the upstream RotateZ dict observation "

@@ -27,7 +27,7 @@ from bihap_common.provenance import sha256_file, short_revision
 from bihap_policy.checkpoint import package_versions, read_config_changes, read_sessions, save_policy_file
 from bihap_policy.evaluation import evaluate_standard_task
 from bihap_policy.policy import SHIPPED_POLICY, Policy
-from bihap_policy.sb3_actor import SB3_ACTOR_FORMAT, read_sb3_zip
+from bihap_policy.sb3_actor import SB3_ACTOR_FORMAT, is_sb3_zip, read_sb3_zip
 from bihap_policy.seeds import PERIODIC_EVAL_BASE, REPORT_BASE, SELECTION_BASE, TRAIN_MAX, block_of
 
 
@@ -125,22 +125,30 @@ def _training_source(checkpoint: Path) -> dict:
     (the training config), ``counters`` (env steps, updates, wall time where known) and
     ``algorithm`` (in words).
     """
-    if checkpoint.suffix == ".zip":
+    if checkpoint.suffix == ".zip" or is_sb3_zip(checkpoint):
         payload, policy_config, src = read_sb3_zip(checkpoint)
         cfg_path = checkpoint.parent / "config.json"
         if not cfg_path.is_file():
             raise ValueError(f"no config.json beside {checkpoint} (train_sb3.py writes one)")
         cfg = json.loads(cfg_path.read_text())
+        relative = bool(cfg.get("hyperparameters", {}).get("relative_quat", False))
+        if (cfg.get("algo"), relative) != (policy_config["algo"], policy_config["relative_quat"]):
+            raise ValueError(f"{cfg_path} describes {cfg.get('algo')} (relative_quat={relative}), the model beside it "
+                             f"is {policy_config['algo']} (relative_quat={policy_config['relative_quat']})")
         counters = {"env_steps": src["env_steps"], "updates": src["updates"]}
+        state = checkpoint.parent / "state.json"
+        if state.is_file():  # the run's counters, when they are the model's (last.zip)
+            st = json.loads(state.read_text())
+            if int(st.get("env_steps", -1)) == src["env_steps"]:
+                counters.update(episodes=st.get("episodes"), wall_time_s=st.get("wall_time_s"),
+                                resumes=max(int(st.get("sessions", 1)) - 1, 0))
         metrics = checkpoint.parent / "metrics.csv"
-        if metrics.is_file():  # a periodic evaluation row at the model's step has the run's wall time
-            with metrics.open() as f:
+        if "wall_time_s" not in counters and metrics.is_file():
+            with metrics.open() as f:  # a periodic evaluation row at the model's step (best.zip)
                 for row in csv.DictReader(f):
                     if int(float(row["env_steps"])) == src["env_steps"]:
                         counters.update(episodes=int(float(row["episodes"])), wall_time_s=float(row["wall_time_s"]))
-        name = cfg.get("learner", cfg.get("algo", "sb3"))
-        if cfg.get("hyperparameters", {}).get("relative_quat"):
-            name += " + goal-relative quaternion"
+        name = cfg.get("learner") or cfg.get("algo", "sb3")  # train_sb3 names the input change in it
         return {"payload": payload, "policy_config": policy_config, "format": SB3_ACTOR_FORMAT, "config": cfg,
                 "counters": counters, "algorithm": name}
     d = torch.load(checkpoint, map_location="cpu", weights_only=False)
