@@ -24,13 +24,30 @@ def _observation(step: int, yaw: float = 0.2):
     return m
 
 
-def _expected(m, goal_yaw: float) -> np.ndarray:
+def _expected(m, goal_yaw: float, checkpoint=None) -> np.ndarray:
     from bihap_policy.obs_builder import build_goal, build_observation
     from bihap_policy.policy import Policy
 
     obs = build_observation(m.joint_position, m.joint_velocity, m.object_linear_velocity,
                             m.object_angular_velocity, m.object_position, m.object_orientation)
-    return Policy.load().act(obs, build_goal(obs[54:57], goal_yaw))
+    return Policy.load(checkpoint).act(obs, build_goal(obs[54:57], goal_yaw))
+
+
+def _tiny_tqc_zip(path) -> None:
+    """An untrained sb3-contrib TQC model (16x16 ReLU actor) for the upstream task's spaces, saved
+    as train_sb3.py saves its models (``model.save``)."""
+    import gymnasium as gym
+    from gymnasium import spaces
+    from sb3_contrib import TQC
+
+    box = lambda n: spaces.Box(-np.inf, np.inf, (n,), np.float64)  # noqa: E731
+
+    class Spaces(gym.Env):  # never stepped: the model only needs the spaces to build its networks
+        observation_space = spaces.Dict({"achieved_goal": box(7), "desired_goal": box(7), "observation": box(61)})
+        action_space = spaces.Box(-1.0, 1.0, (20,), np.float32)
+
+    TQC("MultiInputPolicy", Spaces(), buffer_size=10, seed=3, device="cpu",
+        policy_kwargs={"net_arch": [16, 16], "n_quantiles": 5}).save(path)
 
 
 def test_commands_match_in_process_policy_and_bad_input_is_rejected(launch_node, probe) -> None:
@@ -179,3 +196,23 @@ def test_target_wait_is_wall_time_under_a_frozen_sim_clock(launch_node, probe) -
     assert [c.step for c in got] == [7]
     action = np.asarray(got[0].action)
     assert np.allclose(action, np.clip(_expected(m, 1.2), -1, 1), atol=1e-6)  # no target: the sim's goal
+
+
+def test_a_library_learners_model_drives_the_node(launch_node, probe, tmp_path) -> None:
+    """checkpoint:=RUN/last.zip (train_sb3.py's TQC): the node answers with that actor, read by torch alone."""
+    from bihap_msgs.msg import HandCommand, HandObservation
+
+    model = tmp_path / "last.zip"
+    _tiny_tqc_zip(model)
+    cmds = probe.subscribe("/bihap/hand/command", HandCommand)
+    node = launch_node("bihap_policy", "policy_node", params={"checkpoint": str(model)})
+    probe.wait_for_subscription_match(cmds, timeout=60.0)
+    pub = probe.publisher("/bihap/hand/observation", HandObservation, wait_for_subscribers=1, timeout=60.0)
+    m = _observation(4)
+    pub.publish(m)
+    got = cmds.wait_for(1, timeout=30.0)
+    expected = np.clip(_expected(m, 1.2, model), -1, 1)
+    assert not np.allclose(expected, np.clip(_expected(m, 1.2), -1, 1), atol=1e-3)  # not the shipped policy
+    assert [c.step for c in got] == [4]
+    assert np.allclose(np.asarray(got[0].action), expected, atol=1e-6)
+    assert node.is_running()
