@@ -84,3 +84,14 @@ def test_the_figure_names_each_run_once_by_its_learner_and_seed(compare, tmp_pat
     assert (tmp_path / "fig.png").stat().st_size > 10_000
     with pytest.raises(ValueError, match="1 names for 2 runs"):
         plot_runs(runs, tmp_path / "x.png", names=["one"])
+
+
+def test_last_slope_fits_the_last_evaluations_and_prices_005(compare) -> None:
+    rows = [{"env_steps": s, "success_0.05": v} for s, v in
+            [(100_000, 0.9), (200_000, 0.10), (300_000, 0.12), (400_000, 0.14), (500_000, 0.16)]]
+    sl = compare.last_slope(rows, 4)  # the first, outlying row is outside the window
+    assert sl["n"] == 4 and sl["slope_per_m"] == pytest.approx(0.2) and sl["se_per_m"] == pytest.approx(0, abs=1e-9)
+    assert sl["steps_per_005"] == pytest.approx(250_000)
+    falling = compare.last_slope([{"env_steps": s, "success_0.05": 0.3 - s / 1e7} for s in (1e5, 2e5, 3e5)], 6)
+    assert falling["slope_per_m"] == pytest.approx(-0.1) and falling["steps_per_005"] == float("inf")
+    assert compare.last_slope(rows[:1], 4)["steps_per_005"] == float("inf")
