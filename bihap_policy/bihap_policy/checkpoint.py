@@ -74,7 +74,8 @@ def read_config_changes(run_dir: Path) -> list[dict[str, Any]]:
 
 SESSIONS_FILE = "sessions.log"
 """One JSON object per training (re)start: env steps, the training code's git revision and
-whether its tree was dirty (with a hash of the diff), and the time (written by ``train``)."""
+whether its tree was dirty (with a hash of the diff), the time and the start's env-step budget
+(written by ``train``)."""
 
 
 def code_revision(cwd: Path | None = None) -> dict[str, Any]:
@@ -83,11 +84,14 @@ def code_revision(cwd: Path | None = None) -> dict[str, Any]:
     return code_state(cwd or Path(__file__).resolve().parent)
 
 
-def log_session(run_dir: Path, env_steps: int) -> None:
-    """Append this training start to ``run_dir/sessions.log`` (see :data:`SESSIONS_FILE`)."""
+def log_session(run_dir: Path, env_steps: int, total_steps: int | None = None) -> None:
+    """Append this training start to ``run_dir/sessions.log`` (see :data:`SESSIONS_FILE`);
+    ``total_steps``: the budget this start trains to (env steps; lines before session 20 lack it)."""
 
     line = {"env_steps": int(env_steps), **code_revision(),
             "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    if total_steps is not None:
+        line["total_steps"] = int(total_steps)
     with open(Path(run_dir) / SESSIONS_FILE, "a") as f:
         f.write(json.dumps(line) + "\n")
 

@@ -1,4 +1,4 @@
-"""``./bihap policy eval|select``: evaluate and choose checkpoints (default: the shipped policy).
+"""``./bihap policy eval|select|runs``: evaluate and choose checkpoints (default: the shipped policy).
 
 - ``eval``: the standard RotateZ task (Gymnasium-Robotics' ``HandManipulateBlockRotateZ-v1``
   with ``--env upstream``, the default; ``BiHap/RotateZ-v0`` as that task with ``--env bihap``),
@@ -7,6 +7,9 @@
   fraction, each with a 95 % interval (:mod:`bihap_policy.evaluation`).
 - ``select``: score candidate checkpoints on the selection seed block and choose one
   (:func:`bihap_policy.ship.select`).
+- ``runs``: every training run directory at a glance (learner, env steps, last and best periodic
+  evaluations, the ``STATUS.md`` state, whether a process trains it now, the resume command;
+  :mod:`bihap_policy.run_dirs`).
 
 ``./bihap policy track`` and ``./bihap policy ship`` measure the paper's Table I/II tracking as
 well, so they live with that experiment (``bihap_eval.experiments.policy_tracking``), which
@@ -72,6 +75,29 @@ def cmd_select(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_runs(args: argparse.Namespace) -> int:
+    from bihap_policy import run_dirs  # noqa: PLC0415 - only this subcommand needs it
+
+    try:
+        dirs = [Path(d) for d in args.run_dirs] if args.run_dirs else run_dirs.list_runs(Path(args.root))
+        missing = [str(d) for d in dirs if not (d / "config.json").is_file()]
+        if missing:
+            raise FileNotFoundError(f"not a run directory (no config.json): {', '.join(missing)}")
+        procs = run_dirs.training_processes()
+        summaries = [run_dirs.summarize(d, procs) for d in dirs]
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"bihap policy runs: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps([s.as_dict() for s in summaries]))
+        return 0
+    print(run_dirs.table(summaries))
+    for s in summaries:
+        if s.state.startswith("must continue") and not s.training_now:
+            print(f"resume {s.name}: {s.resume}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bihap policy", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -94,8 +120,12 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--seed", type=int, default=SELECTION_BASE)
     c.add_argument("--out", required=True, help="selection JSON (all candidates' scores, the winner, the rule)")
     c.add_argument("--json", action="store_true")
+    r = sub.add_parser("runs", help="training run directories at a glance (state, progress, resume command)")
+    r.add_argument("run_dirs", nargs="*", help="run directories (default: every one under --root)")
+    r.add_argument("--root", default="bihap_policy/runs")
+    r.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
-    return {"eval": cmd_eval, "select": cmd_select}[args.cmd](args)
+    return {"eval": cmd_eval, "select": cmd_select, "runs": cmd_runs}[args.cmd](args)
 
 
 if __name__ == "__main__":

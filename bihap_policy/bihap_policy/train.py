@@ -373,7 +373,7 @@ def main(argv: list[str] | None = None) -> int:
     if cfg.amp_bf16 and cpu_has_native_bf16() is False:
         print(BF16_WARNING, file=sys.stderr, flush=True)
     total = args.total_steps or cfg.total_env_steps
-    log_session(run_dir, trainer.counters["env_steps"])
+    log_session(run_dir, trainer.counters["env_steps"], total)
     torch.manual_seed(cfg.seed + trainer.counters["resumes"])
     result = trainer.run(total)
     print(json.dumps(result))

@@ -29,25 +29,10 @@ from pathlib import Path
 
 from bihap_policy.evaluation import rate_interval
 from bihap_policy.plots import plot_runs, warm_start_offset
+from bihap_policy.run_dirs import learner_name
 
-#: Reward types that change the learner's name (the upstream runs' sparse one does not).
-REWARD_NAMES = {"tiered": "tiered reward", "sparse_bonus": "precision bonus"}
 CSV_FIELDS = ["run", "learner", "env_steps", "wall_time_s", "episodes", "success_0.1", "success_0.1_lo",
               "success_0.1_hi", "success_0.05", "success_0.05_lo", "success_0.05_hi"]
-
-
-def learner_name(run: Path) -> str:
-    """The learner of ``run`` in words: the library learner's own name, or our trainer's with the
-    changes its config makes (inputs, replay, reward, warm start)."""
-    config = json.loads((run / "config.json").read_text())
-    changes = [f"Next-Future {config['next_share']:g}" if config.get("next_share") else "",
-               "goal-relative quaternion" if config.get("relative_quat") else "",
-               f"drop penalty {config['drop_penalty']:g}" if config.get("drop_penalty") else "",
-               REWARD_NAMES.get(config.get("reward_type"), "")]
-    steps0, _ = warm_start_offset(run)
-    if steps0:
-        changes.append(f"warm start at {steps0:,}")
-    return config.get("learner") or " + ".join(["bihap_policy DDPG+HER", *filter(None, changes)])
 
 
 def legend_name(run: Path) -> str:

@@ -33,6 +33,9 @@ def test_train_then_resume_continues_counters(tmp_path) -> None:
     assert second["counters"]["env_steps"] >= 400
     assert second["counters"]["updates"] > first["counters"]["updates"]
     assert second["counters"]["resumes"] == first["counters"]["resumes"] + 1
+    # each start's budget is in sessions.log (what `policy runs` resumes with)
+    starts = [json.loads(x) for x in (run / "sessions.log").read_text().splitlines()]
+    assert [x["total_steps"] for x in starts] == [200, 400]
     rows = list(csv.DictReader((run / "metrics.csv").open()))
     steps = [int(r["env_steps"]) for r in rows]
     assert steps == sorted(steps) and len(rows) >= 2
