@@ -496,7 +496,8 @@ def run_in_process(opts: Options) -> dict:
 def track_main(argv: list[str] | None = None) -> int:
     """``./bihap policy track``: Tables I/II in-process for a checkpoint; rows as JSON with ``--json``."""
     ap = argparse.ArgumentParser(prog="bihap policy track", description=track_main.__doc__)
-    ap.add_argument("--checkpoint", help="policy.pt or a training checkpoint (default: the shipped policy)")
+    ap.add_argument("--checkpoint", help="policy.pt, a training checkpoint or a train_sb3.py model .zip "
+                                         "(default: the shipped policy)")
     ap.add_argument("--tests", type=int, default=FULL["tests"], help="tests per row")
     ap.add_argument("--steps", type=int, default=FULL["steps"], help="control steps per test (0.04 s each)")
     ap.add_argument("--seed", type=int, default=DEFAULT_SEED, help="base seed (test j of row i: seed + 1000 i + j)")
