@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -81,8 +82,9 @@ def status_state(run: Path) -> str:
 
 
 def training_processes(proc_root: Path = Path("/proc")) -> dict[str, list[int]]:
-    """``{run dir as given on the command line: [pids]}`` of processes with ``--run-dir DIR``
-    among their arguments (Linux ``/proc``; empty where it cannot be read)."""
+    """``{run dir: [pids]}`` of processes with ``--run-dir DIR`` among their arguments (Linux
+    ``/proc``; empty where it cannot be read). A relative ``DIR`` is resolved against the
+    process's own working directory where that can be read, else kept as given."""
     out: dict[str, list[int]] = {}
     try:
         entries = list(Path(proc_root).iterdir())
@@ -97,7 +99,12 @@ def training_processes(proc_root: Path = Path("/proc")) -> dict[str, list[int]]:
             continue
         for i, a in enumerate(args[:-1]):
             if a == b"--run-dir":
-                out.setdefault(args[i + 1].decode(errors="replace").rstrip("/"), []).append(int(entry.name))
+                run = Path(args[i + 1].decode(errors="replace").rstrip("/"))
+                try:
+                    run = Path(os.readlink(entry / "cwd")) / run if not run.is_absolute() else run
+                except OSError:
+                    pass
+                out.setdefault(str(run), []).append(int(entry.name))
     return out
 
 

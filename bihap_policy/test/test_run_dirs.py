@@ -72,9 +72,10 @@ def test_training_processes_reads_run_dirs_from_proc(tmp_path) -> None:
                       "18": ["bash"], "19": ["python", "commands.py", "train", "--run-dir", "runs/b"]}.items():
         (proc / pid).mkdir(parents=True)
         (proc / pid / "cmdline").write_bytes(b"\0".join(a.encode() for a in args) + b"\0")
+    (proc / "19" / "cwd").symlink_to(tmp_path / "work")  # a relative run dir is the process's cwd's
     (proc / "self").mkdir()
     (proc / "20").mkdir()  # a process that exited: no cmdline
-    assert run_dirs.training_processes(proc) == {"runs/a": [17], "runs/b": [19]}
+    assert run_dirs.training_processes(proc) == {"runs/a": [17], str(tmp_path / "work" / "runs/b"): [19]}
     assert run_dirs.training_processes(tmp_path / "absent") == {}
 
 
