@@ -76,26 +76,34 @@ def cmd_select(args: argparse.Namespace) -> int:
 
 
 def cmd_runs(args: argparse.Namespace) -> int:
+    """Exit 0; 1 when some run could not be read (the others are listed); 2 for bad arguments."""
     from bihap_policy import run_dirs  # noqa: PLC0415 - only this subcommand needs it
 
     try:
         dirs = [Path(d) for d in args.run_dirs] if args.run_dirs else run_dirs.list_runs(Path(args.root))
-        missing = [str(d) for d in dirs if not (d / "config.json").is_file()]
-        if missing:
-            raise FileNotFoundError(f"not a run directory (no config.json): {', '.join(missing)}")
-        procs = run_dirs.training_processes()
-        summaries = [run_dirs.summarize(d, procs) for d in dirs]
-    except (OSError, ValueError, KeyError) as exc:
+    except OSError as exc:
         print(f"bihap policy runs: {exc}", file=sys.stderr)
         return 2
+    missing = [str(d) for d in dirs if not (d / "config.json").is_file()]
+    if missing:
+        print(f"bihap policy runs: not a run directory (no config.json): {', '.join(missing)}", file=sys.stderr)
+        return 2
+    procs = run_dirs.training_processes()
+    summaries, failed = [], 0
+    for d in dirs:
+        try:
+            summaries.append(run_dirs.summarize(d, procs))
+        except Exception as exc:  # noqa: BLE001 - one unreadable run (a half-written file) must not hide the rest
+            print(f"bihap policy runs: {d}: cannot read it: {exc!r}", file=sys.stderr)
+            failed += 1
     if args.json:
         print(json.dumps([s.as_dict() for s in summaries]))
-        return 0
-    print(run_dirs.table(summaries))
-    for s in summaries:
-        if s.state.startswith("must continue") and not s.training_now:
-            print(f"resume {s.name}: {s.resume}")
-    return 0
+    else:
+        print(run_dirs.table(summaries))
+        for s in summaries:
+            if s.state.startswith("must continue") and not s.training_now:
+                print(f"resume {s.name}: {s.resume}")
+    return 1 if failed else 0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -7,7 +7,8 @@ run needs to be alive):
 * ``config.json`` (the learner, its seed, a warm start's source), ``metrics.csv`` (periodic
   evaluations), ``state.json`` (a library learner's counters) or ``last.pt`` (ours);
 * ``STATUS.md``, whose ``**State: ...**`` sentence says whether the run must continue;
-* ``/proc/*/cmdline``: a process whose arguments name the run directory is training it now.
+* ``/proc/*/cmdline``: a process whose arguments name the run directory (``--run-dir``) is
+  running on it now (a trainer, or any script that takes the option).
 
 Env steps are the run's own; ``total_env_steps`` adds a warm start's source
 (:func:`bihap_policy.plots.warm_start_offset`), the axis the learner comparison uses.
@@ -26,23 +27,34 @@ from bihap_policy.checkpoint import read_sessions
 from bihap_policy.plots import warm_start_offset
 
 #: Reward types that change the learner's name (the upstream runs' sparse one does not).
-REWARD_NAMES = {"tiered": "tiered reward", "sparse_bonus": "precision bonus"}
+REWARD_NAMES = {"tiered": "tiered reward", "sparse_bonus": "precision bonus", "paper": "paper's Eq. 4 reward"}
 #: Where ``./bihap train`` and ``train_sb3.py`` runs live (relative to the repository root).
 DEFAULT_ROOT = Path("bihap_policy/runs")
 
 
-def learner_name(run: Path) -> str:
+def is_library(config: dict[str, Any]) -> bool:
+    """Whether a run's ``config.json`` is ``train_sb3.py``'s (it names its algorithm; ours is a TrainConfig)."""
+    return "algo" in config
+
+
+def learner_name(run: Path, config: dict[str, Any] | None = None, offset: int | None = None) -> str:
     """The learner of ``run`` in words: the library learner's own name, or our trainer's with the
-    changes its config makes (inputs, replay, reward, warm start)."""
-    config = json.loads((Path(run) / "config.json").read_text())
+    changes its config makes (inputs, replay, reward, warm start). ``config`` / ``offset``: the
+    run's ``config.json`` and :func:`warm_start_offset` env steps, when the caller has them."""
+    config = config if config is not None else json.loads((Path(run) / "config.json").read_text())
+    if config.get("learner") or is_library(config):  # train_sb3.py names its learner
+        return config.get("learner") or str(config["algo"])
     changes = [f"Next-Future {config['next_share']:g}" if config.get("next_share") else "",
                "goal-relative quaternion" if config.get("relative_quat") else "",
                f"drop penalty {config['drop_penalty']:g}" if config.get("drop_penalty") else "",
                REWARD_NAMES.get(config.get("reward_type"), "")]
-    steps0, _ = warm_start_offset(Path(run))
+    steps0 = offset if offset is not None else warm_start_offset(Path(run))[0]
+    init = config.get("extra", {}).get("init_from") or {}
     if steps0:
         changes.append(f"warm start at {steps0:,}")
-    return config.get("learner") or " + ".join(["bihap_policy DDPG+HER", *filter(None, changes)])
+    elif init.get("env_steps"):  # a warm start from another task: a new curve, its source named
+        changes.append(f"warm start from {init.get('source_env_id', 'another task')} at {init['env_steps']:,}")
+    return " + ".join(["bihap_policy DDPG+HER", *filter(None, changes)])
 
 
 @dataclass
@@ -52,8 +64,12 @@ class RunSummary:
     name: str
     learner: str
     seed: int | None
+    env_id: str
     library: bool
     env_steps: int
+    steps_from: str
+    """Where ``env_steps`` comes from: ``state.json``, ``last.pt`` or, without a checkpoint,
+    ``last evaluation`` (a lower bound)."""
     total_env_steps: int
     evaluations: int
     last_eval: dict[str, float] | None
@@ -97,29 +113,48 @@ def training_processes(proc_root: Path = Path("/proc")) -> dict[str, list[int]]:
             args = (entry / "cmdline").read_bytes().split(b"\0")
         except OSError:
             continue
-        for i, a in enumerate(args[:-1]):
-            if a == b"--run-dir":
-                run = Path(args[i + 1].decode(errors="replace").rstrip("/"))
+        for i, a in enumerate(args):
+            if a == b"--run-dir" and i + 1 < len(args):
+                value = args[i + 1]
+            elif a.startswith(b"--run-dir="):
+                value = a[len(b"--run-dir="):]
+            else:
+                continue
+            if not value.strip(b"/"):
+                continue
+            run = Path(value.decode(errors="replace").rstrip("/"))
+            if not run.is_absolute():
                 try:
-                    run = Path(os.readlink(entry / "cwd")) / run if not run.is_absolute() else run
+                    run = Path(os.readlink(entry / "cwd")) / run
                 except OSError:
                     pass
-                out.setdefault(str(run), []).append(int(entry.name))
+            out.setdefault(str(run), []).append(int(entry.name))
     return out
 
 
-def _own_env_steps(run: Path, rows: list[dict[str, str]]) -> int:
-    """The run's env steps: a library learner's ``state.json``, ours' ``last.pt`` counters, else
-    its last evaluation."""
+def _own_env_steps(run: Path, rows: list[dict[str, str]]) -> tuple[int, str]:
+    """``(env steps, where from)``: a library learner's ``state.json``, ours' ``last.pt``
+    counters, else the last evaluation (a lower bound: the run may have gone on after it)."""
     state = run / "state.json"
     if state.is_file():
-        return int(json.loads(state.read_text()).get("env_steps", 0))
+        return int(json.loads(state.read_text()).get("env_steps", 0)), "state.json"
     last = run / "last.pt"
     if last.is_file():
         import torch  # noqa: PLC0415 - lazy: torch is slow to import
 
-        return int(torch.load(last, map_location="cpu", weights_only=False).get("counters", {}).get("env_steps", 0))
-    return int(float(rows[-1]["env_steps"])) if rows else 0
+        d = torch.load(last, map_location="cpu", weights_only=False)
+        return int(d.get("counters", {}).get("env_steps", 0)), "last.pt"
+    return (int(float(rows[-1]["env_steps"])) if rows else 0), "last evaluation"
+
+
+def resume_command(run: Path, config: dict[str, Any], own_steps: int) -> str:
+    """The command that resumes ``run``, with the budget of its last start (``sessions.log``);
+    ``N`` where that start recorded none or the run has reached it (choose the new budget)."""
+    budget = next((x["total_steps"] for x in reversed(read_sessions(run)) if "total_steps" in x), None)
+    steps = f" --total-steps {budget}" if budget is not None and own_steps < budget else " --total-steps N"
+    if is_library(config):
+        return f"./bihap python bihap_policy/scripts/train_sb3.py --run-dir {run} --algo {config['algo']}{steps}"
+    return f"./bihap train --run-dir {run}{steps}"
 
 
 def summarize(run: Path, processes: dict[str, list[int]] | None = None) -> RunSummary:
@@ -129,24 +164,20 @@ def summarize(run: Path, processes: dict[str, list[int]] | None = None) -> RunSu
     metrics = run / "metrics.csv"
     rows = list(csv.DictReader(metrics.open())) if metrics.is_file() else []
     steps0, _ = warm_start_offset(run)
-    library = "algo" in config  # train_sb3.py's config names its algorithm; ours is a TrainConfig
 
     def point(r: dict[str, str]) -> dict[str, float]:
         return {"env_steps": steps0 + int(float(r["env_steps"])), "success_0.1": float(r["success_rate_0.1"]),
                 "success_0.05": float(r["success_rate_0.05"])}
 
     best = max(rows, key=lambda r: float(r["success_rate_0.05"])) if rows else None
-    own = _own_env_steps(run, rows)
+    own, steps_from = _own_env_steps(run, rows)
     pids = sorted(pid for d, ps in (processes or {}).items() for pid in ps
                   if Path(d).resolve() == run.resolve())
-    budget = next((x["total_steps"] for x in reversed(read_sessions(run)) if "total_steps" in x), None)
-    steps = f" --total-steps {budget}" if budget is not None else " --total-steps N"
-    resume = (f"./bihap python bihap_policy/scripts/train_sb3.py --run-dir {run} --algo {config.get('algo')}{steps}"
-              if library else f"./bihap train --run-dir {run}{steps}")
-    return RunSummary(name=run.name, learner=learner_name(run), seed=config.get("seed"), library=library,
-                      env_steps=own, total_env_steps=steps0 + own, evaluations=len(rows),
+    return RunSummary(name=run.name, learner=learner_name(run, config, steps0), seed=config.get("seed"),
+                      env_id=str(config.get("env_id", "?")), library=is_library(config), env_steps=own,
+                      steps_from=steps_from, total_env_steps=steps0 + own, evaluations=len(rows),
                       last_eval=point(rows[-1]) if rows else None, best_005=point(best) if best else None,
-                      state=status_state(run), training_now=pids, resume=resume)
+                      state=status_state(run), training_now=pids, resume=resume_command(run, config, own))
 
 
 def list_runs(root: Path = DEFAULT_ROOT) -> list[Path]:
@@ -157,15 +188,23 @@ def list_runs(root: Path = DEFAULT_ROOT) -> list[Path]:
     return sorted(p for p in root.iterdir() if (p / "config.json").is_file())
 
 
+#: Short task names for the table.
+TASKS = {"HandManipulateBlockRotateZ-v1": "upstream", "BiHap/RotateZ-v0": "BiHap"}
+
+
 def table(summaries: list[RunSummary]) -> str:
-    """A Markdown table of ``summaries``: steps, last and best evaluations, state, process."""
-    lines = ["| run | learner, seed | env steps (in all) | last eval 0.1 / 0.05 rad | best 0.05 rad | state | now |",
-             "|---|---|---:|---|---|---|---|"]
+    """A Markdown table of ``summaries``: task, steps, last and best evaluations (each on the run's
+    own task), state, the process running it. "≥" marks steps read from the last evaluation."""
+    lines = ["| run | learner, seed | task | env steps (in all) | last eval 0.1 / 0.05 rad | best 0.05 rad "
+             "| state | process |", "|---|---|---|---:|---|---|---|---|"]
     for s in summaries:
         last = (f"{s.last_eval['success_0.1']:.2f} / {s.last_eval['success_0.05']:.2f} at "
                 f"{s.last_eval['env_steps']:,}" if s.last_eval else "-")
         best = f"{s.best_005['success_0.05']:.2f} at {s.best_005['env_steps']:,}" if s.best_005 else "-"
-        steps = f"{s.env_steps:,}" + (f" ({s.total_env_steps:,})" if s.total_env_steps != s.env_steps else "")
-        now = "training (pid " + ", ".join(map(str, s.training_now)) + ")" if s.training_now else "-"
-        lines.append(f"| {s.name} | {s.learner}, seed {s.seed} | {steps} | {last} | {best} | {s.state} | {now} |")
+        bound = "≥ " if s.steps_from == "last evaluation" else ""
+        steps = f"{bound}{s.env_steps:,}" + (f" ({bound}{s.total_env_steps:,})" if s.total_env_steps != s.env_steps
+                                             else "")
+        now = "running (pid " + ", ".join(map(str, s.training_now)) + ")" if s.training_now else "-"
+        lines.append(f"| {s.name} | {s.learner}, seed {s.seed} | {TASKS.get(s.env_id, s.env_id)} | {steps} | {last} "
+                     f"| {best} | {s.state} | {now} |")
     return "\n".join(lines)

@@ -45,12 +45,27 @@ def test_a_library_run_and_a_warm_started_run_are_summarised(tmp_path) -> None:
     w = run_dirs.summarize(ws, {})
     assert not w.library and w.training_now == [] and w.state == "at its equal-budget point"
     assert w.learner.endswith("goal-relative quaternion + precision bonus + warm start at 694,800")
-    assert w.env_steps == 150000 and w.total_env_steps == 844800  # no last.pt: its last evaluation
+    assert (w.env_steps, w.total_env_steps, w.steps_from) == (150000, 844800, "last evaluation")  # no last.pt
     assert w.best_005["env_steps"] == 794800
     assert w.resume.endswith("--total-steps N")  # its start recorded no budget
     table = run_dirs.table([s, w])
-    assert "| tqc | sb3-contrib TQC + HerReplayBuffer, seed 11 | 160,123 |" in table
-    assert "150,000 (844,800)" in table and "training (pid 4242)" in table
+    assert "| tqc | sb3-contrib TQC + HerReplayBuffer, seed 11 | ? | 160,123 |" in table
+    assert "≥ 150,000 (≥ 844,800)" in table and "running (pid 4242)" in table
+
+
+def test_ours_counts_from_last_pt_and_a_reached_budget_asks_for_a_new_one(tmp_path) -> None:
+    import torch
+
+    run = _run(tmp_path, "ours", {"seed": 3, "env_id": "BiHap/RotateZ-v0",
+                                  "extra": {"init_from": {"path": "x.pt", "env_steps": 1_460_000,
+                                                          "source_env_id": "HandManipulateBlockRotateZ-v1"}}},
+               sessions=[{"env_steps": 0, "total_steps": 150000}])
+    torch.save({"counters": {"env_steps": 150_300}}, run / "last.pt")
+    s = run_dirs.summarize(run)
+    assert (s.env_steps, s.total_env_steps, s.steps_from) == (150_300, 150_300, "last.pt")
+    assert s.learner == "bihap_policy DDPG+HER + warm start from HandManipulateBlockRotateZ-v1 at 1,460,000"
+    assert s.resume.endswith("--total-steps N")  # 150,000 reached: the next budget is the user's choice
+    assert "| BiHap | 150,300 |" in run_dirs.table([s])
 
 
 def test_status_phrases_and_missing_files(tmp_path) -> None:
@@ -68,14 +83,16 @@ def test_status_phrases_and_missing_files(tmp_path) -> None:
 
 def test_training_processes_reads_run_dirs_from_proc(tmp_path) -> None:
     proc = tmp_path / "proc"
-    for pid, args in {"17": ["python", "train_sb3.py", "--run-dir", "runs/a/", "--algo", "tqc"],
-                      "18": ["bash"], "19": ["python", "commands.py", "train", "--run-dir", "runs/b"]}.items():
+    for pid, args in {"17": ["python", "train_sb3.py", "--run-dir", "/abs/runs/a/", "--algo", "tqc"],
+                      "18": ["bash", "--run-dir"], "19": ["python", "commands.py", "train", "--run-dir", "runs/b"],
+                      "21": ["python", "x.py", "--run-dir=/abs/runs/c"]}.items():
         (proc / pid).mkdir(parents=True)
         (proc / pid / "cmdline").write_bytes(b"\0".join(a.encode() for a in args) + b"\0")
     (proc / "19" / "cwd").symlink_to(tmp_path / "work")  # a relative run dir is the process's cwd's
     (proc / "self").mkdir()
     (proc / "20").mkdir()  # a process that exited: no cmdline
-    assert run_dirs.training_processes(proc) == {"runs/a": [17], str(tmp_path / "work" / "runs/b"): [19]}
+    assert run_dirs.training_processes(proc) == {"/abs/runs/a": [17], str(tmp_path / "work" / "runs/b"): [19],
+                                                 "/abs/runs/c": [21]}
     assert run_dirs.training_processes(tmp_path / "absent") == {}
 
 
@@ -89,3 +106,17 @@ def test_the_command_prints_the_table_and_the_runs_to_resume(tmp_path, capsys) -
     assert json.loads(capsys.readouterr().out)[0]["state"] == "must continue"
     assert cli.main(["runs", str(tmp_path / "nothing")]) == 2
     assert "not a run directory" in capsys.readouterr().err
+    # one unreadable run is reported and the others still listed (exit 1)
+    broken = _run(tmp_path, "r2", {"seed": 2})
+    (broken / "metrics.csv").write_text("env_steps,success_rate_0.1,success_rate_0.05\n50000,0.1\n")  # half a row
+    assert cli.main(["runs", "--root", str(tmp_path)]) == 1
+    captured = capsys.readouterr()
+    assert "| r1 |" in captured.out and "r2: cannot read it" in captured.err
+
+
+def test_no_resume_line_while_a_process_runs_it(tmp_path, capsys, monkeypatch) -> None:
+    run = _run(tmp_path, "r1", {"seed": 1}, status="**State: must continue**")
+    monkeypatch.setattr(run_dirs, "training_processes", lambda: {str(run): [99]})
+    assert cli.main(["runs", "--root", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "running (pid 99)" in out and "resume r1" not in out
