@@ -40,11 +40,12 @@ from bihap_policy.features import GOAL_SIZE, OBS_SIZE, RELATIVE_SIZE, relative_q
 SB3_ACTOR_FORMAT = "bihap-sb3-actor-v1"
 #: The achieved goal inside the upstream observation (cube position 3 + quaternion 4).
 ACHIEVED_GOAL = slice(54, 61)
+#: Dict keys in the order SB3's ``CombinedExtractor`` concatenates them (gymnasium sorts them).
+KEYS = ("achieved_goal", "desired_goal", "observation")
 #: Width of SB3's flattened dict observation for this task.
 FLAT_SIZE = GOAL_SIZE + GOAL_SIZE + OBS_SIZE
-#: The goal-relative features extractor's module (``policy_kwargs`` of relative_quat runs).
-_RELATIVE_EXTRACTOR = "bihap_policy.sb3_inputs"
-_RELATIVE_CLASS = f"{_RELATIVE_EXTRACTOR}.GoalRelativeExtractor"
+#: The goal-relative features extractor (``policy_kwargs`` of relative_quat runs).
+_RELATIVE_CLASS = "bihap_policy.sb3_inputs.GoalRelativeExtractor"
 #: SB3's default features extractor for dict observations.
 _DEFAULT_EXTRACTOR = "stable_baselines3.common.torch_layers.CombinedExtractor"
 
@@ -78,7 +79,7 @@ class DictFlattenInputs:
         return np.concatenate(parts, axis=-1)
 
     def state_dict(self) -> dict[str, Any]:
-        return {"layout": ["achieved_goal", "desired_goal", "observation"], "relative_quat": self.relative_quat}
+        return {"layout": list(KEYS), "relative_quat": self.relative_quat}
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
         self.relative_quat = bool(d.get("relative_quat", False))

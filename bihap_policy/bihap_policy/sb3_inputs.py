@@ -17,12 +17,11 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from bihap_policy.features import GOAL_SIZE, OBS_SIZE, RELATIVE_SIZE, quat_mul_conj_parts
+from bihap_policy.sb3_actor import KEYS
 
 #: The cube's quaternion in the upstream observation (wxyz), and the goal's in a 7-value goal.
 OBS_QUAT = slice(57, 61)
 GOAL_QUAT = slice(3, 7)
-#: Dict keys in the order SB3's ``CombinedExtractor`` concatenates them (gymnasium sorts them).
-KEYS = ("achieved_goal", "desired_goal", "observation")
 
 
 def relative_quat_torch(q_c: th.Tensor, q_g: th.Tensor) -> th.Tensor:

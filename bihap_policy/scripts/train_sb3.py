@@ -73,11 +73,11 @@ from stable_baselines3.common.noise import NormalActionNoise
 from bihap_policy.checkpoint import append_metrics_row, code_revision, package_versions
 from bihap_policy.evaluation import ENVS, evaluate_standard_task
 from bihap_policy.rollout import make_env
+from bihap_policy.sb3_actor import ACHIEVED_GOAL
 from bihap_policy.seeds import PERIODIC_EVAL_BASE, TRAIN_MAX
 
 PROG = "train_sb3"
 ENV_CFG = ENVS["upstream"]  # HandManipulateBlockRotateZ-v1, 100 steps: what `policy eval --env upstream` runs
-ACHIEVED_GOAL = slice(54, 61)  # upstream observation = qpos 24, qvel 24, object qvel 6, achieved goal 7
 
 _COMMON = {
     "learning_rate": 1e-3, "buffer_size": 1_000_000, "batch_size": 512, "gamma": 0.95, "tau": 0.05,
