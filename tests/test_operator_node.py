@@ -65,6 +65,35 @@ class Lockstep:
         # rclpy's time source): wait for both of each, or a first tick reaches only the time source
         self.clock = probe.publisher("/clock", Clock, _reliable(), wait_for_subscribers=2 * n, timeout=20.0)
         self.k = 0
+        self.base = {topic: 0 for topic in hand_topics}  # answers to start()'s tick, before tick 1
+
+    def start(self, t0: float = 10.0) -> None:
+        """Start every operator's model at ``t0`` (one /clock tick, no frame), re-sent until each has
+        answered: the writer side matching the readers (above) does not prove each reader has matched
+        the writer yet, so a first tick can be dropped on a loaded machine (DDS discovery is two-sided).
+        A re-sent tick at the same time only re-publishes the held hand yaw (the model does not move);
+        its answers are counted here and skipped by :meth:`tick`."""
+        from harness import HarnessError
+
+        sent = 0
+        for _ in range(15):
+            self.clock.publish(_clock(t0))
+            sent += 1
+            try:
+                for log in self.logs.values():
+                    log.wait_for(1, 2.0)
+                break
+            except HarnessError:
+                continue
+        else:
+            raise AssertionError(f"no operator answered {sent} /clock ticks at t = {t0} s")
+        for topic, log in self.logs.items():
+            if sent > 1:  # a dropped tick may still arrive once its reader matches: wait for it, bounded
+                try:
+                    log.wait_for(sent, 1.0)
+                except HarnessError:
+                    pass
+            self.base[topic] = len(log.messages)
 
     def tick(self, cube_yaw: float, torque: float | None = None) -> dict[str, float]:
         from geometry_msgs.msg import WrenchStamped
@@ -77,16 +106,15 @@ class Lockstep:
             w.wrench.torque.z = torque
             self.torque.publish(w)
         self.clock.publish(_clock(t))
-        return {topic: log.wait_for(self.k, 30.0)[self.k - 1].data for topic, log in self.logs.items()}
+        return {topic: log.wait_for(self.base[topic] + self.k, 30.0)[self.base[topic] + self.k - 1].data
+                for topic, log in self.logs.items()}
 
 
 def test_lockstep_reaction_to_the_screen_after_the_visual_delay(launch_node, probe):
     launch_node("bihap_eval", "simulated_operator",
                 params={"subject": "A", "clock": "lockstep", "use_sim_time": True, **QUIET})
     ls = Lockstep(probe, ["/bihap/operator/hand_yaw"])
-    ls.clock.publish(_clock(10.0))                      # start the model before the first frame
-    ls.logs["/bihap/operator/hand_yaw"].wait_for(1, 30.0)
-    ls.k = 1                                            # that tick's answer is message 0
+    ls.start(10.0)                                      # start the model before the first frame
     ls.goal.publish(_pose(0.3, 10.0))
     hand = [ls.tick(0.0)["/bihap/operator/hand_yaw"] for _ in range(30)]
     # visual delay 0.2 s = 5 ticks (+ one tick for the frame/clock order): the hand holds still
@@ -102,6 +130,7 @@ def test_feedback_off_feels_no_torque(launch_node, probe):
     launch_node("bihap_eval", "simulated_operator", params={**base, "feedback_enabled": False}, name="op_off",
                 ros_args=["-r", "/bihap/operator/hand_yaw:=/op_off/hand_yaw"])
     ls = Lockstep(probe, ["/op_on/hand_yaw", "/op_off/hand_yaw"])
+    ls.start(10.0)                                      # both models running before the first frame
     ls.goal.publish(_pose(0.0, 10.0))
     out = [ls.tick(0.0, torque=0.02) for _ in range(25)]   # cube on target, the device pushes +0.02 N·m
     on = [o["/op_on/hand_yaw"] for o in out]
