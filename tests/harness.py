@@ -8,6 +8,8 @@ docstrings say what each does). Only what is specific to tests lives here:
   the thin subclasses that raise it: :class:`DomainLease`, :class:`NodeProcess`,
   :class:`NodeLauncher`, :class:`MessageLog`, :class:`GraphProbe`,
   :func:`resolve_executable`;
+- :func:`resend_until`, for a test whose stimulus is one message (a probe's first samples on a
+  new writer can be lost: see its docstring);
 - the fixtures' call signatures: ``launch_node(pkg, exe, params={...}, ros_args=[...],
   args=[...], name=..., env=..., expected_exit=...)`` (``name`` renames the ROS node),
   ``GraphProbe(domain_id)``, and a probe's ``set_parameters`` returning the
@@ -29,9 +31,10 @@ Importing this module costs nothing (rclpy is imported when a probe is created).
 """
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from bihap_eval.graph import client as _client
 from bihap_eval.graph import processes as _processes
@@ -49,6 +52,35 @@ from bihap_eval.graph.processes import (
 
 class HarnessError(GraphError, AssertionError):
     """A harness wait or check failed; the message says what was expected."""
+
+
+T = TypeVar("T")
+
+
+def resend_until(publish: Callable[[], None], wait: Callable[[float], T], *, period: float = 0.5,
+                 timeout: float = 60.0, what: str = "an answer") -> tuple[T, int]:
+    """Call ``publish()``, then ``wait(period)``; repeat until ``wait`` returns instead of raising
+    :class:`HarnessError`, for at most ``timeout`` s. Returns ``wait``'s result and how many times
+    ``publish`` was called.
+
+    Why a test that depends on *one* message needs this: a probe's writer created after the
+    node's reader matches that reader at once (the probe's participant already knows it), so
+    ``publisher(..., wait_for_subscribers=1)`` returns, but the node's reader matches the writer
+    only when the probe's announcement of it reaches the node. A sample sent in between is
+    dropped by the (volatile) reader and never repaired: a single stimulus can vanish (a fresh
+    CI run lost the first ``/clock`` tick of an operator test this way). Once ``wait`` has seen
+    the stimulus's effect, the node's reader has matched and later messages arrive reliably.
+    """
+    deadline = time.monotonic() + timeout
+    sent = 0
+    while True:
+        publish()
+        sent += 1
+        try:
+            return wait(period), sent
+        except HarnessError:
+            if time.monotonic() >= deadline:
+                raise HarnessError(f"no {what} within {timeout:g} s ({sent} sends)") from None
 
 
 def resolve_executable(package: str, executable: str) -> Path:
@@ -104,4 +136,4 @@ class GraphProbe(_client.GraphClient):
 
 __all__ = ["CLEAN_EXIT_CODES", "DOMAIN_IDS", "DOMAIN_LOCK_DIR", "ROS_ENV_REMOVED", "DomainLease", "GraphProbe",
            "HarnessError", "MessageLog", "NodeLauncher", "NodeProcess", "domain_environment",
-           "resolve_executable", "stamp_to_seconds", "write_params_file"]
+           "resend_until", "resolve_executable", "stamp_to_seconds", "write_params_file"]

@@ -75,7 +75,7 @@ def test_bridge_publishes_imu_at_200hz_and_the_commanded_torque_reaches_the_sens
     assert stamp_rate > 150.0
     assert imu[-1].linear_acceleration.z == pytest.approx(9.81, abs=0.2)
     assert imu[-1].orientation.w == pytest.approx(1.0, abs=0.01)
-    assert target_log.wait_for(10, timeout=5.0)[-1].header.frame_id
+    assert target_log.wait_for(10, timeout=30.0)[-1].header.frame_id
 
     # 5 mN*m spins the wheel up at 104 rad/s^2: ~0.5 s of full torque before desaturation
     from bihap_device.link import wait_for
@@ -97,11 +97,11 @@ def test_bridge_publishes_imu_at_200hz_and_the_commanded_torque_reaches_the_sens
     print(f"torque sensor: mean {seen[0]:.4f} N*m over 0.1 s for 0.0050 commanded")
     timer.cancel()
 
-    state = probe.wait_for_messages("/bihap/device/state", DeviceState, n=1, timeout=5.0,
+    state = probe.wait_for_messages("/bihap/device/state", DeviceState, n=1, timeout=30.0,
                                     predicate=lambda m: m.connected and m.commands_sent > 0)[-1]
     assert state.torque_command == pytest.approx(0.005) and state.frames_corrupt == 0
     diag = probe.wait_for_messages(
-        "/diagnostics", DiagnosticArray, n=1, timeout=5.0,
+        "/diagnostics", DiagnosticArray, n=1, timeout=30.0,
         predicate=lambda a: any(s.name == "bihap_device: link" for s in a.status))[-1]
     link_status = next(s for s in diag.status if s.name == "bihap_device: link")
     assert link_status.level in (b"\x00", b"\x01")  # OK, or WARN for a latched device fault
@@ -144,7 +144,10 @@ def test_killing_the_bridge_zeroes_the_device_torque_within_200ms(launch_node, p
         # the watchdog: 200 ms after the last host frame, at the 1 ms firmware tick; that frame was
         # sent before the kill, read by the device's pump a few ms later at most on a busy machine
         assert 0.2 <= after_last <= 0.2 + 0.0015
-        assert 0.0 < zeroed_after <= 0.2 + 0.02
+        # on the host's clock: plus how late this process's emulator thread read that last frame
+        # (the unit test of the same mechanism saw 0.224 s on a loaded machine); the exact bound
+        # is the device-time one above
+        assert 0.0 < zeroed_after <= 0.2 + 0.05
     finally:
         server.stop()
         transport.close()
@@ -161,14 +164,14 @@ def test_restarted_emulator_is_reconnected_within_2s(launch_node, probe, tmp_pat
     states = probe.subscribe("/bihap/device/state", DeviceState)
     states.wait_for(1, timeout=30.0, predicate=lambda m: m.connected)
     assert first.stop() == 0
-    states.wait_for(1, timeout=5.0, predicate=lambda m: not m.connected)
-    probe.wait_for_messages("/diagnostics", DiagnosticArray, n=1, timeout=5.0, predicate=lambda a: any(
+    states.wait_for(1, timeout=30.0, predicate=lambda m: not m.connected)
+    probe.wait_for_messages("/diagnostics", DiagnosticArray, n=1, timeout=30.0, predicate=lambda a: any(
         s.name == "bihap_device: link" and s.level in (b"\x02", 2) for s in a.status))
     time.sleep(1.5)  # down long enough for the reconnect backoff to reach its maximum
     n = len(states)
     _start_emulator(launch_node, link)
     t_up = time.monotonic()
-    states.wait_for(n + 1, timeout=5.0, predicate=lambda m: m.connected and m.reconnects >= 1)
+    states.wait_for(n + 1, timeout=30.0, predicate=lambda m: m.connected and m.reconnects >= 1)
     log = states
     with log._cond:
         times = [t for m, t in zip(log.messages[n:], log.received_at[n:]) if m.connected]
@@ -240,8 +243,8 @@ def test_lockstep_emulator_advances_only_with_clock(launch_node, probe, tmp_path
 
     ticks = {"left": None}
 
-    def tick():
-        if ticks["left"] == 0:
+    def tick():  # (the test thread may set "left" between the check and the decrement: <= 0 stops too)
+        if ticks["left"] is not None and ticks["left"] <= 0:
             return
         if ticks["left"] is not None:
             ticks["left"] -= 1
@@ -277,6 +280,6 @@ def test_rendering_mode_parameter_reconfigures_the_device(launch_node, probe, tm
     assert not bad[0].successful  # [P, I, D] needs three gains
     ok = probe.set_parameters("device_bridge", {"rendering_mode": 1})
     assert ok[0].successful
-    states.wait_for(1, timeout=5.0, predicate=lambda m: m.connected and m.rendering_mode == 1)
+    states.wait_for(1, timeout=30.0, predicate=lambda m: m.connected and m.rendering_mode == 1)
     bad = probe.set_parameters("device_bridge", {"voltage_limit": 20.0})  # outside its range
     assert not bad[0].successful

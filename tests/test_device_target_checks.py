@@ -6,7 +6,11 @@
 """
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import pytest
+from harness import resend_until
 
 STALE_AFTER = 0.3
 
@@ -19,6 +23,22 @@ def _pose(x: float, y: float, z: float, w: float):
     o = msg.pose.orientation
     o.x, o.y, o.z, o.w = x, y, z, w
     return msg
+
+
+def _observation():
+    """A well-formed HandObservation (the cube upright, at rest)."""
+    from bihap_msgs.msg import HandObservation
+
+    m = HandObservation()
+    m.joint_position = np.zeros(24)
+    m.joint_velocity = np.zeros(24)
+    m.object_linear_velocity = np.zeros(3)
+    m.object_angular_velocity = np.zeros(3)
+    m.object_position = np.array([1.0, 0.87, 0.17])
+    m.object_orientation = np.array([0.0, 0.0, 0.0, 1.0])
+    m.goal_position = m.object_position
+    m.goal_orientation = np.array([0.0, 0.0, 0.0, 1.0])
+    return m
 
 
 def _value(status, key: str) -> str:
@@ -66,18 +86,48 @@ def test_realtime_sim_reports_a_stale_command_stream_and_rejects_an_overflowing_
     assert stale.level in (b"\x01", 1) and float(_value(stale, "command_age_s")) > STALE_AFTER
     print(f"sim diagnostics after the commands stopped: {stale.message}")
 
-    # an EF_t target whose quaternion norm overflows is counted, not taken as yaw 0
+    # an EF_t target whose quaternion norm overflows is counted, not taken as yaw 0. First a valid
+    # target (yaw 0.7), re-sent until the sim's observations carry it as their goal: then the sim's
+    # reader has matched ours and the bad one below arrives, once
     target = probe.publisher("/bihap/end_effect_target", type(_pose(0, 0, 0, 1)), wait_for_subscribers=1)
+    valid = _pose(0.0, 0.0, math.sin(0.35), math.cos(0.35))
+
+    def goal_yaw(m) -> float:
+        x, y, z, w = m.goal_orientation
+        return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+    resend_until(lambda: target.publish(valid),
+                 lambda t: obs.wait_for(1, t, predicate=lambda m: abs(goal_yaw(m) - 0.7) < 1e-4),
+                 what="observation with the EF_t goal")
     target.publish(_pose(0.0, 0.0, 1e200, 1e200))
     wait(lambda s: _value(s, "goals_rejected") == "1")
 
 
 def test_policy_node_rejects_an_overflowing_target(launch_node, probe):
+    from bihap_msgs.msg import HandCommand, HandObservation
+
     wait = _statuses(probe, "bihap_policy: policy_node")
+    cmds = probe.subscribe("/bihap/hand/command", HandCommand)
     launch_node("bihap_policy", "policy_node")
     wait(lambda s: True, timeout=90.0)  # up
+    probe.wait_for_subscription_match(cmds, timeout=60.0)
     target = probe.publisher("/bihap/end_effect_target", type(_pose(0, 0, 0, 1)), wait_for_subscribers=1,
                              timeout=30.0)
+    observations = probe.publisher("/bihap/hand/observation", HandObservation, wait_for_subscribers=1, timeout=30.0)
+    # a valid target and an observation after it, re-sent until an answer used the target (its
+    # goal is counted in neither no_target nor stale_target): then the node's target reader has
+    # matched ours and the three bad targets below arrive, each once
+    valid, obs = _pose(0.0, 0.0, math.sin(0.35), math.cos(0.35)), _observation()
+
+    def send() -> None:
+        now = probe.node.get_clock().now().to_msg()
+        valid.header.stamp = obs.header.stamp = now
+        target.publish(valid)
+        observations.publish(obs)
+
+    resend_until(send, lambda t: wait(lambda s: int(_value(s, "commands")) > int(_value(s, "no_target"))
+                                      + int(_value(s, "stale_target")), timeout=t),
+                 what="answer that used the EF_t target")
     for q in ((0.0, 0.0, 1e200, 1e200), (float("nan"), 0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0)):
         target.publish(_pose(*q))
     wait(lambda s: _value(s, "targets_rejected") == "3")

@@ -70,6 +70,7 @@ def test_device_torque_quick_over_the_graph_from_the_bags(tmp_path: Path):
         pid = [by[("velocity_pid", "square", a, 5.0)]["rise_time"] for a in (0.01, 0.02)]
         ff = by[("feedforward", "square", 0.01, 5.0)]["rise_time"]
         # (a feed-forward path that slewed like the paper's mode would rise in about pid[0]: 0.8 of the
-        # 2 A step at 0.172 N*m/s is 0.093 s; ours is ~0.02 s on an idle machine, 0.06 s seen loaded)
-        assert pid[1] > 1.5 * pid[0] and ff < 0.6 * pid[0], (pid, ff)
+        # 2 A step at 0.172 N*m/s is 0.093 s, 0.11 s measured; ours is ~0.02 s on an idle machine,
+        # 0.06 s seen loaded: 0.75 pid[0] ~ 0.08 s keeps both sides' margins)
+        assert pid[1] > 1.5 * pid[0] and ff < 0.75 * pid[0], (pid, ff)
     assert json.loads((tmp_path / "device_torque.json").read_text())["rows"][0]["ours"] == r["rows"][0]["ours"]

@@ -175,15 +175,17 @@ def test_stale_object_pose_drives_torque_to_zero_within_the_timeout(launch_node,
     d = _wait_new(diags, len(diags), lambda a: a.status[0].level == WARN and "stale" in a.status[0].message,
                   WAIT)
     # The timeout on the node's clock (its stamps; wall time, the probe's clock too), not on when
-    # the probe got to see a command: the last pose was sent at `sent` and reached the node at
-    # `received` (its diagnostics: stamp - pose age, to 1 ms), never earlier. Every command more
-    # than input_timeout after the receipt is zero; every one after the receipt and within
-    # input_timeout of the send still has the full torque.
+    # the probe got to see a command: the last pose was sent at `sent` and the last one to reach
+    # the node did so at `received` (its diagnostics: stamp - pose age, to 1 ms). That is the
+    # last one sent, received after its send, unless the best-effort depth-1 pose topic lost it:
+    # then an earlier one (a period before, or two). Every command more than input_timeout after
+    # the receipt is zero; every one after the receipt and within input_timeout of it and of the
+    # send still has the full torque.
     values = {kv.key: kv.value for kv in d.status[0].values}
     received = stamp_to_seconds(d.header.stamp) - float(values["object_pose_age_s"])
     sent = stim.last_sent_ns["/bihap/object/pose"] * 1e-9
-    assert sent <= received + 0.001
-    assert stamp_to_seconds(zero.header.stamp) - sent > INPUT_TIMEOUT  # not before the timeout
+    assert sent - 2.0 / RATE_HZ - 0.001 <= received, (sent, received)
+    assert stamp_to_seconds(zero.header.stamp) - received > INPUT_TIMEOUT - 0.001  # not before the timeout
     for c in cmds.snapshot()[n0:]:
         t = stamp_to_seconds(c.header.stamp)
         if t - received > INPUT_TIMEOUT + 0.001:

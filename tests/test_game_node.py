@@ -11,7 +11,7 @@ import math
 from typing import Any
 
 import pytest
-from harness import stamp_to_seconds
+from harness import resend_until, stamp_to_seconds
 
 DT = 0.04
 WHITE, BLUE, GREEN = 0, 1, 2   # bihap_msgs/GameScore REGION_*
@@ -87,8 +87,16 @@ def test_scripted_poses_give_the_expected_scores_goals_and_a_clean_exit(launch_n
         offset_yaw, corrupt = _script(k, goal)
         step = core.update(t, math.nan if corrupt else offset_yaw)
         expected.append(step)
-        pub.publish(_pose(offset_yaw, t, nan=corrupt))
-        msg = scores.wait_for(1, 30.0, predicate=lambda m, t=t: abs(stamp_to_seconds(m.header.stamp) - t) < 1e-6)[0]
+        pose = _pose(offset_yaw, t, nan=corrupt)
+
+        def answered(timeout: float, t: float = t) -> Any:
+            return scores.wait_for(1, timeout, predicate=lambda m: abs(stamp_to_seconds(m.header.stamp) - t) < 1e-6)[0]
+
+        if k == 0:  # re-sent until scored (a first sample can be lost); copies at one time are dropped
+            msg, _ = resend_until(lambda pose=pose: pub.publish(pose), answered, what="score of step 0")
+        else:
+            pub.publish(pose)
+            msg = answered(30.0)
         received.append(msg)
         goal = step.next_goal
         if step.finished:

@@ -5,6 +5,7 @@ import math
 import time
 
 import numpy as np
+from harness import resend_until
 
 
 def _observation(step: int, yaw: float = 0.2):
@@ -58,10 +59,12 @@ def test_commands_match_in_process_policy_and_bad_input_is_rejected(launch_node,
     cmds = probe.subscribe("/bihap/hand/command", HandCommand)
     diags = probe.subscribe("/diagnostics", DiagnosticArray)
     node = launch_node("bihap_policy", "policy_node")
-    # one answer only is expected: match the command reader before the observation publisher
-    # exists (the node's writer matches it independently; this makes it the earlier event)
     probe.wait_for_subscription_match(cmds, timeout=60.0)
     pub = probe.publisher("/bihap/hand/observation", HandObservation, wait_for_subscribers=1, timeout=60.0)
+    # a valid observation 0, re-sent until answered: then the node's reader has matched ours and
+    # the three below arrive, each once
+    warm = _observation(0)
+    resend_until(lambda: pub.publish(warm), lambda t: cmds.wait_for(1, t), what="answer to observation 0")
 
     bad = _observation(1)
     bad.joint_position[3] = math.nan
@@ -71,15 +74,17 @@ def test_commands_match_in_process_policy_and_bad_input_is_rejected(launch_node,
     pub.publish(unnormalised)        # not a unit quaternion: rejected
     good = _observation(3)
     pub.publish(good)                # no EF_t target: the sim's goal (1.2 rad) is used
-    got = cmds.wait_for(1, timeout=30.0)
+    got = cmds.wait_for(1, timeout=30.0, predicate=lambda c: c.step != 0)
     assert [c.step for c in got] == [3]
     action = np.asarray(got[0].action)
     assert action.shape == (20,) and np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
     assert np.allclose(action, np.clip(_expected(good, 1.2), -1, 1), atol=1e-6)
 
     def counted(arr) -> bool:
+        # every command (the observation-0 ones and step 3) used the sim's goal; the two bad ones none
         vals = {kv.key: kv.value for st in arr.status for kv in st.values}
-        return vals.get("malformed") == "2" and vals.get("no_target") == "1"
+        answered = int(vals.get("commands", "0"))
+        return vals.get("malformed") == "2" and answered >= 2 and vals.get("no_target") == str(answered)
 
     diags.wait_for(1, timeout=30.0, predicate=counted)
     assert node.is_running()
@@ -139,18 +144,23 @@ def test_on_wait_for_target_an_observation_waits_for_its_target_before_any_targe
     obs_pub = probe.publisher("/bihap/hand/observation", HandObservation, wait_for_subscribers=1, timeout=60.0)
     m = _observation(5)
     m.header.stamp.sec = 100
-    obs_pub.publish(m)  # no EF_t publisher anywhere yet
 
-    def received(arr) -> bool:
-        return any(kv.key == "observations" and kv.value == "1" for st in arr.status for kv in st.values)
+    def counters(arr) -> dict[str, int]:
+        return {kv.key: int(kv.value) for st in arr.status for kv in st.values
+                if kv.key in ("observations", "repeated_observations")}
 
-    diags.wait_for(1, timeout=30.0, predicate=received)  # the node has it (and has not answered it)
+    # no EF_t publisher anywhere yet; re-sent until the node has it (a first sample can be lost)
+    resend_until(lambda: obs_pub.publish(m),
+                 lambda t: diags.wait_for(1, t, predicate=lambda a: counters(a).get("observations", 0) >= 1),
+                 what="diagnostics counting the observation")
     obs_pub.publish(m)  # the sim's re-send of an unanswered observation 0: the same step, still held
 
-    def held_copy(arr) -> bool:
-        return any(kv.key == "repeated_observations" and kv.value == "1" for st in arr.status for kv in st.values)
+    def held_copies(arr) -> bool:  # every copy after the first held as the same step, none answered
+        c = counters(arr)
+        return c.get("observations", 0) >= 2 and c.get("repeated_observations") == c["observations"] - 1
 
-    diags.wait_for(1, timeout=30.0, predicate=held_copy)  # (the old node answered the first at once)
+    diags.wait_for(1, timeout=30.0, predicate=held_copies)  # (the old node answered the first at once)
+    assert len(cmds) == 0, "an observation waiting for its target was answered"
     # the target publisher appears only after the observation was sent; the target is re-sent
     # until an answer comes (the node's reader may match after ours)
     tgt_pub = probe.publisher("/bihap/end_effect_target", PoseStamped, wait_for_subscribers=1, timeout=60.0)
@@ -187,13 +197,16 @@ def test_target_wait_is_wall_time_under_a_frozen_sim_clock(launch_node, probe) -
     clock = probe.publisher("/clock", Clock, wait_for_subscribers=1, timeout=60.0)
     tick = Clock()
     tick.clock.sec = 100
-    clock.publish(tick)  # sim time 100 s, and it stays there
     obs_pub = probe.publisher("/bihap/hand/observation", HandObservation, wait_for_subscribers=1, timeout=60.0)
     m = _observation(7)
     m.header.stamp.sec = 100
-    obs_pub.publish(m)  # once: a second observation would make the node answer the first at once
-    got = cmds.wait_for(1, timeout=30.0)
-    assert [c.step for c in got] == [7]
+
+    def send() -> None:  # sim time 100 s, and it stays there; copies of m are held as the same step
+        clock.publish(tick)
+        obs_pub.publish(m)
+
+    got, _ = resend_until(send, lambda t: cmds.wait_for(1, t), what="answer to the held observation")
+    assert {c.step for c in got} == {7}
     action = np.asarray(got[0].action)
     assert np.allclose(action, np.clip(_expected(m, 1.2), -1, 1), atol=1e-6)  # no target: the sim's goal
 
@@ -209,10 +222,9 @@ def test_a_library_learners_model_drives_the_node(launch_node, probe, tmp_path) 
     probe.wait_for_subscription_match(cmds, timeout=60.0)
     pub = probe.publisher("/bihap/hand/observation", HandObservation, wait_for_subscribers=1, timeout=60.0)
     m = _observation(4)
-    pub.publish(m)
-    got = cmds.wait_for(1, timeout=30.0)
+    got, _ = resend_until(lambda: pub.publish(m), lambda t: cmds.wait_for(1, t), what="answer to observation 4")
     expected = np.clip(_expected(m, 1.2, model), -1, 1)
     assert not np.allclose(expected, np.clip(_expected(m, 1.2), -1, 1), atol=1e-3)  # not the shipped policy
-    assert [c.step for c in got] == [4]
+    assert {c.step for c in got} == {4}
     assert np.allclose(np.asarray(got[0].action), expected, atol=1e-6)
     assert node.is_running()

@@ -46,7 +46,12 @@ def test_sim_and_policy_reach_a_fixed_target(launch_node, probe) -> None:
     probe.wait_for_publishers("/bihap/end_effect_target", 1, timeout=60.0)
     launch_node("bihap_policy", "policy_node", params={"wait_for_target": True, "use_sim_time": True})
     last = log.wait_for(1, timeout=180.0, predicate=lambda m: m.step == STEPS)[0]
-    steps = [m.step for m in log.snapshot()]
+    # the sim re-sends an unanswered observation 0 (sim_node.START_RESEND: the same episode, step
+    # and stamp) while the policy is still matching it or slow to answer on a loaded machine
+    keys = [(m.episode, m.step, m.header.stamp.sec, m.header.stamp.nanosec) for m in log.snapshot()]
+    resent = [k for i, k in enumerate(keys) if i and k == keys[i - 1]]
+    assert all(k[1] == 0 for k in resent), resent  # only observation 0 is ever re-sent
+    steps = [k[1] for i, k in enumerate(keys) if not i or k != keys[i - 1]]
     assert steps == list(range(steps[0], STEPS + 1)), steps  # every step once, in order
     err = abs(math.remainder(goal - last.object_yaw, 2 * math.pi))
     assert err < 0.05, f"final yaw error {err:.3f} rad (goal {goal}, seed {seed})"

@@ -2,18 +2,22 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import pytest
 from std_msgs.msg import Float64
 
 from bihap_eval.graph.client import EventsNode, GraphClient
-from bihap_eval.graph.processes import DomainLease
+from bihap_eval.graph.processes import DomainLease, domain_environment
 
 
 @pytest.fixture
-def domain():
+def domain(monkeypatch):
+    """A leased ROS domain, with localhost-only discovery (read when each context starts)."""
     lease = DomainLease()
     try:
+        for key, value in domain_environment(lease.domain_id).items():
+            monkeypatch.setenv(key, value)
         yield lease.domain_id
     finally:
         lease.release()
@@ -41,8 +45,10 @@ def test_a_built_subscription_receives_what_a_client_publishes(domain: int):
         pub = client.publisher("/events_node_test", Float64, wait_for_subscribers=1)
         client.wait_for_node("events_node_test")
         # the subscriber may match the writer after it matched the reader: publish until ten arrive
-        for k in range(200):
+        deadline, k = time.monotonic() + 60.0, 0
+        while time.monotonic() < deadline:
             pub.publish(Float64(data=float(k)))
+            k += 1
             if ten.wait(0.05):
                 break
         assert ten.is_set(), f"only {len(got)} messages arrived"
