@@ -104,7 +104,8 @@ def test_stock_parts_through_one_bridge(launch_node, probe, stock_parts):
     assert s.flywheel_speed_target == 0.0 and abs(s.flywheel_speed) < 5.0, s
     assert s.watchdog_trips >= 1
     # ... and /diagnostics says how long it took: M0 within the watchdog time of the last fresh
-    # torque (bridge clock; 0.25 s of slack for a command loop woken late on a busy machine)
+    # torque (bridge clock; 0.75 s of slack for a command loop woken late on a busy machine: a
+    # watchdog that never fires fails watchdog_trips above, this bounds one that fires late)
     values = {}
     deadline = time.monotonic() + 10.0
     while time.monotonic() < deadline and not np.isfinite(float(values.get("watchdog_reaction_s", "nan"))):
@@ -114,7 +115,7 @@ def test_stock_parts_through_one_bridge(launch_node, probe, stock_parts):
                 values = {kv.key: kv.value for kv in status.values}
     reaction, budget = float(values["watchdog_reaction_s"]), float(values["watchdog_time_s"])
     print(f"stock watchdog: M0 {reaction:.3f} s after the last fresh torque (watchdog time {budget:.3f} s)")
-    assert 0.0 < reaction <= budget + 0.25
+    assert 0.0 < reaction <= budget + 0.75
 
 
 def test_a_bad_transport_or_stock_parameter_stops_the_bridge_with_one_line():

@@ -163,10 +163,10 @@ def test_the_game_in_chromium_and_a_recorded_study(launch_node, probe, browser, 
     ef.wait_for(1, 30.0, lambda m: abs(yaw_of(m)) < 1e-9)
     v0 = wait_page(browser, lambda v: v["state"]["object_yaw"] is not None and abs(v["state"]["object_yaw"]) < 0.1
                    and v["dotX"] is not None, 60.0, "the cube did not settle near 0")
-    n0 = len(ef)
+    before = {id(m) for m in ef.snapshot()}  # (wait_for counts every logged match: only new ones here)
     ActionChains(browser).key_down(Keys.ARROW_RIGHT).perform()
     try:
-        ef.wait_for(n0 + 1, 60.0, lambda m: yaw_of(m) > 0.3)
+        ef.wait_for(1, 60.0, lambda m: id(m) not in before and yaw_of(m) > 0.3)
     finally:
         ActionChains(browser).key_up(Keys.ARROW_RIGHT).perform()
     cube.wait_for(1, 60.0, lambda m: yaw_of(m) > 0.15)

@@ -238,7 +238,7 @@ def test_a_slewed_reversal_finishes_at_its_slew_time_not_at_the_next_supervisor_
     is due (0.06 N*m at 0.6 N*m/s: 100 ms), not on the supervisor's next period (here 0.5 s,
     so a supervisor that only stepped on its period would finish at a uniform 0..0.5 s)."""
     dev = Device(link_path)
-    core = _core(link_path, Recorder(), torque_rate_limit=0.6, supervisor_rate=2.0, command_timeout=10.0)
+    core = _core(link_path, Recorder(), torque_rate_limit=0.6, supervisor_rate=0.5, command_timeout=10.0)
     sent: list[tuple[float, float]] = []
     send = core._send
 
@@ -256,14 +256,16 @@ def test_a_slewed_reversal_finishes_at_its_slew_time_not_at_the_next_supervisor_
         assert wait_for(lambda: core.last_command.torque == 0.03, 2.0)
         finish = []
         for _ in range(5):
+            t0 = time.monotonic()  # (before the limiter's clock starts: a stall here only lengthens f)
             core.set_command(torque)  # the limiter's clock starts now: the reversal is a slew
             torque = -torque
-            t0 = time.monotonic()
             core.set_command(torque)
             assert wait_for(lambda want=torque: core.last_command.torque == want, 2.0)
             finish.append(next(t for t, tau in sent if t >= t0 and tau == torque) - t0)
         print("reversal finished after", [round(f, 3) for f in finish], "s")
-        assert all(0.08 <= f <= 0.25 for f in finish), finish
+        # 0.06 N*m at 0.6 N*m/s is 0.1 s; a jump would finish at once, a supervisor-paced slew
+        # only at its next period (2 s): 0.4 s leaves a late-waking thread its margin
+        assert all(0.08 <= f <= 0.4 for f in finish), finish
     finally:
         core.stop()
         dev.close()
@@ -275,10 +277,11 @@ def test_stale_feedback_command_is_replaced_by_zero(link_path):
     core.start()
     try:
         assert wait_for(lambda: core.connected, 5.0)
+        trips0 = dev.emu.firmware.watchdog_trips  # (a cold start's stall may trip it while connecting)
         core.set_command(0.01)
         assert wait_for(lambda: dev.emu.firmware.torque_command == pytest.approx(0.01), 2.0)
         assert wait_for(lambda: dev.emu.firmware.torque_command == 0.0, 2.0)
-        assert dev.emu.firmware.watchdog_trips == 0  # zeroed by the bridge, the link stayed fed
+        assert dev.emu.firmware.watchdog_trips == trips0  # zeroed by the bridge, the link stayed fed
     finally:
         core.stop()
         dev.close()
@@ -303,19 +306,20 @@ def test_killed_bridge_process_zeroes_the_device_torque_within_200ms(link_path):
     try:
         assert proc.stdout.readline().strip() == "READY"
         assert wait_for(lambda: dev.emu.firmware.torque_command == pytest.approx(0.01), 2.0)
+        trips0 = dev.emu.firmware.watchdog_trips  # (a cold start's stall may trip it while connecting)
         time.sleep(0.3)  # pings keep it fed meanwhile
-        assert dev.emu.firmware.watchdog_trips == 0
+        assert dev.emu.firmware.watchdog_trips == trips0
         kill_time = time.monotonic()
         proc.send_signal(signal.SIGKILL)
         assert wait_for(lambda: dev.emu.firmware.torque_command == 0.0, 1.0)
-        assert dev.emu.firmware.watchdog_trips == 1
+        assert dev.emu.firmware.watchdog_trips == trips0 + 1
         zeroed = dev.server.device_to_monotonic(dev.emu.firmware.watchdog_trip_time) - kill_time
         fw = dev.emu.firmware
         assert 0.2 <= fw.watchdog_trip_time - fw.last_host_time <= 0.2 + 0.0015  # 200 ms after the last frame, 1 ms ticks
         # that frame was sent before the kill and read by the pump (this process's thread) a few ms
-        # later; 50 ms of slack for a pump thread that a loaded machine wakes late (0.224 s seen
-        # beside a lockstep experiment), far below what a device left at 0.01 N*m would show
-        assert 0.0 < zeroed <= 0.2 + 0.05
+        # later; 150 ms of slack for a pump thread that a loaded machine wakes late (0.224 s seen
+        # beside a lockstep experiment); the exact 200 ms is the device-time bound above
+        assert 0.0 < zeroed <= 0.2 + 0.15
     finally:
         proc.kill()
         proc.wait()

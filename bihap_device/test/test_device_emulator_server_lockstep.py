@@ -25,12 +25,14 @@ def served():
 
 def test_an_idle_lockstep_pump_sleeps(served):
     server, _ = served
+    t0 = time.monotonic()
     server.start()
     time.sleep(0.4)  # the quantity under test is what the pump does while nothing happens
     wakes = server.wakes
+    idle = time.monotonic() - t0  # (a loaded machine oversleeps: bound by the time that passed)
     # at most one wake per LOCKSTEP_IDLE_WAIT (0.02 s) and a few for the start; the old
     # 1 ms pump made ~400 here
-    assert wakes <= 0.4 / emulator_server.LOCKSTEP_IDLE_WAIT + 5, wakes
+    assert wakes <= idle / emulator_server.LOCKSTEP_IDLE_WAIT + 5, (wakes, idle)
     assert server.emulator.time == 0.0  # no time given, none passed
 
 

@@ -96,6 +96,23 @@ def test_bag_time_follows_playback(bag: Path) -> None:
         assert abs(bag_now - stamp) < 1000  # ns
 
 
+def test_bag_time_stops_at_the_last_message(bag: Path) -> None:
+    """A playback thread that wakes late after the last message (a loaded machine) must not
+    stamp a /clock beyond the bag: bag_time holds at the bag's end until the next pass."""
+    ft = FakeTime()
+    pb = Playback(bag, PlaybackOptions(loop=True), clock=ft.clock, sleep=ft.sleep)
+    late: list[int] = []
+
+    def publish(m: bagio.BagMessage) -> None:
+        if m.timestamp == T0 + 900_000_000:  # the last message: the thread now stalls for 0.4 s
+            ft.now += 0.4
+            late.append(pb.bag_time() or 0)
+            pb.stop()
+
+    pb.run(publish)
+    assert late == [T0 + 900_000_000]
+
+
 def test_bad_options() -> None:
     with pytest.raises(ValueError, match='rate'):
         PlaybackOptions(rate=0.0)

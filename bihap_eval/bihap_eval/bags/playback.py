@@ -104,10 +104,15 @@ class Playback:
         return self._stop.is_set()
 
     def bag_time(self) -> int | None:
-        """The bag time (ns) playback is at now; None before start or after the end."""
+        """The bag time (ns) playback is at now; None before start or after the end.
+
+        Never past the bag's last message: between it and a loop's next pass (a late wake-up
+        of the playback thread) the time stays at the end instead of running on beyond the bag.
+        """
         if self._wall0 is None or self._t_start is None:
             return None
-        return self._t_start + int((self._clock() - self._wall0) * self.options.rate * 1e9)
+        t = self._t_start + int((self._clock() - self._wall0) * self.options.rate * 1e9)
+        return min(t, self.time_range[1]) if self.time_range is not None else t
 
     def _wait_until(self, due: float) -> bool:
         while True:

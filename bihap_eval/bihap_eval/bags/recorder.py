@@ -12,7 +12,8 @@ A thin ROS shell over :class:`bihap_eval.bags.storage.BagWriter`:
 - flushes complete chunks at least every ``flush_period`` s (a SIGKILL loses only
   the last ``flush_period``; ``bihap_eval.bags.storage.reindex`` completes such a bag);
 - SIGINT/SIGTERM finalise the bag (MCAP summary + ``metadata.yaml``), on the main
-  thread (see :class:`StopSignals`);
+  thread (see :class:`StopSignals`), after writing what its readers already received (it
+  spins until no message came for 0.2 s, 2 s at most: ``ros_io.spin_until_signal``'s drain);
 - refuses to start when ``output`` exists (exit code 1): bags are never overwritten.
 
 Parameters: ``output`` (bag directory; default ``bihap_<date>-<time>`` in the
@@ -181,6 +182,11 @@ class RecorderNode(Node):
     def done(self) -> bool:
         """A recorder records until it is stopped."""
         return False
+
+    def drain_progress(self) -> int:
+        """Messages written so far: after Ctrl-C the node spins until this stands still, so the
+        messages its readers already hold are written before the bag closes."""
+        return self.writer.message_count
 
     def close(self) -> str:
         """Finalise the bag; the summary line."""

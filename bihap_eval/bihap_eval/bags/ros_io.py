@@ -19,6 +19,7 @@ import importlib
 import re
 import signal
 import sys
+import time
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, Protocol
 
@@ -208,12 +209,25 @@ class StopSignals:
         self._old.clear()
 
 
-def spin_until_signal(node: Node, stop: StopSignals, *, until: Any = None, executor_kind: str = 'single') -> None:
+#: after a stop signal, a draining node spins on until this long (s) passes without progress ...
+DRAIN_QUIET_S = 0.2
+#: ... or this long (s) in all
+DRAIN_MAX_S = 2.0
+
+
+def spin_until_signal(node: Node, stop: StopSignals, *, until: Any = None, executor_kind: str = 'single',
+                      drain: Callable[[], int] | None = None) -> None:
     """Spin ``node`` until SIGINT/SIGTERM (``stop``), ``until()`` is true, or the context ends.
 
     ``executor_kind``: 'single' (``SingleThreadedExecutor``) or 'events'
     (``rclpy.experimental.EventsExecutor``, cheaper per callback; its ``spin()``
     hangs in the rclpy 7.1.6 wheels, so both are driven by ``spin_once``).
+
+    ``drain``: a progress counter (a recorder's messages written). After a stop signal the node
+    spins on until the counter has not moved for :data:`DRAIN_QUIET_S` (at most
+    :data:`DRAIN_MAX_S`): messages its readers had already received (and DDS acknowledged to
+    their publishers) when the signal came are still taken and written, not dropped with the
+    queue. A second Ctrl-C ends the drain at once.
     """
     if executor_kind == 'events':
         executor: Any = EventsExecutor(context=node.context)
@@ -223,11 +237,30 @@ def spin_until_signal(node: Node, stop: StopSignals, *, until: Any = None, execu
     try:
         while stop.received is None and rclpy.ok(context=node.context) and not (until and until()):
             executor.spin_once(timeout_sec=0.1)
+        if drain is not None and stop.received is not None:
+            _drain(executor, node, drain)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         executor.remove_node(node)
         executor.shutdown(timeout_sec=1.0)
+
+
+def _drain(executor: Any, node: Node, progress: Callable[[], int]) -> None:
+    """Spin until ``progress()`` stands still for DRAIN_QUIET_S after a spin (DRAIN_MAX_S at most).
+
+    The quiet time is judged only after a ``spin_once`` that found nothing: a process descheduled
+    for longer than the quiet time still takes what waited before it stops.
+    """
+    last, end = progress(), time.monotonic() + DRAIN_MAX_S
+    quiet_since = time.monotonic()
+    while rclpy.ok(context=node.context) and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.02)
+        now, count = time.monotonic(), progress()
+        if count != last:
+            last, quiet_since = count, now
+        elif now - quiet_since >= DRAIN_QUIET_S:
+            return
 
 
 class BagNode(Protocol):
@@ -243,6 +276,11 @@ class BagNode(Protocol):
 
     def close(self) -> str:
         """Finish (bag finalised, playback stopped) before the node is destroyed; a summary line."""
+
+    # Optional: ``drain_progress() -> int``, a counter of work done (a recorder's messages
+    # written). A node that has it keeps spinning after a stop signal until the counter stands
+    # still (:func:`spin_until_signal`'s ``drain``), so nothing already received is lost; a player
+    # has none (it stops publishing at once).
 
 
 def run_bag_node(make_node: Callable[[], BagNode], name: str, args: Sequence[str] | None = None) -> int:
@@ -271,7 +309,8 @@ def run_bag_node(make_node: Callable[[], BagNode], name: str, args: Sequence[str
         except (ValueError, ParameterException) as err:
             return exit_bad_parameters(name, err)
         node.start()
-        spin_until_signal(node, stop, until=node.done, executor_kind=node.executor_kind)
+        spin_until_signal(node, stop, until=node.done, executor_kind=node.executor_kind,
+                          drain=getattr(node, 'drain_progress', None))
         return EXIT_OK
     finally:
         if node is not None:

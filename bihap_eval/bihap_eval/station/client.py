@@ -234,13 +234,30 @@ def play_trial(client: StationClient, style: OperatorStyle, done: Callable[[dict
         wake.wait(max(next_t - time.monotonic(), 0.0))
 
 
+def claim_control(client: StationClient, timeout: float) -> None:
+    """Claim the station's control, again every second while it is refused (a page that just
+    closed its socket may still hold it until the station has seen the close), for at most
+    ``timeout`` s. Raises :class:`StationClientError` when it is not granted by then."""
+    deadline = time.monotonic() + timeout
+    since = 0  # a grant at connection counts too
+    while True:
+        client.send({"type": "claim"})
+        try:
+            client.wait_for(lambda m: m.get("type") == "control" and m.get("granted"), 1.0, "control not granted",
+                            since=since)
+            return
+        except StationClientError:
+            if client.closed.is_set() or time.monotonic() >= deadline:
+                holder = ((client.state or {}).get("control") or {}).get("controller")
+                raise StationClientError(f"control not granted within {timeout:g} s (held by {holder!r})") from None
+        since = client.mark()
+
+
 def run_session(client: StationClient, *, subject: str, condition: str, scene: str, trials: int,
                 style: OperatorStyle, timeout_per_trial: float, seed: int = 0,
                 trial_duration: float | None = None) -> list[dict]:
     """Configure, start and play a whole session through the page protocol; the trials as the page lists them."""
-    client.send({"type": "claim"})
-    client.wait_for(lambda m: m.get("type") == "control" and m.get("granted"), 10.0, "control not granted",
-                    since=0)
+    claim_control(client, timeout=30.0)
     client.wait_state(lambda s: s["study"]["phase"] in ("idle", "done") and s["study"].get("game_ready"), 60.0,
                       "the station is busy or has not heard from the game node")
     cfg = {"type": "study", "action": "configure", "subject": subject, "condition": condition,
