@@ -73,20 +73,14 @@ class Lockstep:
         the writer yet, so a first tick can be dropped on a loaded machine (DDS discovery is two-sided).
         A re-sent tick at the same time only re-publishes the held hand yaw (the model does not move);
         its answers are counted here and skipped by :meth:`tick`."""
-        from harness import HarnessError
+        from harness import HarnessError, resend_until
 
-        sent = 0
-        for _ in range(15):
-            self.clock.publish(_clock(t0))
-            sent += 1
-            try:
-                for log in self.logs.values():
-                    log.wait_for(1, 2.0)
-                break
-            except HarnessError:
-                continue
-        else:
-            raise AssertionError(f"no operator answered {sent} /clock ticks at t = {t0} s")
+        def every_operator_answered(timeout: float) -> None:
+            for log in self.logs.values():
+                log.wait_for(1, timeout)
+
+        _, sent = resend_until(lambda: self.clock.publish(_clock(t0)), every_operator_answered, period=2.0,
+                               timeout=30.0, what=f"answer of every operator to the /clock tick at t = {t0} s")
         for topic, log in self.logs.items():
             if sent > 1:  # a dropped tick may still arrive once its reader matches: wait for it, bounded
                 try:

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 from harness import resend_until
@@ -108,23 +107,17 @@ def test_fresh_target_is_used_as_goal(launch_node, probe) -> None:
     def matches(c) -> bool:
         return np.allclose(np.asarray(c.action), expected, atol=1e-6)
 
-    from harness import HarnessError
-
-    # both inputs re-sent until an answer uses the target (delivery order is not guaranteed);
-    # answers to earlier sends still count, so a slow answer costs a re-send, not the test
-    deadline = time.monotonic() + 60.0
-    while time.monotonic() < deadline:
+    def send() -> None:
         now = probe.node.get_clock().now().to_msg()
         target.header.stamp = now
         m.header.stamp = now
         tgt_pub.publish(target)
         obs_pub.publish(m)
-        try:
-            cmds.wait_for(1, timeout=0.25, predicate=matches)
-            return
-        except HarnessError:
-            continue
-    raise AssertionError("no command used the EF_t target as its goal")
+
+    # both inputs re-sent until an answer uses the target (delivery order is not guaranteed);
+    # answers to earlier sends still count, so a slow answer costs a re-send, not the test
+    resend_until(send, lambda t: cmds.wait_for(1, timeout=t, predicate=matches), period=0.25,
+                 what="command that used the EF_t target as its goal")
 
 
 def test_on_wait_for_target_an_observation_waits_for_its_target_before_any_target_publisher_exists(
@@ -133,7 +126,6 @@ def test_on_wait_for_target_an_observation_waits_for_its_target_before_any_targe
     conductor that the policy has not discovered yet must not make it answer with the sim's goal)."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
-    from harness import HarnessError
 
     from bihap_msgs.msg import HandCommand, HandObservation
 
@@ -167,15 +159,9 @@ def test_on_wait_for_target_an_observation_waits_for_its_target_before_any_targe
     target = PoseStamped()
     target.header.stamp.sec = 100
     target.pose.orientation.z, target.pose.orientation.w = math.sin(-0.4), math.cos(-0.4)  # yaw -0.8
-    deadline = time.monotonic() + 60.0
-    got = []
-    while not got and time.monotonic() < deadline:
-        tgt_pub.publish(target)
-        try:
-            got = cmds.wait_for(1, timeout=0.5)
-        except HarnessError:
-            continue
-    assert [c.step for c in got] == [5], "no answer to the held observation"
+    got, _ = resend_until(lambda: tgt_pub.publish(target), lambda t: cmds.wait_for(1, timeout=t),
+                          what="answer to the held observation")
+    assert [c.step for c in got] == [5]
     action = np.asarray(got[0].action)
     assert np.allclose(action, np.clip(_expected(m, -0.8), -1, 1), atol=1e-6)  # the target's goal,
     assert not np.allclose(action, np.clip(_expected(m, 1.2), -1, 1), atol=1e-3)  # not the sim's

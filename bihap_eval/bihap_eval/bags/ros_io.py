@@ -249,8 +249,8 @@ def spin_until_signal(node: Node, stop: StopSignals, *, until: Any = None, execu
 def _drain(executor: Any, node: Node, progress: Callable[[], int]) -> None:
     """Spin until ``progress()`` stands still for DRAIN_QUIET_S after a spin (DRAIN_MAX_S at most).
 
-    The quiet time is judged only after a ``spin_once`` that found nothing: a process descheduled
-    for longer than the quiet time still takes what waited before it stops.
+    The quiet time is judged only after a ``spin_once`` that left the counter unchanged: a
+    process descheduled for longer than the quiet time still takes what waited before it stops.
     """
     last, end = progress(), time.monotonic() + DRAIN_MAX_S
     quiet_since = time.monotonic()
