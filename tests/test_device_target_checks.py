@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 from harness import resend_until
 
+from bihap_common.angles import yaw_from_quaternion
+
 STALE_AFTER = 0.3
 
 
@@ -93,8 +95,7 @@ def test_realtime_sim_reports_a_stale_command_stream_and_rejects_an_overflowing_
     valid = _pose(0.0, 0.0, math.sin(0.35), math.cos(0.35))
 
     def goal_yaw(m) -> float:
-        x, y, z, w = m.goal_orientation
-        return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        return yaw_from_quaternion(*m.goal_orientation)  # (x, y, z, w), as the sim publishes it
 
     resend_until(lambda: target.publish(valid),
                  lambda t: obs.wait_for(1, t, predicate=lambda m: abs(goal_yaw(m) - 0.7) < 1e-4),
