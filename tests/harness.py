@@ -83,6 +83,42 @@ def resend_until(publish: Callable[[], None], wait: Callable[[float], T], *, per
                 raise HarnessError(f"no {what} within {timeout:g} s ({sent} sends)") from None
 
 
+#: The cube's rest position on the Shadow hand's palm, m (the sim's initial ``object_position``).
+CUBE_REST_POSITION = (1.0, 0.87, 0.17)
+
+
+def hand_observation(*, step: int = 0, yaw: float = 0.0, goal_yaw: float = 0.0, joint_seed: int | None = None):
+    """A well-formed ``bihap_msgs/HandObservation``: the cube at :data:`CUBE_REST_POSITION` and at
+    rest, yawed by ``yaw`` rad about z, the goal at the same position yawed by ``goal_yaw`` rad.
+
+    ``joint_seed``: None leaves the 24 joint positions and velocities at zero; an int draws them
+    (positions sd 0.3 rad, velocities sd 0.1 rad/s) from ``numpy.random.default_rng(joint_seed)``,
+    so that two observations differ in every input the policy reads.
+    """
+    import math
+
+    import numpy as np
+
+    from bihap_msgs.msg import HandObservation
+
+    m = HandObservation()
+    m.step = step
+    if joint_seed is None:
+        m.joint_position = np.zeros(24)
+        m.joint_velocity = np.zeros(24)
+    else:
+        rng = np.random.default_rng(joint_seed)
+        m.joint_position = rng.normal(scale=0.3, size=24)
+        m.joint_velocity = rng.normal(scale=0.1, size=24)
+    m.object_linear_velocity = np.zeros(3)
+    m.object_angular_velocity = np.zeros(3)
+    m.object_position = np.array(CUBE_REST_POSITION)
+    m.object_orientation = np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
+    m.goal_position = np.array(CUBE_REST_POSITION)
+    m.goal_orientation = np.array([0.0, 0.0, math.sin(goal_yaw / 2), math.cos(goal_yaw / 2)])
+    return m
+
+
 def resolve_executable(package: str, executable: str) -> Path:
     """:func:`bihap_eval.graph.processes.resolve_executable`, failing with HarnessError."""
     return _processes.resolve_executable(package, executable, error=HarnessError)

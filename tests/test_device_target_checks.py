@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 import pytest
-from harness import resend_until
+from harness import hand_observation, resend_until
 
 from bihap_common.angles import yaw_from_quaternion
 
@@ -29,18 +28,7 @@ def _pose(x: float, y: float, z: float, w: float):
 
 def _observation():
     """A well-formed HandObservation (the cube upright, at rest)."""
-    from bihap_msgs.msg import HandObservation
-
-    m = HandObservation()
-    m.joint_position = np.zeros(24)
-    m.joint_velocity = np.zeros(24)
-    m.object_linear_velocity = np.zeros(3)
-    m.object_angular_velocity = np.zeros(3)
-    m.object_position = np.array([1.0, 0.87, 0.17])
-    m.object_orientation = np.array([0.0, 0.0, 0.0, 1.0])
-    m.goal_position = m.object_position
-    m.goal_orientation = np.array([0.0, 0.0, 0.0, 1.0])
-    return m
+    return hand_observation()
 
 
 def _value(status, key: str) -> str:

@@ -4,24 +4,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from harness import resend_until
+from harness import hand_observation, resend_until
 
 
 def _observation(step: int, yaw: float = 0.2):
-    from bihap_msgs.msg import HandObservation
-
-    rng = np.random.default_rng(step)
-    m = HandObservation()
-    m.step = step
-    m.joint_position = rng.normal(scale=0.3, size=24)
-    m.joint_velocity = rng.normal(scale=0.1, size=24)
-    m.object_linear_velocity = np.zeros(3)
-    m.object_angular_velocity = np.zeros(3)
-    m.object_position = np.array([1.0, 0.87, 0.17])
-    m.object_orientation = np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
-    m.goal_position = m.object_position
-    m.goal_orientation = np.array([0.0, 0.0, math.sin(0.6), math.cos(0.6)])  # goal yaw 1.2 rad
-    return m
+    """Observation ``step`` (joints drawn from seed ``step``), cube yaw ``yaw``, goal yaw 1.2 rad."""
+    return hand_observation(step=step, yaw=yaw, goal_yaw=1.2, joint_seed=step)
 
 
 def _expected(m, goal_yaw: float, checkpoint=None) -> np.ndarray:
