@@ -67,7 +67,12 @@ def cmd_select(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(1)
 
-    result = select([Path(c) for c in args.candidates], episodes=args.episodes, seed=args.seed)
+    try:
+        result = select([Path(c) for c in args.candidates], episodes=args.episodes, seed=args.seed,
+                        workers=args.workers)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"bihap policy select: {exc}", file=sys.stderr)
+        return 2
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result["winner"]) if args.json
           else f"chosen: {result['winner']['checkpoint']} ({result['reason']}); "
@@ -126,6 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--candidates", nargs="+", required=True)
     c.add_argument("--episodes", type=int, default=200)
     c.add_argument("--seed", type=int, default=SELECTION_BASE)
+    c.add_argument("--workers", type=int, default=1,
+                   help="candidates scored at a time, one process and one torch thread each (scores do not "
+                        "depend on it)")
     c.add_argument("--out", required=True, help="selection JSON (all candidates' scores, the winner, the rule)")
     c.add_argument("--json", action="store_true")
     r = sub.add_parser("runs", help="training run directories at a glance (state, progress, resume command)")

@@ -94,26 +94,57 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE,
     return meta
 
 
-def select(candidates: list[Path], *, episodes: int = 200, seed: int = SELECTION_BASE) -> dict:
-    """Evaluate each candidate on the selection block and choose one (see :data:`SELECTION_RULE`)."""
+def select(candidates: list[Path], *, episodes: int = 200, seed: int = SELECTION_BASE, workers: int = 1) -> dict:
+    """Evaluate each candidate on the selection block and choose one (see :data:`SELECTION_RULE`).
 
+    ``workers`` > 1 scores that many candidates at a time, each in its own process on one torch
+    thread; every candidate sees the same episodes either way, so the scores do not depend on it.
+    """
     if block_of(seed) != "selection":
         raise ValueError(f"seed {seed} is not in the selection block ({SELECTION_BASE}...)")
-    rows = []
-    for path in candidates:
-        policy = Policy.load(path)  # ours (.pt) or a library learner's (.zip)
-        stats = evaluate_standard_task(policy.act, "upstream", episodes, seed)
-        rows.append({"checkpoint": str(path), "sha256": sha256_of(path),
-                     "env_steps": int(policy.metadata.get("env_steps") or 0), "scores": stats,
-                     "score": selection_score(stats)})
-        print(f"[select] {path}: 0.1 rad {stats['success_rate_0.1']:.3f}, 0.05 rad "
-              f"{stats['success_rate_0.05']:.3f}, hold {stats['hold_fraction']:.3f}, drops {stats['drop_rate']:.3f}")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    paths = [Path(c) for c in candidates]
+    missing = [str(p) for p in paths if not p.is_file()]
+    if missing:  # before any evaluation, not after an hour of them
+        raise FileNotFoundError(f"candidate checkpoint(s) not found: {', '.join(missing)}")
+    if workers == 1:
+        results = (_score_candidate(p, episodes, seed) for p in paths)
+        rows = [_report_row(r) for r in results]
+    else:
+        import concurrent.futures  # noqa: PLC0415 - only the parallel path needs it
+        import multiprocessing  # noqa: PLC0415
+
+        with concurrent.futures.ProcessPoolExecutor(
+                max_workers=min(workers, len(paths)), mp_context=multiprocessing.get_context("spawn"),
+                initializer=torch.set_num_threads, initargs=(1,)) as pool:
+            rows = [_report_row(r) for r in pool.map(_score_candidate, paths, [episodes] * len(paths),
+                                                      [seed] * len(paths))]
     winner = max(rows, key=lambda r: r["score"])
     return {"rule": SELECTION_RULE, "episodes": episodes, "seed_first": seed, "candidates": rows,
             "winner": {"checkpoint": winner["checkpoint"], "score": winner["score"]},
             "reason": f"highest selection score {winner['score']:.4f} of {len(rows)} candidates",
             "git_revision": short_revision(Path(__file__).resolve().parent),
             "utc": dt.datetime.now(dt.timezone.utc).isoformat()}
+
+
+def _score_candidate(path: Path, episodes: int, seed: int) -> dict:
+    """One candidate's selection row: its upstream-task statistics on ``episodes`` episodes from
+    ``seed`` and :func:`selection_score` of them (top level, so a worker process can run it)."""
+    policy = Policy.load(path)  # ours (.pt) or a library learner's (.zip)
+    stats = evaluate_standard_task(policy.act, "upstream", episodes, seed)
+    return {"checkpoint": str(path), "sha256": sha256_of(path),
+            "env_steps": int(policy.metadata.get("env_steps") or 0), "scores": stats,
+            "score": selection_score(stats)}
+
+
+def _report_row(row: dict) -> dict:
+    """Print one scored candidate (progress on a long selection) and return it."""
+    stats = row["scores"]
+    print(f"[select] {row['checkpoint']}: 0.1 rad {stats['success_rate_0.1']:.3f}, 0.05 rad "
+          f"{stats['success_rate_0.05']:.3f}, hold {stats['hold_fraction']:.3f}, drops {stats['drop_rate']:.3f}",
+          flush=True)
+    return row
 
 
 def _training_source(checkpoint: Path) -> dict:

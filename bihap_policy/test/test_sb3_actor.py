@@ -93,6 +93,29 @@ def test_select_scores_library_models_beside_ours(models, tmp_path) -> None:
     assert result["winner"]["checkpoint"] in {str(models["tqc"] / "last.zip"), str(models["td3"] / "last.zip")}
 
 
+def test_select_in_worker_processes_scores_as_one_process(models) -> None:
+    from bihap_policy.ship import select
+
+    paths = [models["tqc"] / "last.zip", models["td3"] / "last.zip", models["tqc_rel"] / "last.zip"]
+    one, two = (select(paths, episodes=2, workers=w) for w in (1, 2))
+    assert [c["checkpoint"] for c in two["candidates"]] == [str(p) for p in paths]  # the order given
+    # as JSON, so that a NaN hold fraction (no episode reached 0.05 rad) compares equal to itself
+    assert json.dumps([c["scores"] for c in two["candidates"]]) == json.dumps([c["scores"] for c in one["candidates"]])
+    assert two["winner"] == one["winner"]
+
+
+def test_select_refuses_a_missing_candidate_before_evaluating_any(models, tmp_path, capsys) -> None:
+    from bihap_policy.cli import main
+    from bihap_policy.ship import select
+
+    with pytest.raises(FileNotFoundError, match="gone.zip"):
+        select([models["tqc"] / "last.zip", tmp_path / "gone.zip"], episodes=2)
+    assert main(["select", "--candidates", str(tmp_path / "gone.zip"), "--out", str(tmp_path / "s.json")]) == 2
+    assert "not found" in capsys.readouterr().err and not (tmp_path / "s.json").exists()
+    with pytest.raises(ValueError, match="workers"):
+        select([models["tqc"] / "last.zip"], episodes=2, workers=0)
+
+
 def _rewrite(src, dst, *, data=None, policy=None) -> None:
     """Copy the zip ``src`` to ``dst`` with its ``data`` JSON edited by ``data(d)`` or ``policy.pth``
     replaced by the bytes ``policy``."""
