@@ -12,13 +12,15 @@ def _observation(step: int, yaw: float = 0.2):
     return hand_observation(step=step, yaw=yaw, goal_yaw=1.2, joint_seed=step)
 
 
-def _expected(m, goal_yaw: float, checkpoint=None) -> np.ndarray:
+def _expected(m, goal_yaw: float, checkpoint=None, short_way: bool = True) -> np.ndarray:
+    """The in-process policy's action for ``m`` and a goal of ``goal_yaw`` rad: the goal's
+    quaternion on the cube's side (as the node builds it), or upstream's (w >= 0) if not ``short_way``."""
     from bihap_policy.obs_builder import build_goal, build_observation
     from bihap_policy.policy import Policy
 
     obs = build_observation(m.joint_position, m.joint_velocity, m.object_linear_velocity,
                             m.object_angular_velocity, m.object_position, m.object_orientation)
-    return Policy.load(checkpoint).act(obs, build_goal(obs[54:57], goal_yaw))
+    return Policy.load(checkpoint).act(obs, build_goal(obs[54:57], goal_yaw, obs[57:61] if short_way else None))
 
 
 def _tiny_tqc_zip(path) -> None:
@@ -66,12 +68,20 @@ def test_commands_match_in_process_policy_and_bad_input_is_rejected(launch_node,
     action = np.asarray(got[0].action)
     assert action.shape == (20,) and np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
     assert np.allclose(action, np.clip(_expected(good, 1.2), -1, 1), atol=1e-6)
+    # across yaw ±pi: the cube at 3.0 rad, the goal at 3.25 (wrapped: -3.03, upstream's w >= 0 would
+    # ask the shipped sign-sensitive policy for a turn of 2 pi - 0.25): the node's goal is the short way
+    across = hand_observation(step=4, yaw=3.0, goal_yaw=3.25, joint_seed=4)
+    pub.publish(across)
+    got = cmds.wait_for(1, timeout=30.0, predicate=lambda c: c.step == 4)
+    action = np.asarray(got[0].action)
+    assert np.allclose(action, np.clip(_expected(across, 3.25), -1, 1), atol=1e-6)
+    assert not np.allclose(action, np.clip(_expected(across, 3.25, short_way=False), -1, 1), atol=1e-3)
 
     def counted(arr) -> bool:
-        # every command (the observation-0 ones and step 3) used the sim's goal; the two bad ones none
+        # every command (the observation-0 ones, steps 3 and 4) used the sim's goal; the two bad ones none
         vals = {kv.key: kv.value for st in arr.status for kv in st.values}
         answered = int(vals.get("commands", "0"))
-        return vals.get("malformed") == "2" and answered >= 2 and vals.get("no_target") == str(answered)
+        return vals.get("malformed") == "2" and answered >= 3 and vals.get("no_target") == str(answered)
 
     diags.wait_for(1, timeout=30.0, predicate=counted)
     assert node.is_running()

@@ -42,14 +42,16 @@ def build_observation(joint_position: Sequence[float], joint_velocity: Sequence[
     return np.concatenate(arrays)
 
 
-def build_goal(goal_position: Sequence[float], goal_yaw: float) -> np.ndarray:
+def build_goal(goal_position: Sequence[float], goal_yaw: float, near: np.ndarray | None = None) -> np.ndarray:
     """7-value goal: ``goal_position`` (m; HandObservation.goal_position) + quaternion
-    (w, x, y, z) of ``goal_yaw`` rad about z, exactly as the sim and the trainer build it."""
+    (w, x, y, z) of ``goal_yaw`` rad about z, exactly as the sim and the trainer build it.
+    ``near``: the cube's quaternion (w, x, y, z; the observation's last four values): the goal
+    takes the sign nearer to it, as the sim node's goal does (:func:`make_goal`)."""
     p = np.asarray(goal_position, dtype=np.float64)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise ObservationError(f"goal_position must be 3 finite values, got {p.tolist()}")
     try:
-        return make_goal(p, goal_yaw)
+        return make_goal(p, goal_yaw, near)
     except ValueError as exc:
         raise ObservationError(str(exc)) from exc
 

@@ -87,18 +87,27 @@ def _make_block_env(render_mode: str | None, width: int, height: int):
     )
 
 
-def make_goal(position: np.ndarray, yaw: float) -> np.ndarray:
+def make_goal(position: np.ndarray, yaw: float, near: np.ndarray | None = None) -> np.ndarray:
     """The 7-value goal: ``position`` (m, 3) + quaternion (w, x, y, z) of ``yaw`` rad about +z.
 
     The yaw is wrapped to [-pi, pi] first, so w >= 0, as Gymnasium-Robotics'
     ``quat_from_angle_and_axis(U(-pi, pi), z)`` gives. The one goal builder of the sim, the
     Gymnasium env, the policy node and evaluation. Raises ``ValueError`` on a non-finite yaw.
+
+    ``near``: a quaternion (w, x, y, z; the cube's): the goal's quaternion takes the sign of the
+    two (q and -q, the same orientation) nearer to it, so the upstream sign-sensitive distance
+    ``2 arccos(w)`` of their difference is the short rotation, at most pi. An operator's target
+    (EF_t) is an orientation: without it a target crossing yaw ±pi flips the goal's sign and a
+    policy trained on upstream's sign-sensitive goals is asked for a rotation of almost 2 pi
+    (:meth:`HandSim.set_goal_yaw` ``near_object``). ``None``: the upstream goal (w >= 0).
     """
     yaw = float(yaw)
     if not math.isfinite(yaw):
         raise ValueError(f"goal yaw must be finite, got {yaw}")
-    return np.concatenate([np.asarray(position, dtype=np.float64)[:3],
-                           upstream_z_quat(math.remainder(yaw, 2.0 * math.pi))])
+    quat = upstream_z_quat(math.remainder(yaw, 2.0 * math.pi))
+    if near is not None and float(np.dot(quat, np.asarray(near, dtype=np.float64))) < 0.0:
+        quat = -quat
+    return np.concatenate([np.asarray(position, dtype=np.float64)[:3], quat])
 
 
 def upstream_z_quat(angle: float) -> np.ndarray:
@@ -198,10 +207,14 @@ class HandSim:
         return bool(d.site_xpos[self._center_site][2] > DROP_HEIGHT)
 
     # ------------------------------------------------------------------ goal
-    def set_goal_yaw(self, yaw: float) -> None:
+    def set_goal_yaw(self, yaw: float, *, near_object: bool = False) -> None:
         """Set the goal orientation to ``yaw`` rad about z (EF_t); the goal position stays the
-        reset's. Raises ``ValueError`` on non-finite input."""
-        self._goal = make_goal(self._goal_position, yaw)
+        reset's. ``near_object``: the goal quaternion's sign nearer the cube's quaternion now
+        (:func:`make_goal` ``near``; an operator's target, reached the short way); False: the
+        upstream goal (w >= 0, what the Gymnasium env samples). Raises ``ValueError`` on
+        non-finite input."""
+        near = self._data.qpos[self._obj_qpos + 3:self._obj_qpos + 7] if near_object else None
+        self._goal = make_goal(self._goal_position, yaw, near)
         self._goal_yaw = float(yaw)
         self._env.goal = self._goal.copy()
 

@@ -167,7 +167,7 @@ class SimNode(Node):
             return
         with self._lock:
             self._goal_yaw = yaw if self._goal_yaw is None else unwrap(self._goal_yaw, yaw)
-            self.sim.set_goal_yaw(self._goal_yaw)
+            self.sim.set_goal_yaw(self._goal_yaw, near_object=True)  # the operator's target, the short way
 
     def _on_reset(self, req: ResetSim.Request, resp: ResetSim.Response) -> ResetSim.Response:
         seed = int(req.seed) if req.seed >= 0 else self._take_seed()

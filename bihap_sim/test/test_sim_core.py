@@ -71,6 +71,39 @@ def test_goal_quaternion_follows_yaw(sim: HandSim) -> None:
     assert st.goal_yaw == 0.7
 
 
+def test_an_operator_goal_across_pi_is_the_short_way(sim: HandSim) -> None:
+    """``near_object``: a target just past yaw pi keeps the cube's quaternion sign, so upstream's
+    sign-sensitive distance is the 0.25 rad turn, not 2 pi - 0.25; elsewhere the goal is upstream's."""
+    sim.reset(seed=0, initial_yaw=3.0)
+    cube = sim.state().observation[54:61]  # achieved goal: position + quaternion (w, x, y, z)
+    sim.set_goal_yaw(3.25)  # upstream's goal (w >= 0)
+    upstream = sim.state().goal.copy()
+    sim.set_goal_yaw(3.25, near_object=True)
+    near = sim.state().goal.copy()
+    np.testing.assert_array_equal(near[:3], upstream[:3])
+    np.testing.assert_allclose(near[3:], -upstream[3:], atol=0)  # the same orientation, the other sign
+    turn = abs(wrap_angle(3.25 - sim.state().object_yaw))
+    assert float(goal_distance(cube, upstream)) > 2 * math.pi - turn - 0.05
+    assert math.isclose(float(goal_distance(cube, near)), turn, abs_tol=0.05)
+    sim.set_goal_yaw(2.8, near_object=True)  # on the cube's side already: upstream's goal, bit for bit
+    same = sim.state().goal.copy()
+    sim.set_goal_yaw(2.8)
+    np.testing.assert_array_equal(same, sim.state().goal)
+
+
+def test_make_goal_near_picks_the_nearer_sign() -> None:
+    from bihap_sim.hand_sim import make_goal
+
+    p = np.array([1.0, 0.9, 0.2])
+    for yaw, cube_yaw in ((3.25, 3.0), (-3.2, -3.0), (0.3, 0.1), (3.0, 3.0)):
+        cube = quat_from_yaw(cube_yaw)
+        for c in (cube, -cube):  # either sign of the cube's quaternion
+            g = make_goal(p, yaw, near=c)
+            assert float(np.dot(g[3:], c)) >= 0.0
+            assert math.isclose(abs(float(np.dot(g[3:], make_goal(p, yaw)[3:]))), 1.0, abs_tol=1e-12)
+    np.testing.assert_array_equal(make_goal(p, 3.25)[3:7] * -1, make_goal(p, 3.25, near=quat_from_yaw(3.0))[3:7])
+
+
 def test_yaw_unwrapping() -> None:
     assert math.isclose(unwrap_to(3.1, -3.1), 2 * math.pi - 3.1, abs_tol=1e-12)
     assert -math.pi <= wrap_angle(7.0) < math.pi

@@ -360,12 +360,14 @@ def run_tracking_test(sim: Any, act: ActFn, waveform: str, amplitude: float, ome
     yaw c drawn from the seed, goal θ(k) = c + A·shape(ω k) for ``steps`` control steps."""
     centre = test_centre(seed)
     sched = GoalSchedule(waveform, centre, amplitude, omega)
-    st = sim.reset(seed=seed, initial_yaw=centre, goal_yaw=sched.yaw(0))
+    sim.reset(seed=seed, initial_yaw=centre)
+    sim.set_goal_yaw(sched.yaw(0), near_object=True)  # the target as the sim node sets EF_t: the short way
+    st = sim.state()
     t, goal, yaw = [0.0], [sched.yaw(0)], [st.object_yaw]
     dropped = False
     for k in range(steps):
         a = act(st.observation, st.goal)
-        sim.set_goal_yaw(sched.yaw(k + 1))
+        sim.set_goal_yaw(sched.yaw(k + 1), near_object=True)
         st = sim.step(a)
         dropped |= st.dropped
         t.append((k + 1) * CONTROL_DT)

@@ -130,7 +130,7 @@ class HandSimPlant:
 
     def step(self, target_yaw: float) -> tuple[float, bool]:
         if math.isfinite(target_yaw):
-            self.sim.set_goal_yaw(target_yaw)
+            self.sim.set_goal_yaw(target_yaw, near_object=True)  # as the sim node: the short way
         st = self.sim.state()
         action = np.asarray(self.policy(st.observation, st.goal), dtype=np.float64)
         self._state = self.sim.step(action)
