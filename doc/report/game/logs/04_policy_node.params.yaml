@@ -1,6 +1,6 @@
 /**:
   ros__parameters:
-    checkpoint: /tmp/w16/bihap_policy/bihap_policy/data/rotate_z/policy.pt
+    checkpoint: /work/main/bihap_policy/bihap_policy/data/rotate_z/policy.pt
     target_timeout: 0.5
     target_wait: 10.0
     torch_threads: 1
