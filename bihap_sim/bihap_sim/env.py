@@ -87,13 +87,15 @@ class BiHapRotateZEnv(gym.Env):
         if schedule is None:
             schedule = sample_schedule(mode, self.sim.rng, state.object_yaw)
         self._schedule = schedule
-        self.sim.set_goal_yaw(schedule.yaw(0))
+        # a constant goal is upstream's (w >= 0, the parity with HandManipulateBlockRotateZ-v1); a
+        # moving one is a target trajectory, on the cube's side of ±pi as the sim node sets EF_t
+        self.sim.set_goal_yaw(schedule.yaw(0), near_object=schedule.kind != "constant")
         self._state = self.sim.state()
         return self._obs(self._state), self._info(self._state)
 
     def step(self, action: np.ndarray):
         if self._schedule.kind != "constant":
-            self.sim.set_goal_yaw(self._schedule.yaw(self.sim.step_index + 1))
+            self.sim.set_goal_yaw(self._schedule.yaw(self.sim.step_index + 1), near_object=True)
         state = self.sim.step(np.asarray(action, dtype=np.float64))
         self._state = state
         obs, info = self._obs(state), self._info(state)

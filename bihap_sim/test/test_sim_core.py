@@ -91,6 +91,26 @@ def test_an_operator_goal_across_pi_is_the_short_way(sim: HandSim) -> None:
     np.testing.assert_array_equal(same, sim.state().goal)
 
 
+def test_a_moving_env_goal_stays_on_the_cubes_side_of_pi() -> None:
+    """A sine goal about yaw 3.0 rad (crossing pi every period) never asks for the long way round:
+    the goal quaternion's dot with the cube's stays >= 0 at every step; a constant goal is upstream's."""
+    env = gym.make(bihap_sim.ENV_ID, goal_mode="sine", max_episode_steps=40).unwrapped
+    try:
+        sched = GoalSchedule("sine", 3.0, 0.5, 0.3)
+        obs, _ = env.reset(seed=3, options={"initial_yaw": 3.0, "schedule": sched})
+        crossed = False
+        for k in range(40):
+            cube, goal = obs["achieved_goal"][3:], obs["desired_goal"][3:]
+            assert float(np.dot(cube, goal)) >= 0.0, k
+            crossed |= sched.yaw(k) > math.pi
+            obs, *_ = env.step(np.zeros(20))
+        assert crossed  # the schedule did cross +pi, where upstream's goal flips its sign
+        obs, _ = env.reset(seed=3, options={"initial_yaw": 3.0, "schedule": GoalSchedule("constant", 3.4)})
+        assert obs["desired_goal"][3] >= 0.0  # upstream's w >= 0 for a constant goal
+    finally:
+        env.close()
+
+
 def test_make_goal_near_picks_the_nearer_sign() -> None:
     from bihap_sim.hand_sim import make_goal
 
