@@ -74,30 +74,52 @@ def plot_learning_curve(csv_path: Path, png_path: Path, title: str | None = None
 
 
 def warm_start_offset(run_dir: Path) -> tuple[int, float]:
-    """(env steps, wall time in s) a warm-started run's own counters start after: its source's.
+    """(env steps, wall time in s) a warm-started run's own counters start after: its source's,
+    in all (:func:`source_in_all`: a source that was itself warm-started adds its own source's).
 
     From ``config.json`` ``extra.init_from`` (``train.describe_init_source``), only when the source
     trained on the run's own task (``source_env_id`` equal to the run's ``env_id``: a warm start
-    from another task is a new curve). Runs started before its ``wall_time_s`` was recorded
-    (session 19) read the source checkpoint's counters, the path taken as recorded (relative to the
-    repository root) when the file is there with the recorded sha256, else wall time 0. (0, 0.0)
-    for a run from scratch.
+    from another task is a new curve). (0, 0.0) for a run from scratch.
     """
     cfg_path = Path(run_dir) / "config.json"
     cfg = json.loads(cfg_path.read_text()) if cfg_path.exists() else {}
     init = cfg.get("extra", {}).get("init_from")
     if not init or init.get("source_env_id", cfg.get("env_id")) != cfg.get("env_id"):
         return 0, 0.0
-    wall = init.get("wall_time_s")
-    if wall is None:
-        src = Path(init.get("path", ""))
-        if not src.is_absolute() and not src.is_file():
-            src = _REPO_ROOT / src
-        if src.is_file() and (not init.get("sha256") or hashlib.sha256(src.read_bytes()).hexdigest() == init["sha256"]):
-            import torch  # noqa: PLC0415 - lazy: only old warm-started runs need it
+    return source_in_all(init)
 
-            wall = torch.load(src, map_location="cpu", weights_only=False).get("counters", {}).get("wall_time_s")
-    return int(init.get("env_steps", 0)), float(wall or 0.0)
+
+def source_in_all(init: dict, _depth: int = 0) -> tuple[int, float]:
+    """(env steps, wall time in s) of a warm start's source checkpoint in all: its own counters
+    (``init`` is a ``train.describe_init_source`` record) plus, when the source was warm-started
+    too, its source's (``init['source_offset']``, recorded since session 23; for older records
+    read from the source file's own config when it is there with the recorded sha256, else 0).
+    Runs recorded before session 19 have no ``wall_time_s``: it is read from that file too.
+    """
+    steps, wall = int(init.get("env_steps", 0)), init.get("wall_time_s")
+    offset = init.get("source_offset")
+    if offset is None or wall is None:
+        source = _read_source(init)
+        if wall is None:
+            wall = (source or {}).get("counters", {}).get("wall_time_s")
+        if offset is None:
+            parent = ((source or {}).get("config") or {}).get("extra", {}).get("init_from")
+            offset = dict(zip(("env_steps", "wall_time_s"), source_in_all(parent, _depth + 1))) \
+                if parent and _depth < 16 else {"env_steps": 0, "wall_time_s": 0.0}
+    return steps + int(offset["env_steps"]), float(wall or 0.0) + float(offset["wall_time_s"])
+
+
+def _read_source(init: dict) -> dict | None:
+    """The warm-start source checkpoint ``init['path']`` (relative to the repository root) when it
+    is there with the recorded sha256, else None."""
+    src = Path(init.get("path", ""))
+    if not src.is_absolute() and not src.is_file():
+        src = _REPO_ROOT / src
+    if not src.is_file() or (init.get("sha256") and hashlib.sha256(src.read_bytes()).hexdigest() != init["sha256"]):
+        return None
+    import torch  # noqa: PLC0415 - lazy: only chained or old warm-started runs need it
+
+    return torch.load(src, map_location="cpu", weights_only=False)
 
 
 def plot_runs(run_dirs: list[Path], png_path: Path, window: int = 5, names: list[str] | None = None) -> None:

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from bihap_policy.checkpoint import read_sessions
-from bihap_policy.plots import warm_start_offset
+from bihap_policy.plots import source_in_all, warm_start_offset
 
 #: Reward types that change the learner's name (the upstream runs' sparse one does not).
 REWARD_NAMES = {"tiered": "tiered reward", "sparse_bonus": "precision bonus", "paper": "paper's Eq. 4 reward"}
@@ -53,7 +53,8 @@ def learner_name(run: Path, config: dict[str, Any] | None = None, offset: int | 
     if steps0:
         changes.append(f"warm start at {steps0:,}")
     elif init.get("env_steps"):  # a warm start from another task: a new curve, its source named
-        changes.append(f"warm start from {init.get('source_env_id', 'another task')} at {init['env_steps']:,}")
+        changes.append(f"warm start from {init.get('source_env_id', 'another task')} at "
+                       f"{source_in_all(init)[0]:,}")
     return " + ".join(["bihap_policy DDPG+HER", *filter(None, changes)])
 
 

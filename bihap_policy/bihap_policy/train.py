@@ -35,6 +35,7 @@ from bihap_policy.checkpoint import (
 )
 from bihap_policy.config import TrainConfig
 from bihap_policy.her import HerReplayBuffer, RewardFn
+from bihap_policy.plots import source_in_all
 from bihap_policy.rollout import cube_dropped, worker_main
 from bihap_sim.reward import RewardSpec, compute_reward
 
@@ -283,9 +284,12 @@ def describe_init_source(path: Path) -> dict:
     d = torch.load(path, map_location="cpu", weights_only=False)
     counters = d.get("counters", {})
     src = TrainConfig.from_dict(d["config"]) if "config" in d else None
+    parent = (d.get("config") or {}).get("extra", {}).get("init_from")  # the source's own warm start
+    offset = source_in_all(parent) if parent else (0, 0.0)
     return {"path": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             "env_steps": int(counters.get("env_steps", 0)), "updates": int(counters.get("updates", 0)),
             "wall_time_s": float(counters.get("wall_time_s", 0.0)),
+            "source_offset": {"env_steps": offset[0], "wall_time_s": offset[1]},
             "source_env_id": src.env_id if src else None,
             "source_goal_distance": src.goal_distance if src else None,
             "source_canonical_quats": src.canonical_quats if src else None}

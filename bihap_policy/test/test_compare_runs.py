@@ -95,3 +95,36 @@ def test_last_slope_fits_the_last_evaluations_and_prices_005(compare) -> None:
     falling = compare.last_slope([{"env_steps": s, "success_0.05": 0.3 - s / 1e7} for s in (1e5, 2e5, 3e5)], 6)
     assert falling["slope_per_m"] == pytest.approx(-0.1) and falling["steps_per_005"] == float("inf")
     assert compare.last_slope(rows[:1], 4)["steps_per_005"] == float("inf")
+
+
+def test_a_chained_warm_start_continues_from_the_first_sources_axes(compare, tmp_path) -> None:
+    """A run warm-started from a checkpoint that was itself warm-started (the shipped recipe's
+    continuation): its axes start after both, from ``source_offset`` when recorded, else from the
+    source file's own config (there with the recorded sha256)."""
+    import hashlib
+
+    import torch
+
+    from bihap_policy.config import TrainConfig
+    from bihap_policy.train import describe_init_source
+
+    first = {"path": "nowhere.pt", "env_steps": 694800, "wall_time_s": 8585.0}
+    cfg = TrainConfig(env_id="HandManipulateBlockRotateZ-v1").to_dict()
+    cfg["extra"] = {"init_from": first}
+    torch.save({"counters": {"env_steps": 305200, "wall_time_s": 3000.0}, "config": cfg}, tmp_path / "mid.pt")
+    digest = hashlib.sha256((tmp_path / "mid.pt").read_bytes()).hexdigest()
+    old = {"path": str(tmp_path / "mid.pt"), "env_steps": 305200, "wall_time_s": 3000.0, "sha256": digest,
+           "source_env_id": "HandManipulateBlockRotateZ-v1"}
+    env = {"env_id": "HandManipulateBlockRotateZ-v1"}
+    run = _run(tmp_path, "chained", {**env, "extra": {"init_from": old}})  # recorded before source_offset
+    assert [(r["env_steps"], r["wall_time_s"]) for r in compare.curve_rows(run)] == [
+        (1_050_000, 11_685.0), (1_100_000, 11_785.0)]
+    assert compare.curve_rows(run)[0]["learner"].endswith("warm start at 1,000,000")
+    new = describe_init_source(tmp_path / "mid.pt")  # what a warm start records now
+    assert new["source_offset"] == {"env_steps": 694800, "wall_time_s": 8585.0}
+    (tmp_path / "mid.pt").unlink()  # the record alone is enough
+    recorded = _run(tmp_path, "recorded", {**env, "extra": {"init_from": new}})
+    assert [r["env_steps"] for r in compare.curve_rows(recorded)] == [1_050_000, 1_100_000]
+    # the file gone and no record: the source's own counters only (the old behaviour)
+    gone = _run(tmp_path, "gone", {**env, "extra": {"init_from": old}})
+    assert [r["env_steps"] for r in compare.curve_rows(gone)] == [355_200, 405_200]
