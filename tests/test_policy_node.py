@@ -20,7 +20,7 @@ def _expected(m, goal_yaw: float, checkpoint=None, short_way: bool = True) -> np
 
     obs = build_observation(m.joint_position, m.joint_velocity, m.object_linear_velocity,
                             m.object_angular_velocity, m.object_position, m.object_orientation)
-    return Policy.load(checkpoint).act(obs, build_goal(obs[54:57], goal_yaw, obs[57:61] if short_way else None))
+    return Policy.load(checkpoint).act(obs, build_goal(obs[54:57], goal_yaw, obs if short_way else None))
 
 
 def _tiny_tqc_zip(path) -> None:

@@ -21,14 +21,14 @@ GOAL_SIZE = 7
 INPUT_SIZE = OBS_SIZE + GOAL_SIZE
 #: Length of the optional goal-relative quaternion feature.
 RELATIVE_SIZE = 4
-_OBS_QUAT = slice(57, 61)
+OBS_QUAT = slice(57, 61)
 _GOAL_QUAT = slice(3, 7)
 
 
 def canonical_obs(obs: np.ndarray) -> np.ndarray:
     """Copy of (..., 61) observations with the object quaternion flipped to w >= 0."""
     o = np.array(obs, dtype=np.float64, copy=True)
-    q = o[..., _OBS_QUAT]
+    q = o[..., OBS_QUAT]
     q[q[..., 0] < 0] *= -1.0
     return o
 
@@ -51,7 +51,7 @@ def relative_quat(obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
     one value pair tells an MLP which way and how far, which it would otherwise have to learn as a
     product of the two raw quaternions.
     """
-    qc = np.asarray(obs, dtype=np.float64)[..., _OBS_QUAT]
+    qc = np.asarray(obs, dtype=np.float64)[..., OBS_QUAT]
     qg = np.asarray(goal, dtype=np.float64)[..., _GOAL_QUAT]
     return np.stack(quat_mul_conj_parts(qg, qc), axis=-1)
 

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from bihap_common.angles import yaw_from_quaternion
+from bihap_policy.features import OBS_QUAT
 from bihap_sim.hand_sim import make_goal
 
 
@@ -42,16 +43,17 @@ def build_observation(joint_position: Sequence[float], joint_velocity: Sequence[
     return np.concatenate(arrays)
 
 
-def build_goal(goal_position: Sequence[float], goal_yaw: float, near: np.ndarray | None = None) -> np.ndarray:
+def build_goal(goal_position: Sequence[float], goal_yaw: float, observation: np.ndarray | None = None) -> np.ndarray:
     """7-value goal: ``goal_position`` (m; HandObservation.goal_position) + quaternion
     (w, x, y, z) of ``goal_yaw`` rad about z, exactly as the sim and the trainer build it.
-    ``near``: the cube's quaternion (w, x, y, z; the observation's last four values): the goal
-    takes the sign nearer to it, as the sim node's goal does (:func:`make_goal`)."""
+    ``observation``: the 61-value observation the goal goes with (:func:`build_observation`): the
+    goal's quaternion takes the sign nearer the cube's, as the sim node's goal does
+    (:func:`make_goal` ``near``: an operator's target, the short way); None: upstream's (w >= 0)."""
     p = np.asarray(goal_position, dtype=np.float64)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise ObservationError(f"goal_position must be 3 finite values, got {p.tolist()}")
     try:
-        return make_goal(p, goal_yaw, near)
+        return make_goal(p, goal_yaw, None if observation is None else observation[OBS_QUAT])
     except ValueError as exc:
         raise ObservationError(str(exc)) from exc
 

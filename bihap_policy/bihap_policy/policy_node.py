@@ -161,7 +161,7 @@ class PolicyNode(Node):
         try:
             obs = build_observation(msg.joint_position, msg.joint_velocity, msg.object_linear_velocity,
                                     msg.object_angular_velocity, msg.object_position, msg.object_orientation)
-            goal = build_goal(msg.goal_position, self._goal_for(msg), near=obs[57:61])  # the cube's (w, x, y, z)
+            goal = build_goal(msg.goal_position, self._goal_for(msg), obs)  # on the cube's side of ±pi
         except ObservationError as exc:
             self.counters["malformed"] += 1
             self._last_error = str(exc)

@@ -16,11 +16,10 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-from bihap_policy.features import GOAL_SIZE, OBS_SIZE, RELATIVE_SIZE, quat_mul_conj_parts
+from bihap_policy.features import GOAL_SIZE, OBS_QUAT, OBS_SIZE, RELATIVE_SIZE, quat_mul_conj_parts
 from bihap_policy.sb3_actor import KEYS
 
 #: The cube's quaternion in the upstream observation (wxyz), and the goal's in a 7-value goal.
-OBS_QUAT = slice(57, 61)
 GOAL_QUAT = slice(3, 7)
 
 
