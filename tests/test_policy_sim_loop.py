@@ -44,7 +44,11 @@ def test_sim_and_policy_reach_a_fixed_target(launch_node, probe) -> None:
     # starts on *a* matched observation subscriber: that may be the policy's, not the probe's)
     probe.wait_for_subscription_match(log, timeout=60.0)
     probe.wait_for_publishers("/bihap/end_effect_target", 1, timeout=60.0)
-    launch_node("bihap_policy", "policy_node", params={"wait_for_target": True, "use_sim_time": True})
+    # target_wait 10 s (the tracking experiment's): at start-up EF_t can take longer than the default
+    # 0.5 s to reach the node, which then answers observation 0 with the sim's goal (the object's
+    # yaw) and the graph runs another episode than the in-process one (final yaw 0.5587, not 0.5954)
+    launch_node("bihap_policy", "policy_node",
+                params={"wait_for_target": True, "use_sim_time": True, "target_wait": 10.0})
     last = log.wait_for(1, timeout=180.0, predicate=lambda m: m.step == STEPS)[0]
     # the sim re-sends an unanswered observation 0 (sim_node.START_RESEND: the same episode, step
     # and stamp) while the policy is still matching it or slow to answer on a loaded machine
