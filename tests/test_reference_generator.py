@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import GraphProbe, NodeLauncher, stamp_to_seconds
+from harness import GraphProbe, HarnessError, NodeLauncher, stamp_to_seconds
 
 from bihap_common.angles import yaw_from_quaternion
 from bihap_eval.reference.waveforms import ReferenceConfig, reference_yaw
@@ -33,6 +33,17 @@ def assert_matches_formula(msgs, config: ReferenceConfig, origin_s: float, tol: 
         # the quaternion round trip wraps to (-pi, pi]; the amplitudes here stay inside
         worst = max(worst, abs(yaw_of(m) - expected))
     assert worst < tol, f"max |yaw - formula| = {worst}"
+
+
+def _without_resends(msgs: list) -> list:
+    """``msgs`` without the late-reader resends: a resend repeats the message before it exactly."""
+    out = []
+    for m in msgs:
+        if out and m.header.stamp == out[-1].header.stamp:
+            assert m.pose == out[-1].pose, "a repeated stamp with another target"
+            continue
+        out.append(m)
+    return out
 
 
 def test_sine_per_step_on_wall_time(launch_node: NodeLauncher, probe: GraphProbe):
@@ -72,9 +83,9 @@ def test_square_per_second(launch_node: NodeLauncher, probe: GraphProbe):
 def test_sim_time_one_target_per_control_step(launch_node: NodeLauncher, probe: GraphProbe):
     """With use_sim_time and /clock advanced by dt = 0.04 s, the message of step k is A sin(ω k).
 
-    The first /clock message activates sim time (rcl resets the timer then), so
-    publishing starts at the first or second clock tick; from then on there is exactly
-    one message per control step, never ahead of the clock.
+    Publishing starts at the first clock tick the node receives (the first one may be lost: see
+    below); from then on there is exactly one message per control step, never ahead of the clock
+    (a message repeated unchanged is the late-reader resend of a stalled stream).
     """
     from rosgraph_msgs.msg import Clock
 
@@ -95,14 +106,14 @@ def test_sim_time_one_target_per_control_step(launch_node: NodeLauncher, probe: 
             return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec == k * 40_000_000
 
         if k == 1:
-            # tick 1 may publish nothing (see above), so no message to wait for: a service round
-            # trip through the node's executor (it runs the /clock subscription, which received
-            # tick 1 first) says the tick was taken; tick 2 must not overwrite it in the
-            # node's depth-1 /clock queue
+            # tick 1 may be lost (a best-effort /clock reader, rclpy's, that our writer counts
+            # may not have matched us back yet), so no message to wait for: a service round trip
+            # through the node's executor says the tick was taken if it came; tick 2 must not
+            # overwrite it in the node's depth-1 /clock queue
             probe.get_parameters("reference_generator", ["rate"], timeout=30.0)
         else:  # from tick 2 on every tick is answered (an answer to tick 1 comes before it)
             log.wait_for(1, 30.0, predicate=at_step)
-    msgs = log.snapshot()
+    msgs = _without_resends(log.snapshot())
     steps = [round(stamp_to_seconds(m.header.stamp) / 0.04) for m in msgs]
     assert steps and steps[0] in (1, 2), steps
     assert steps == list(range(steps[0], 25)), steps
@@ -127,15 +138,44 @@ def test_lead_periods_publish_the_next_step_s_target_at_this_step_s_tick(launch_
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(k * 40_000_000, 1_000_000_000)
         clock.publish(msg)
-        if k == 1:  # (tick 1 may publish nothing: see the test above)
+        if k == 1:  # (tick 1 may be lost: see the test above)
             probe.get_parameters("reference_generator", ["rate"], timeout=30.0)
         else:  # the answer to tick k is stamped k + 1 (nothing of step k + 1 exists yet)
             log.wait_for(1, 30.0, predicate=lambda m, k=k: round(stamp_to_seconds(m.header.stamp) / 0.04) == k + 1)
-    msgs = log.snapshot()
+    msgs = _without_resends(log.snapshot())
     steps = [round(stamp_to_seconds(m.header.stamp) / 0.04) for m in msgs]
     assert steps and steps[0] in (2, 3) and steps == list(range(steps[0], 15)), steps
     for k, m in zip(steps, msgs):
         assert yaw_of(m) == pytest.approx(0.25 * math.sin(0.1 * k), abs=1e-9), k
+
+
+def test_a_reader_that_matches_after_a_stalled_target_still_gets_it(launch_node: NodeLauncher,
+                                                                   probe: GraphProbe):
+    """A lockstep graph's clock waits for the policy, and the policy for its target: a policy whose
+    EF_t reader matched after the first target went out must still get that target (the CI
+    failure of the policy+sim loop at c51058a: the sim stepped on without it, another episode)."""
+    from rosgraph_msgs.msg import Clock
+
+    launch_node("bihap_eval", "reference_generator", params={
+        "use_sim_time": True, "waveform": "constant", "offset": 0.3, "amplitude": 0.0, "time_origin": 0.0})
+    first = probe.subscribe(TOPIC, _pose())
+    probe.wait_for_subscription_match(first, timeout=20.0)
+    clock = probe.publisher("/clock", Clock, wait_for_subscribers=1, timeout=20.0)
+    msg = Clock()
+    msg.clock.nanosec = 40_000_000
+    deadline = time.monotonic() + 30.0
+    while not first.snapshot():  # one tick (sent again while it may be lost), then the clock stands still
+        assert time.monotonic() < deadline, "no target for the first tick"
+        clock.publish(msg)
+        try:
+            first.wait_for(1, 0.2)
+        except HarnessError:  # not yet: send the tick again
+            pass
+    late = probe.log_type()  # a reader of its own (subscribe() would give `first` again), matched after
+    late.subscription = probe.node.create_subscription(_pose(), TOPIC, late.append, 10)
+    got = late.wait_for(1, 30.0)[0]
+    assert (got.header.stamp.sec, got.header.stamp.nanosec) == (0, 40_000_000)
+    assert yaw_of(got) == pytest.approx(0.3, abs=1e-9)
 
 
 def test_parameters_change_and_invalid_values_are_rejected(launch_node: NodeLauncher,

@@ -32,7 +32,10 @@ def generate_launch_description() -> LaunchDescription:
                           'lockstep_timeout': 30.0, 'wait_for_commander': True}]),
         Node(package='bihap_policy', executable='policy_node', name='policy_node', output='screen',
              parameters=[{'checkpoint': LaunchConfiguration('checkpoint'), 'wait_for_target': True,
-                          'target_wait': 1.0}]),
+                          # as the experiment's (TARGET_WAIT_S): at start-up a target can take
+                          # longer than 1 s to reach a policy whose reader matched late (the
+                          # generator re-sends it after 0.5 s of a stalled stream)
+                          'target_wait': 10.0}]),
         Node(package='bihap_eval', executable='reference_generator', name='reference_generator',
              output='screen',
              parameters=[{'use_sim_time': True, 'waveform': LaunchConfiguration('waveform'),

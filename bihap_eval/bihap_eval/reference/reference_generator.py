@@ -5,6 +5,13 @@ rotation by θ(t) about z (ROS quaternion order), position zero, ``header.stamp`
 the node clock's time at which θ was evaluated, so a subscriber can check each
 message against the formula of :mod:`bihap_eval.reference.waveforms`.
 Topic (out): ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) at 1 Hz (steady clock).
+Lockstep graphs (the clock advances only when the policy answers, and the policy waits for the
+target of the observation it holds) need every target to arrive: the first one is published at
+the first /clock tick (a wall-clock poll sees the clock start within :data:`POLL_S`: rcl resets
+the node's timer when sim time becomes active, so the timer may first fire a tick later, which
+in a lockstep graph never comes), and while the stream stands still the last
+target is sent again, once, to readers that matched after it went out
+(:class:`bihap_eval.reference.late_readers.LateReaderResend`; counted ``late_reader_resends``).
 
 Parameters (all can be changed at run time; invalid values are rejected):
 
@@ -49,6 +56,7 @@ from bihap_common.node_main import run_node
 from bihap_common.param_change import change_error, merged
 from bihap_common.params import declare_parameters
 from bihap_common.qos import recorded_stream_qos
+from bihap_eval.reference.late_readers import LateReaderResend
 from bihap_eval.reference.params import MAX_RATE, PARAMETERS, reference_node_config
 from bihap_eval.reference.waveforms import reference_yaw
 
@@ -57,6 +65,9 @@ __all__ = ["ReferenceGeneratorNode", "PARAMETERS", "MAX_RATE", "main"]
 TOPIC = "/bihap/end_effect_target"
 NODE_NAME = "reference_generator"
 
+
+POLL_S = 0.02
+"""s (wall) between polls of the clock's start and of late readers."""
 
 MAX_CATCH_UP_PERIODS = 25
 """Most periods a lead generator catches up at one tick (1 s at 25 Hz; a longer gap is a jump)."""
@@ -75,12 +86,16 @@ class ReferenceGeneratorNode(Node):
         self._published = 0
         self._published_at_last_diag = 0
         self._origin_resets = 0
+        self._last_msg: PoseStamped | None = None
+        self._late = LateReaderResend()
+        self._late_resends = 0
         self._pub = self.create_publisher(PoseStamped, TOPIC, recorded_stream_qos())
         self.diagnostics = DiagnosticsPublisher(self, "bihap_eval")
         self._timer = self.create_timer(1.0 / self._values["rate"], self._tick)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._last_diag_ns = self._steady.now().nanoseconds
         self._diag_timer = self.create_timer(1.0, self._diagnostics, clock=self._steady)
+        self._poll_timer = self.create_timer(POLL_S, self._poll, clock=self._steady)
         self.add_on_set_parameters_callback(self._validate)
         self.add_post_set_parameters_callback(self._apply)
         self.get_logger().info(
@@ -112,10 +127,21 @@ class ReferenceGeneratorNode(Node):
         self.get_logger().info(f"now {self._config.describe()} at {self._values['rate']:g} Hz")
 
     # ------------------------------------------------------------------ publish
+    def _poll(self) -> None:
+        """Wall-clock poll: publish for the first clock tick if the timer has not (sim time), and
+        send the last target again to late readers of a stalled stream."""
+        if self._last_ns is None:
+            self._tick()
+        if self._last_msg is not None and self._late.due(self._steady_s(), self._pub.get_subscription_count()):
+            self._pub.publish(self._last_msg)
+            self._late_resends += 1
+
     def _tick(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
         if now_ns == 0:
             return  # sim time not received yet
+        if now_ns == self._last_ns:
+            return  # this clock tick was published already (by _poll, or a timer that fired twice)
         if self._last_ns is not None and now_ns < self._last_ns and self._values["time_origin"] < 0:
             self._origin_ns = None  # sim time jumped back (reset): restart the reference
             self._origin_resets += 1
@@ -153,8 +179,13 @@ class ReferenceGeneratorNode(Node):
         msg.pose.orientation.x, msg.pose.orientation.y = q[0], q[1]
         msg.pose.orientation.z, msg.pose.orientation.w = q[2], q[3]
         self._pub.publish(msg)
+        self._late.published(self._steady_s(), self._pub.get_subscription_count())
+        self._last_msg = msg
         self._published += 1
         self._last_at_ns = at_ns
+
+    def _steady_s(self) -> float:
+        return self._steady.now().nanoseconds * 1e-9
 
     def _diagnostics(self) -> None:
         now_ns = self._steady.now().nanoseconds
@@ -168,7 +199,8 @@ class ReferenceGeneratorNode(Node):
             message = "waiting for /clock (use_sim_time)" if self._use_sim_time() else "not publishing"
         values = {"topic": TOPIC, "reference": self._config.describe(), "time_base": self._config.time_base,
                   "rate_set_hz": f"{self._values['rate']:g}", "rate_measured_hz": f"{rate:.2f}",
-                  "published": self._published, "origin_resets": self._origin_resets}
+                  "published": self._published, "origin_resets": self._origin_resets,
+                  "late_reader_resends": self._late_resends}
         self.diagnostics.publish_status(f"{self.get_name()}: end-effect target", level, message, values)
 
 
