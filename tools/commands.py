@@ -47,6 +47,8 @@ COMMANDS: dict[str, Command] = {
                       "evaluate and select policy checkpoints, list training runs (eval, select, runs)"),
     "policy track": Command("bihap_eval.experiments.policy_tracking:track_main",
                             "the paper's Table I/II tracking tests in-process, JSON rows"),
+    "policy select": Command("bihap_eval.experiments.policy_tracking:select_main",
+                             "score candidate checkpoints on the selection block and choose one [--tracking-tests N]"),
     "policy ship": Command("bihap_eval.experiments.policy_tracking:ship_main",
                            "evaluate the selected checkpoint once (report block) and install it as the shipped policy"),
     "record": Command("bihap_eval.bags.record_cli:main", "record topics to an MCAP rosbag2"),

@@ -6,7 +6,9 @@
   :mod:`bihap_policy.seeds`): success at 0.1 and 0.05 rad, drops, final distance, hold
   fraction, each with a 95 % interval (:mod:`bihap_policy.evaluation`).
 - ``select``: score candidate checkpoints on the selection seed block and choose one
-  (:func:`bihap_policy.ship.select`).
+  (:func:`bihap_policy.ship.select`). ``./bihap policy select`` runs it from
+  ``bihap_eval.experiments.policy_tracking.select_main``, which can add a tracking term
+  (``--tracking-tests``, on selection-block seeds).
 - ``runs``: every training run directory at a glance (learner, env steps, last and best periodic
   evaluations, the ``STATUS.md`` state, whether a process trains it now, the resume command;
   :mod:`bihap_policy.run_dirs`).
@@ -62,14 +64,17 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_select(args: argparse.Namespace) -> int:
+def cmd_select(args: argparse.Namespace, **tracking: object) -> int:
+    """``select`` on parsed ``args`` (:func:`add_select_arguments`); ``tracking``: the tracking-term
+    keywords of :func:`bihap_policy.ship.select` (``./bihap policy select --tracking-tests`` passes
+    them from ``bihap_eval``)."""
     import torch  # noqa: PLC0415 - lazy: torch is slow to import
 
     torch.set_num_threads(1)
 
     try:
         result = select([Path(c) for c in args.candidates], episodes=args.episodes, seed=args.seed,
-                        workers=args.workers)
+                        workers=args.workers, **tracking)
     except (FileNotFoundError, ValueError) as exc:
         print(f"bihap policy select: {exc}", file=sys.stderr)
         return 2
@@ -78,6 +83,18 @@ def cmd_select(args: argparse.Namespace) -> int:
           else f"chosen: {result['winner']['checkpoint']} ({result['reason']}); "
           f"written to {args.out}")
     return 0
+
+
+def add_select_arguments(c: argparse.ArgumentParser) -> None:
+    """The options of ``select`` (shared with ``bihap_eval``'s ``./bihap policy select``)."""
+    c.add_argument("--candidates", nargs="+", required=True)
+    c.add_argument("--episodes", type=int, default=200)
+    c.add_argument("--seed", type=int, default=SELECTION_BASE)
+    c.add_argument("--workers", type=int, default=1,
+                   help="candidates scored at a time, one process and one torch thread each (scores do not "
+                        "depend on it)")
+    c.add_argument("--out", required=True, help="selection JSON (all candidates' scores, the winner, the rule)")
+    c.add_argument("--json", action="store_true")
 
 
 def cmd_runs(args: argparse.Namespace) -> int:
@@ -127,15 +144,9 @@ def main(argv: list[str] | None = None) -> int:
                         "training, periodic evaluation or selection)")
     e.add_argument("--envs", type=int, default=4, help="environments stepped together (batched inference)")
     e.add_argument("--json", action="store_true")
-    c = sub.add_parser("select", help="score candidate checkpoints on the selection seed block, choose one")
-    c.add_argument("--candidates", nargs="+", required=True)
-    c.add_argument("--episodes", type=int, default=200)
-    c.add_argument("--seed", type=int, default=SELECTION_BASE)
-    c.add_argument("--workers", type=int, default=1,
-                   help="candidates scored at a time, one process and one torch thread each (scores do not "
-                        "depend on it)")
-    c.add_argument("--out", required=True, help="selection JSON (all candidates' scores, the winner, the rule)")
-    c.add_argument("--json", action="store_true")
+    c = sub.add_parser("select", help="score candidate checkpoints on the selection seed block, choose one "
+                                      "(./bihap policy select adds --tracking-tests)")
+    add_select_arguments(c)
     r = sub.add_parser("runs", help="training run directories at a glance (state, progress, resume command)")
     r.add_argument("run_dirs", nargs="*", help="run directories (default: every one under --root)")
     r.add_argument("--root", default="bihap_policy/runs")

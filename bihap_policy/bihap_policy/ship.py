@@ -94,14 +94,28 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE,
     return meta
 
 
-def select(candidates: list[Path], *, episodes: int = 200, seed: int = SELECTION_BASE, workers: int = 1) -> dict:
+def select(candidates: list[Path], *, episodes: int = 200, seed: int = SELECTION_BASE, workers: int = 1,
+           tracking: Callable[[Callable[[np.ndarray, np.ndarray], np.ndarray]], list[dict]] | None = None,
+           tracking_seeds: tuple[int, int] | None = None, tracking_command: str = "") -> dict:
     """Evaluate each candidate on the selection block and choose one (see :data:`SELECTION_RULE`).
 
     ``workers`` > 1 scores that many candidates at a time, each in its own process on one torch
     thread; every candidate sees the same episodes either way, so the scores do not depend on it.
+
+    ``tracking(act)``: Table I/II-style rows (``bihap_eval``'s ``run_paper_tracking``, picklable
+    for the workers) on seeds ``tracking_seeds`` = (first, last), which must lie in the selection
+    block too: the score then adds :func:`tracking_score` (:data:`SELECTION_RULE_TRACKING`). The
+    tracking *tables* we report use the report block and never take part.
     """
     if block_of(seed) != "selection":
         raise ValueError(f"seed {seed} is not in the selection block ({SELECTION_BASE}...)")
+    if tracking is not None:
+        if tracking_seeds is None or any(block_of(s) != "selection" for s in tracking_seeds):
+            raise ValueError(f"tracking seeds {tracking_seeds} must lie in the selection block "
+                             f"({SELECTION_BASE}...): the tracking tables use the report block")
+        lo, hi = tracking_seeds
+        if lo <= seed + episodes - 1 and seed <= hi:
+            raise ValueError(f"tracking seeds {lo}..{hi} overlap the selection episodes {seed}..{seed + episodes - 1}")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     paths = [Path(c) for c in candidates]
@@ -109,7 +123,7 @@ def select(candidates: list[Path], *, episodes: int = 200, seed: int = SELECTION
     if missing:  # before any evaluation, not after an hour of them
         raise FileNotFoundError(f"candidate checkpoint(s) not found: {', '.join(missing)}")
     if workers == 1:
-        results = (_score_candidate(p, episodes, seed) for p in paths)
+        results = (_score_candidate(p, episodes, seed, tracking) for p in paths)
         rows = [_report_row(r) for r in results]
     else:
         import concurrent.futures  # noqa: PLC0415 - only the parallel path needs it
@@ -119,31 +133,45 @@ def select(candidates: list[Path], *, episodes: int = 200, seed: int = SELECTION
                 max_workers=min(workers, len(paths)), mp_context=multiprocessing.get_context("spawn"),
                 initializer=torch.set_num_threads, initargs=(1,)) as pool:
             rows = [_report_row(r) for r in pool.map(_score_candidate, paths, [episodes] * len(paths),
-                                                      [seed] * len(paths))]
+                                                      [seed] * len(paths), [tracking] * len(paths))]
     winner = max(rows, key=lambda r: r["score"])
-    return {"rule": SELECTION_RULE, "episodes": episodes, "seed_first": seed, "candidates": rows,
+    extra = {} if tracking is None else {"tracking_seeds": list(tracking_seeds), "tracking_command": tracking_command}
+    rule = SELECTION_RULE if tracking is None else SELECTION_RULE_TRACKING
+    return {"rule": rule, "episodes": episodes, "seed_first": seed, **extra, "candidates": rows,
             "winner": {"checkpoint": winner["checkpoint"], "score": winner["score"]},
             "reason": f"highest selection score {winner['score']:.4f} of {len(rows)} candidates",
             "git_revision": short_revision(Path(__file__).resolve().parent),
             "utc": dt.datetime.now(dt.timezone.utc).isoformat()}
 
 
-def _score_candidate(path: Path, episodes: int, seed: int) -> dict:
+def _score_candidate(path: Path, episodes: int, seed: int, tracking: Callable | None = None) -> dict:
     """One candidate's selection row: its upstream-task statistics on ``episodes`` episodes from
-    ``seed`` and :func:`selection_score` of them (top level, so a worker process can run it)."""
+    ``seed`` and :func:`selection_score` of them, plus :func:`tracking_score` of ``tracking``'s rows
+    when given (top level, so a worker process can run it)."""
     policy = Policy.load(path)  # ours (.pt) or a library learner's (.zip)
     stats = evaluate_standard_task(policy.act, "upstream", episodes, seed)
-    return {"checkpoint": str(path), "sha256": sha256_of(path),
-            "env_steps": int(policy.metadata.get("env_steps") or 0), "scores": stats,
-            "score": selection_score(stats)}
+    row = {"checkpoint": str(path), "sha256": sha256_of(path),
+           "env_steps": int(policy.metadata.get("env_steps") or 0), "scores": stats,
+           "score": selection_score(stats)}
+    if tracking is not None:
+        rows = tracking(policy.act)
+        row["tracking"] = [{k: r[k] for k in ("waveform", "amplitude", "omega", "tests", "ours", "paper")}
+                           for r in rows]
+        row["upstream_score"], row["tracking_score"] = row["score"], tracking_score(rows)
+        row["score"] = row["upstream_score"] + row["tracking_score"]
+    return row
 
 
 def _report_row(row: dict) -> dict:
     """Print one scored candidate (progress on a long selection) and return it."""
     stats = row["scores"]
+    extra = "" if "tracking_score" not in row else (
+        f", tracking {row['tracking_score']:.3f} (RMSE/paper "
+        + " ".join(f"{r['ours']['rmse'] / r['paper']['rmse']:.2f}" for r in row["tracking"])
+        + f", drops {sum(r['ours']['drops'] for r in row['tracking'])})")
     print(f"[select] {row['checkpoint']}: 0.1 rad {stats['success_rate_0.1']:.3f}, 0.05 rad "
-          f"{stats['success_rate_0.05']:.3f}, hold {stats['hold_fraction']:.3f}, drops {stats['drop_rate']:.3f}",
-          flush=True)
+          f"{stats['success_rate_0.05']:.3f}, hold {stats['hold_fraction']:.3f}, drops {stats['drop_rate']:.3f}"
+          f"{extra}; score {row['score']:.3f}", flush=True)
     return row
 
 
@@ -200,3 +228,23 @@ def selection_score(stats: dict) -> float:
     """The number :data:`SELECTION_RULE` describes (higher is better)."""
     hold = 0.0 if math.isnan(stats["hold_fraction"]) else stats["hold_fraction"]
     return (stats["success_rate_0.1"] + stats["success_rate_0.05"] + hold) / 3.0 - stats["drop_rate"]
+
+
+#: How ``select`` ranks candidates when it also runs tracking tests (selection block only).
+SELECTION_RULE_TRACKING = (SELECTION_RULE + "; plus the tracking score: the mean over the Table I/II "
+                           "conditions of min(1, paper RMSE / our RMSE), minus the fraction of tracking "
+                           "tests in which the cube fell")
+
+
+def tracking_score(rows: list[dict]) -> float:
+    """The tracking term of :data:`SELECTION_RULE_TRACKING` (at most 1: every row at or below the
+    paper's RMSE and no drops). ``rows``: ``run_paper_tracking`` rows (``ours``: ``rmse`` rad and
+    ``drops``; ``paper``: ``rmse``; ``tests``); a row without a finite RMSE scores 0."""
+    if not rows:
+        raise ValueError("no tracking rows")
+    terms = []
+    for r in rows:
+        ours, paper = float(r["ours"]["rmse"]), float(r["paper"]["rmse"])
+        terms.append(min(1.0, paper / ours) if math.isfinite(ours) and ours > 0 else (1.0 if ours == 0 else 0.0))
+    drops = sum(int(r["ours"]["drops"]) for r in rows) / sum(int(r["tests"]) for r in rows)
+    return float(np.mean(terms)) - drops

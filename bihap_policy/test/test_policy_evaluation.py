@@ -11,7 +11,7 @@ from bihap_policy.config import TrainConfig
 from bihap_policy.evaluation import HOLD_TOLERANCE, evaluate_standard_task, hold_fraction, summarize
 from bihap_policy.features import InputPipeline
 from bihap_policy.seeds import REPORT_BASE, SELECTION_BASE, block_of
-from bihap_policy.ship import selection_score
+from bihap_policy.ship import selection_score, tracking_score
 from bihap_policy.train import main as train_main
 
 TINY = ["n_envs=1", "episode_steps=20", "warmup_episodes=2", "eval_every_episodes=4", "eval_episodes=1",
@@ -84,6 +84,37 @@ def test_selection_score_prefers_precision_and_penalises_drops() -> None:
     assert selection_score({**base, "success_rate_0.05": 0.6}) > selection_score(base)
     assert selection_score({**base, "drop_rate": 0.1}) < selection_score(base)
     assert selection_score({**base, "hold_fraction": float("nan")}) < selection_score(base)
+
+
+def _track_row(ours: float, paper: float, drops: int = 0, tests: int = 10) -> dict:
+    return {"ours": {"rmse": ours, "drops": drops}, "paper": {"rmse": paper}, "tests": tests}
+
+
+def test_tracking_score_caps_each_row_at_the_paper_and_penalises_drops() -> None:
+    at_paper = [_track_row(0.05, 0.05), _track_row(0.1, 0.1)]
+    assert tracking_score(at_paper) == pytest.approx(1.0)
+    assert tracking_score([_track_row(0.01, 0.05), _track_row(0.1, 0.1)]) == pytest.approx(1.0)  # capped
+    assert tracking_score([_track_row(0.10, 0.05), _track_row(0.1, 0.1)]) == pytest.approx(0.75)
+    # 2 drops in 20 tests: -0.1
+    assert tracking_score([_track_row(0.05, 0.05, drops=2), _track_row(0.1, 0.1)]) == pytest.approx(0.9)
+    assert tracking_score([_track_row(float("nan"), 0.05), _track_row(0.1, 0.1)]) == pytest.approx(0.5)
+    with pytest.raises(ValueError):
+        tracking_score([])
+
+
+def test_select_refuses_tracking_seeds_outside_the_selection_block_or_on_its_episodes(tmp_path) -> None:
+    from bihap_policy.ship import select
+
+    fake = tmp_path / "a.pt"
+    fake.write_bytes(b"x")  # refused before it is loaded
+
+    def tracking(act):
+        raise AssertionError("must not run")
+
+    for seeds in [(2_000_000, 2_005_009), (REPORT_BASE, REPORT_BASE + 10), (SELECTION_BASE + 100, SELECTION_BASE + 5000),
+                  None]:
+        with pytest.raises(ValueError):
+            select([fake], episodes=200, tracking=tracking, tracking_seeds=seeds)
 
 
 def test_legacy_config_and_normaliser_keep_their_meaning() -> None:

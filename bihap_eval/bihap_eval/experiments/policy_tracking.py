@@ -36,6 +36,7 @@ as in :func:`row_metrics`, averaged over the tests of a row.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import shutil
@@ -516,6 +517,34 @@ def track_main(argv: list[str] | None = None) -> int:
         for r in rows:
             print(f"{r['waveform']:6s} A={r['amplitude']:.2f} w={r['omega']:.2f}  ours={r['ours']}  paper={r['paper']}")
     return 0
+
+
+def select_main(argv: list[str] | None = None) -> int:
+    """``./bihap policy select``: score candidates on the selection block and choose one
+    (:func:`bihap_policy.ship.select`); ``--tracking-tests N`` adds the tracking term, N in-process
+    tests per Table I/II condition on selection-block seeds (never the tables' own)."""
+    from bihap_policy.cli import add_select_arguments, cmd_select  # noqa: PLC0415 - lazy: torch
+    from bihap_policy.seeds import SELECTION_TRACKING_BASE  # noqa: PLC0415
+
+    ap = argparse.ArgumentParser(prog="bihap policy select", description=select_main.__doc__)
+    add_select_arguments(ap)
+    ap.add_argument("--tracking-tests", type=int, default=0,
+                    help="tests per Table I/II condition for the tracking term (0: upstream task only)")
+    ap.add_argument("--tracking-steps", type=int, default=FULL["steps"], help="control steps per tracking test")
+    ap.add_argument("--tracking-seed", type=int, default=SELECTION_TRACKING_BASE,
+                    help=f"first tracking seed (test j of condition i: seed + 1000 i + j; default "
+                         f"{SELECTION_TRACKING_BASE}, in the selection block)")
+    args = ap.parse_args(argv)
+    if args.tracking_tests < 0 or args.tracking_steps < 1:
+        ap.error("--tracking-tests must be >= 0 and --tracking-steps >= 1")
+    if args.tracking_tests == 0:
+        return cmd_select(args)
+    last = test_seed(args.tracking_seed, len(paper_rows()) - 1, args.tracking_tests - 1)
+    fn = functools.partial(run_paper_tracking, tests=args.tracking_tests, steps=args.tracking_steps,
+                           seed=args.tracking_seed)
+    return cmd_select(args, tracking=fn, tracking_seeds=(args.tracking_seed, last),
+                      tracking_command=f"./bihap policy track --checkpoint CANDIDATE --tests {args.tracking_tests} "
+                                       f"--steps {args.tracking_steps} --seed {args.tracking_seed} --json")
 
 
 def ship_main(argv: list[str] | None = None) -> int:
