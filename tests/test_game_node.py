@@ -145,18 +145,25 @@ def test_continuous_scene_on_a_timer_of_sim_time(launch_node, probe):
     pose_pub = probe.publisher("/bihap/object/pose", PoseStamped, _qos(), wait_for_subscribers=1, timeout=20.0)
     clock_pub = probe.publisher("/clock", Clock, QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
     target = ContinuousTarget.make(GameConfig(scene="continuous"), 2)
-    sim = {"t": 50.0}
+    sim = {"t": 50.0, "away": None}  # away: None = the cube follows the goal; a yaw = it stays there
 
-    def tick():  # sim time at 2x from 50 s; the cube sits on the target's start
+    def tick():  # sim time at 2x from 50 s; the cube sits on the newest goal (the start goal before one)
         sim["t"] += 0.02
         m = Clock()
         m.clock.sec = int(sim["t"])
         m.clock.nanosec = int(round((sim["t"] - int(sim["t"])) * 1e9)) % 1_000_000_000
         clock_pub.publish(m)
-        pose_pub.publish(_pose(target(0.0), 0.0))
+        latest = goals.messages[-1:]
+        yaw = sim["away"] if sim["away"] is not None else (_yaw(latest[0]) if latest else target(0.0))
+        pose_pub.publish(_pose(yaw, 0.0))
 
     probe.node.create_timer(0.01, tick)
-    got = scores.wait_for(15, 30.0)
+    scores.wait_for(15, 30.0, predicate=lambda m: not math.isnan(m.error))
+    everything = scores.snapshot()
+    # the first ticks may come before the first pose (GREEN, no yaw): only as a prefix
+    first = next(i for i, m in enumerate(everything) if not math.isnan(m.error))
+    assert all(m.region == GREEN for m in everything[:first])
+    got = everything[first:]
     stamps = [stamp_to_seconds(m.header.stamp) for m in got]
     assert all(50.0 < s < 200.0 for s in stamps)                  # stamped on sim time
     # elapsed is sim time since the trial's first tick: one t0 = stamp - elapsed for every score, on
@@ -167,15 +174,19 @@ def test_continuous_scene_on_a_timer_of_sim_time(launch_node, probe):
     assert max(t0) - min(t0) < 1e-6, t0
     assert abs((t0[0] - 50.0) / 0.02 - round((t0[0] - 50.0) / 0.02)) < 1e-6 and t0[0] > 50.0, t0[0]
     assert all(m.elapsed >= 0.0 for m in got) and all(a < b for a, b in zip(stamps, stamps[1:]))
-    # the cube sits on the start goal: most ticks score (a tick may find no fresh pose on a loaded machine)
-    assert got[-1].fit_count >= len(got) // 2
-    # once the target has moved 0.1 rad away from the still cube: GREEN, no more points
-    far = next(k * DT for k in range(2000) if abs(target(k * DT) - target(0.0)) > 0.1)
-    late = scores.wait_for(1, 60.0, predicate=lambda m: m.elapsed > far + 0.05)[0]
-    assert late.region == GREEN and abs(late.error) > 0.1
+    # the cube is on the goal (a tick behind it: ~1 mrad of the 28 mrad tolerance), and from the first
+    # pose on the pose is never stale (one comes with each /clock tick): every step scores a point. (With the cube still at
+    # the start, only the steps of the first ~0.8 s of sim time could: a timing-dependent count, which
+    # a loaded machine's first ticks cut to 4 of 15 in a fresh-clone suite run.)
+    assert all(m.region == WHITE for m in got), [(m.region, m.error) for m in got]
+    assert [m.fit_count - got[0].fit_count for m in got] == list(range(len(got)))
+    # the cube 0.5 rad away from the goal: GREEN, no more points
+    sim["away"] = _yaw(goals.messages[-1]) + 0.5
+    late = scores.wait_for(2, 60.0, predicate=lambda m: m.elapsed > 1.0 and abs(m.error) > 0.1)
+    assert all(m.region == GREEN for m in late[:2]) and late[0].fit_count == late[1].fit_count
     g = [_yaw(m) for m in goals.snapshot() if m.header.stamp.sec >= 50]
     assert g[0] == pytest.approx(target(0.0), abs=1e-6)
-    assert max(abs(y - target(0.0)) for y in g) > 0.02
+    assert max(abs(y - target(0.0)) for y in g) > 0.02          # the target moves
 
 
 def test_invalid_parameters_exit_2_and_runtime_changes_are_validated(launch_node, probe):
