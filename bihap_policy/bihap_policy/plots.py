@@ -139,12 +139,14 @@ def plot_runs(run_dirs: list[Path], png_path: Path, window: int = 5, names: list
     legend_rows = (len(run_dirs) + 3 + 1) // 2  # the runs and the three line styles, two columns
     height = 3.8 + 0.17 * legend_rows
     fig, axes = plt.subplots(1, 2, figsize=(10, height), sharey=True)
+    # one colour per run: tab10 repeats past ten runs, tab20 gives twenty
+    palette = plt.get_cmap("tab10" if len(run_dirs) <= 10 else "tab20")
     handles = []
     for i, run in enumerate(run_dirs):
         rows = list(csv.DictReader((Path(run) / "metrics.csv").open()))
         if not rows:
             continue
-        colour = f"C{i}"
+        colour = palette(i % palette.N)
         steps0, wall0 = warm_start_offset(Path(run))  # a warm-started run continues its source's axes
         for ax, x in [(axes[0], [(steps0 + float(r["env_steps"])) / 1e6 for r in rows]),
                       (axes[1], [(wall0 + float(r["wall_time_s"])) / 3600 for r in rows])]:
@@ -164,7 +166,7 @@ def plot_runs(run_dirs: list[Path], png_path: Path, window: int = 5, names: list
     fig.suptitle("training runs (periodic evaluations on each run's own env, uniform goals)")
     fig.tight_layout(rect=(0, (0.17 * legend_rows + 0.1) / height, 1, 1))
     fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=7, frameon=False)
-    fig.savefig(png_path, dpi=110)
+    fig.savefig(png_path, dpi=110, bbox_inches="tight")  # long run labels widen the legend past the axes
     plt.close(fig)
 
 
