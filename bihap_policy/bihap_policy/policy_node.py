@@ -89,8 +89,10 @@ class PolicyNode(Node):
         # watchdog instead, ~60 s)
         self.create_timer(0.01, self._check_held, clock=Clock(clock_type=ClockType.STEADY_TIME))
         meta = self.policy.metadata
-        self.get_logger().info(f"policy_node up: {path or 'shipped policy'} "
-                               f"(env steps {meta.get('env_steps', '?')})")
+        steps = f"env steps {meta.get('env_steps', '?')}"
+        if meta.get("env_steps_in_all", meta.get("env_steps")) != meta.get("env_steps"):
+            steps = f"env steps {meta['env_steps_in_all']} in all, {meta['env_steps']} in its last run"
+        self.get_logger().info(f"policy_node up: {path or 'shipped policy'} ({steps})")
 
     # ----------------------------------------------------------- callbacks
     def _on_target(self, msg: PoseStamped) -> None:

@@ -72,7 +72,8 @@ def ship(checkpoint: Path, *, episodes: int = 200, seed: int = REPORT_BASE,
         "train_env_id": source["config"]["env_id"],
         "base_env": "gymnasium-robotics HandManipulateBlockRotateZ-v1 model",
         "algorithm": source["algorithm"],
-        "env_steps": counters["env_steps"], "episodes": counters.get("episodes"), "updates": counters.get("updates"),
+        "env_steps": counters["env_steps"], "env_steps_in_all": _env_steps_in_all(source),
+        "episodes": counters.get("episodes"), "updates": counters.get("updates"),
         "training_wall_time_s": round(wall, 1) if wall is not None else None,
         "training_resumes": counters.get("resumes"),
         "source_checkpoint": str(checkpoint), "source_checkpoint_sha256": sha256_of(checkpoint),
@@ -173,6 +174,15 @@ def _report_row(row: dict) -> dict:
           f"{stats['success_rate_0.05']:.3f}, hold {stats['hold_fraction']:.3f}, drops {stats['drop_rate']:.3f}"
           f"{extra}; score {row['score']:.3f}", flush=True)
     return row
+
+
+def _env_steps_in_all(source: dict) -> int:
+    """The checkpoint's env steps including every warm start's source before it
+    (:func:`bihap_policy.plots.source_in_all` of the config's ``extra.init_from``)."""
+    from bihap_policy.plots import source_in_all  # noqa: PLC0415 - plots is heavy for a CLI's start
+
+    init = (source["config"].get("extra") or {}).get("init_from") if isinstance(source["config"], dict) else None
+    return int(source["counters"]["env_steps"]) + (source_in_all(init)[0] if init else 0)
 
 
 def _training_source(checkpoint: Path) -> dict:

@@ -227,6 +227,13 @@ def test_ship_writes_policy_and_metadata_with_config_changes(tmp_path) -> None:
     assert on_disk["evaluation"]["standard_rotate_z"]["episodes"] == 2
     assert len(on_disk["tracking"]["rows"]) > 0
     assert Policy.load(out).act(np.zeros(61), np.r_[np.zeros(3), 1.0, 0, 0, 0]).shape == (20,)
+    assert on_disk["env_steps_in_all"] == on_disk["env_steps"]  # from scratch
+    # a warm start from it: the env steps in all add the source's
+    warm = tmp_path / "warm"
+    assert train_main(["--run-dir", str(warm), "--total-steps", "60", "--quiet", "--set", *TINY,
+                       f"init_from={run / 'last.pt'}"]) == 0
+    meta2 = ship(warm / "last.pt", episodes=2, out=tmp_path / "shipped2" / "policy.pt")
+    assert meta2["env_steps_in_all"] == meta2["env_steps"] + on_disk["env_steps"] > meta2["env_steps"]
 
 
 def test_rolling_mean_is_trailing() -> None:
