@@ -81,6 +81,18 @@ def test_tracking_table_lines_show_ours_paper_and_ratio():
     assert "| 0.25 | 0.1 | 0.0975 | 0.0650 | 1.50 |" in text
 
 
+def test_a_row_counts_tipped_tests_apart_from_dropped_ones():
+    t = np.arange(51) * 0.04
+    goal = 0.25 * np.sin(0.1 * np.arange(51))
+    runs = [exp_policy_tracking.TrackRun(t, goal, goal + 0.01, dropped=False),
+            exp_policy_tracking.TrackRun(t, goal, goal + 2.0, dropped=False, tipped=True),
+            exp_policy_tracking.TrackRun(t, goal, goal + 1.0, dropped=True, tipped=True)]  # fell: a drop
+    ours = exp_policy_tracking.row_metrics(runs, "sine", 0.25)
+    assert (ours["drops"], ours["tipped"]) == (1, 1)
+    text = "\n".join(exp_policy_tracking.table_lines(_fake_tracking_result()))
+    assert "| tests | drops | tipped |" in text and "tipped: tests in which the cube tilted past 45°" in text
+
+
 def test_jsonable_turns_nan_and_numpy_into_json():
     out = experiments.jsonable({"a": float("nan"), "b": np.float64(2.5), "c": [np.int64(3), math.inf],
                                 "d": Path("/x")})

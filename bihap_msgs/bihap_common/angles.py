@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["is_finite", "yaw_from_quaternion", "yaw_to_quaternion", "wrap_angle", "unwrap"]
+__all__ = ["is_finite", "yaw_from_quaternion", "yaw_to_quaternion", "tilt_from_quaternion", "wrap_angle", "unwrap"]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -41,6 +41,18 @@ def yaw_from_quaternion(x: float, y: float, z: float, w: float, *, min_norm_sq: 
     siny = 2.0 * (w * z + x * y)
     cosy = w * w + x * x - y * y - z * z
     return math.atan2(siny, cosy)
+
+
+def tilt_from_quaternion(x: float, y: float, z: float, w: float) -> float:
+    """Tilt (rad, in [0, pi]) of a quaternion in ROS order (x, y, z, w): the angle between the
+    body's +z axis and the world's +z, ``acos(1 - 2(x^2 + y^2) / |q|^2)``. 0 for a pure yaw; pi/2
+    for a cube lying on a side face. NaN for a non-finite or zero quaternion."""
+    if not is_finite(x, y, z, w):
+        return math.nan
+    norm_sq = x * x + y * y + z * z + w * w
+    if not norm_sq > 0.0 or not math.isfinite(norm_sq):
+        return math.nan
+    return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y) / norm_sq)))
 
 
 def yaw_to_quaternion(yaw: float) -> tuple[float, float, float, float]:

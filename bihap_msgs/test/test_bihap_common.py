@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from bihap_common.angles import unwrap, wrap_angle, yaw_from_quaternion, yaw_to_quaternion
+from bihap_common.angles import tilt_from_quaternion, unwrap, wrap_angle, yaw_from_quaternion, yaw_to_quaternion
 from bihap_common.node_main import EXECUTOR_ENV, EXECUTORS, executor_kind
 from bihap_common.params import Param, allowed_texts, exit_bad_parameters, parameter_error_line
 
@@ -434,3 +434,16 @@ def test_observation_key_is_episode_step_and_stamp_ns() -> None:
     assert observation_key(obs(2, 0, 4, 40_000_000)) == observation_key(obs(2, 0, 4, 40_000_000))
     assert observation_key(obs(2, 0, 4, 40_000_000)) != observation_key(obs(2, 0, 4, 80_000_000))
     assert observation_key(obs(2, 0, 4, 40_000_000)) != observation_key(obs(3, 0, 4, 40_000_000))
+
+
+def test_tilt_is_zero_for_any_yaw_and_the_angle_of_a_roll_or_pitch():
+    for yaw in (-3.0, 0.0, 1.2, math.pi):
+        assert tilt_from_quaternion(*yaw_to_quaternion(yaw)) == pytest.approx(0.0, abs=1e-7)
+    for angle in (0.3, math.pi / 2, 2.5):
+        roll = (math.sin(angle / 2), 0.0, 0.0, math.cos(angle / 2))
+        pitch = (0.0, 3 * math.sin(angle / 2), 0.0, 3 * math.cos(angle / 2))  # not normalised
+        assert tilt_from_quaternion(*roll) == pytest.approx(angle, abs=1e-9)
+        assert tilt_from_quaternion(*pitch) == pytest.approx(angle, abs=1e-9)
+    assert math.isnan(tilt_from_quaternion(0.0, 0.0, 0.0, 0.0))
+    assert math.isnan(tilt_from_quaternion(math.nan, 0.0, 0.0, 1.0))
+

@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from bihap_common.angles import tilt_from_quaternion
 from bihap_common.qos import recorded_stream_qos
 from bihap_common.stamps import stamp_to_ns
 from bihap_eval import metrics, paper
@@ -334,12 +335,19 @@ ActFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 @dataclass
 class TrackRun:
-    """One test's time series: t (s), goal and object yaw (rad), dropped flag."""
+    """One test's time series: t (s), goal and object yaw (rad), dropped flag, and whether the
+    cube tipped (tilted past :data:`TIP_TILT_RAD` at some step without falling: its yaw then
+    says little, and the drop test, the cube's height, does not see it)."""
 
     t: np.ndarray
     goal: np.ndarray
     yaw: np.ndarray
     dropped: bool
+    tipped: bool = False
+
+
+TIP_TILT_RAD = math.radians(45.0)
+"""Tilt (rad) past which a test counts as ``tipped``: the cube's top face turned half way to a side."""
 
 
 def align_branch(goal: np.ndarray, yaw: np.ndarray) -> np.ndarray:
@@ -365,16 +373,18 @@ def run_tracking_test(sim: Any, act: ActFn, waveform: str, amplitude: float, ome
     sim.set_goal_yaw(sched.yaw(0), near_object=True)  # the target as the sim node sets EF_t: the short way
     st = sim.state()
     t, goal, yaw = [0.0], [sched.yaw(0)], [st.object_yaw]
-    dropped = False
+    dropped = tipped = False
     for k in range(steps):
         a = act(st.observation, st.goal)
         sim.set_goal_yaw(sched.yaw(k + 1), near_object=True)
         st = sim.step(a)
         dropped |= st.dropped
+        w, x, y, z = st.observation[57:61]  # the cube's quaternion, MuJoCo order
+        tipped |= tilt_from_quaternion(x, y, z, w) > TIP_TILT_RAD
         t.append((k + 1) * CONTROL_DT)
         goal.append(sched.yaw(k + 1))
         yaw.append(st.object_yaw)
-    return TrackRun(np.asarray(t), align_branch(goal, yaw), np.asarray(yaw), dropped)
+    return TrackRun(np.asarray(t), align_branch(goal, yaw), np.asarray(yaw), dropped, tipped)
 
 
 #: Per-test values that a row sums instead of averaging.
@@ -424,6 +434,7 @@ def row_metrics(runs: list[TrackRun], waveform: str, amplitude: float,
         if k != "rmse":
             res[f"{k}_undefined"] = int((~ok).sum())
     res["drops"] = int(sum(r.dropped for r in runs))
+    res["tipped"] = int(sum(r.tipped and not r.dropped for r in runs))  # tipped, but not dropped
     return res
 
 
@@ -575,7 +586,7 @@ def ship_main(argv: list[str] | None = None) -> int:
 
 # ------------------------------------------------------------------ analysis (bag only)
 def extract_tests(bag: Path, plans: list[TrackingTestPlan], steps: int) -> list[dict]:
-    """Per test: t (s), goal and object yaw (rad), dropped flag, missing goals; from the bag."""
+    """Per test: t (s), goal and object yaw (rad), dropped and tipped flags, missing goals; from the bag."""
 
     sig = extract_signals(bag, names=["target_yaw"])
     tgt = sig.series.get("target_yaw")
@@ -591,17 +602,18 @@ def extract_tests(bag: Path, plans: list[TrackingTestPlan], steps: int) -> list[
         if int(o.episode) not in wanted or int(o.step) > steps:
             continue
         ns = stamp_to_ns(o.header.stamp)
-        by_episode.setdefault(int(o.episode), {})[int(o.step)] = (ns, float(o.object_yaw),
-                                                                  bool(o.object_dropped))
+        x, y, z, w = o.object_orientation
+        by_episode.setdefault(int(o.episode), {})[int(o.step)] = (ns, float(o.object_yaw), bool(o.object_dropped),
+                                                                  tilt_from_quaternion(x, y, z, w) > TIP_TILT_RAD)
     out = []
     for p in plans:
         obs = by_episode.get(p.episode, {})
-        t, goal, yaw, missing, dropped = [], [], [], 0, False
+        t, goal, yaw, missing, dropped, tipped = [], [], [], 0, False, False
         for k in range(steps + 1):
             if k not in obs:
                 missing += 1
                 continue
-            ns, y, d = obs[k]
+            ns, y, d, tip = obs[k]
             g = goal_by_ns.get(ns)
             if g is None:
                 # a stamp off by the float rounding of the stamps (< 1 µs)
@@ -613,9 +625,10 @@ def extract_tests(bag: Path, plans: list[TrackingTestPlan], steps: int) -> list[
             goal.append(g)
             yaw.append(y)
             dropped |= d
+            tipped |= tip
         yaw_a = np.asarray(yaw, dtype=float)
         goal_a = align_branch(np.asarray(goal, dtype=float), yaw_a)
-        out.append({"t": np.asarray(t), "goal": goal_a, "yaw": yaw_a, "dropped": dropped,
+        out.append({"t": np.asarray(t), "goal": goal_a, "yaw": yaw_a, "dropped": dropped, "tipped": tipped,
                     "missing": missing})
     return out
 
@@ -627,7 +640,7 @@ def tracking_rows_from_bag(bag: Path, rows: list[dict], plans: list[TrackingTest
     results = []
     for i, row in enumerate(rows):
         idx = [n for n, p in enumerate(plans) if p.row == i]
-        runs = [TrackRun(series[n]["t"], series[n]["goal"], series[n]["yaw"], series[n]["dropped"])
+        runs = [TrackRun(series[n]["t"], series[n]["goal"], series[n]["yaw"], series[n]["dropped"], series[n]["tipped"])
                 for n in idx if series[n]["t"].size > 10]
         per = per_test_metrics(runs, row["waveform"], row["amplitude"]) if runs else {}
         ours = row_metrics(runs, row["waveform"], row["amplitude"], per) if runs else {}
@@ -761,8 +774,8 @@ def table_lines(result: dict) -> list[str]:
         lines += [f"Table {table} ({rows[0]['waveform']}, ω per control step; the interval: bootstrap over "
                   "tests of the mean" + ("; censored rise: a step never reached counts to the next edge"
                                          if table == "II" else "") + ")", "",
-                  f"| A (rad) | ω | {head} |{extra} tests | drops |",
-                  "|---|---|" + "---|" * (3 * len(keys) + (3 if extra else 0)) + "---|---|"]
+                  f"| A (rad) | ω | {head} |{extra} tests | drops | tipped |",
+                  "|---|---|" + "---|" * (3 * len(keys) + (3 if extra else 0)) + "---|---|---|"]
         for r in rows:
             cells = []
             for k in keys:
@@ -774,8 +787,10 @@ def table_lines(result: dict) -> list[str]:
                           f"{r['ours'].get('steps_reached', '–')} / {r['ours'].get('steps_total', '–')}",
                           f"{fmt_cell(r['ours'].get('delay_10'), 3)} / {fmt_cell(r['ours'].get('delay_50'), 3)}"]
             lines.append(f"| {r['amplitude']:g} | {r['omega']:g} | " + " | ".join(cells)
-                         + f" | {r['tests']} | {r['ours'].get('drops', '')} |")
+                         + f" | {r['tests']} | {r['ours'].get('drops', '')} | {r['ours'].get('tipped', '–')} |")
         lines.append("")
+    lines += ["tipped: tests in which the cube tilted past 45° without falling (its yaw then says little; "
+              "the drop test, the cube's height, does not count them).", ""]
     return lines
 
 
