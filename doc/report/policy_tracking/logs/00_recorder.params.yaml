@@ -1,4 +1,4 @@
 /**:
   ros__parameters:
-    output: /work/main/out/report24/bags/policy_tracking
+    output: /work/main/out/report24b/bags/policy_tracking
     poll_period: 0.1
