@@ -106,14 +106,14 @@ def select(candidates: list[Path], *, episodes: int = 200, seed: int = SELECTION
     ``tracking(act)``: Table I/II-style rows (``bihap_eval``'s ``run_paper_tracking``, picklable
     for the workers) on seeds ``tracking_seeds`` = (first, last), which must lie in the selection
     block too: the score then adds :func:`tracking_score` (:data:`SELECTION_RULE_TRACKING`). The
-    tracking *tables* we report use the report block and never take part.
+    tracking *tables* we report (seeds 2,000,000+) never take part.
     """
     if block_of(seed) != "selection":
         raise ValueError(f"seed {seed} is not in the selection block ({SELECTION_BASE}...)")
     if tracking is not None:
         if tracking_seeds is None or any(block_of(s) != "selection" for s in tracking_seeds):
             raise ValueError(f"tracking seeds {tracking_seeds} must lie in the selection block "
-                             f"({SELECTION_BASE}...): the tracking tables use the report block")
+                             f"({SELECTION_BASE}...): the reported tracking tables use 2,000,000+")
         lo, hi = tracking_seeds
         if lo <= seed + episodes - 1 and seed <= hi:
             raise ValueError(f"tracking seeds {lo}..{hi} overlap the selection episodes {seed}..{seed + episodes - 1}")
@@ -179,7 +179,7 @@ def _report_row(row: dict) -> dict:
 def _env_steps_in_all(source: dict) -> int:
     """The checkpoint's env steps including every warm start's source before it
     (:func:`bihap_policy.plots.source_in_all` of the config's ``extra.init_from``)."""
-    from bihap_policy.plots import source_in_all  # noqa: PLC0415 - plots is heavy for a CLI's start
+    from bihap_policy.plots import source_in_all  # noqa: PLC0415 - only ship needs it
 
     init = (source["config"].get("extra") or {}).get("init_from") if isinstance(source["config"], dict) else None
     return int(source["counters"]["env_steps"]) + (source_in_all(init)[0] if init else 0)
