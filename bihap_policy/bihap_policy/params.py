@@ -18,8 +18,8 @@ PARAMETERS: tuple[Param, ...] = (
           1, 16, read_only=True),
     Param("target_timeout", 0.5, "EF_t targets older than this (s) before the observation are stale", 0.0, 60.0),
     Param("wait_for_target", False, "lockstep: hold an observation until a target stamped at or after it arrives"),
-    Param("target_wait", 0.5, "with wait_for_target: longest wall-clock wait (s) before using the sim's goal",
-          0.0, 10.0),
+    Param("target_wait", 2.0, "with wait_for_target: longest wall-clock wait (s) before using the sim's goal "
+          "(above the reference generator's 0.5 s late-reader resend at a lockstep graph's start)", 0.0, 10.0),
 )
 
 
@@ -34,7 +34,7 @@ class PolicyNodeConfig:
     torch_threads: int = 1
     target_timeout: float = 0.5
     wait_for_target: bool = False
-    target_wait: float = 0.5
+    target_wait: float = 2.0
 
 
 def policy_node_config(values: Mapping[str, Any]) -> PolicyNodeConfig:
