@@ -34,6 +34,8 @@ def test_every_command_row_names_a_function_that_exists(name: str):
 def test_two_word_rows_are_chosen_before_the_one_word_row():
     name, cmd, rest = COMMANDS.lookup(["policy", "ship", "--checkpoint", "x.pt"])
     assert name == "policy ship" and rest == ["--checkpoint", "x.pt"]
+    name, cmd, rest = COMMANDS.lookup(["policy", "select", "--tracking-tests", "10"])
+    assert (name, cmd.target) == ("policy select", "bihap_eval.experiments.policy_tracking:select_main")
     name, cmd, rest = COMMANDS.lookup(["policy", "eval", "--episodes", "5"])
     assert name == "policy" and rest == ["eval", "--episodes", "5"]
     assert COMMANDS.lookup(["no-such-command"]) is None
