@@ -46,6 +46,7 @@ from scipy.optimize import minimize_scalar
 __all__ = [
     'FIT_TOLERANCE_RAD',
     'HOLD_TIME_S',
+    'TIP_TILT_RAD',
     'PhaseLag',
     'Step',
     'count_completions',
@@ -67,6 +68,10 @@ __all__ = [
 FIT_TOLERANCE_RAD: float = math.radians(1.6)
 #: Hold time after which a target counts as completed (paper section IV), in s.
 HOLD_TIME_S: float = 1.6
+#: Tilt (rad) past which a test or trial counts as ``tipped``: the cube's top face turned half way
+#: to a side without the cube falling (its yaw then says little; the drop test, the cube's height,
+#: does not see it).
+TIP_TILT_RAD: float = math.radians(45.0)
 
 
 def _as_1d(name: str, x: ArrayLike) -> NDArray[np.float64]:

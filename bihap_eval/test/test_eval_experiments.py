@@ -115,6 +115,19 @@ def test_progress_line_has_rate_and_eta():
     assert "50/100 steps" in line and "5.0 steps/s" in line and "ETA    10 s" in line
 
 
+def test_game_table_says_how_often_the_cube_fell_and_tipped():
+    trials = _synthetic_game(10.0)
+    for i, t in enumerate(trials):
+        t.update(dropped=i % 10 == 0, tipped=i % 10 == 1)  # 10 and 10 of 100
+    result = {"rows": exp_game.table_iii(trials), "model": exp_game.mixed_model(trials), "over_ros_graph": True,
+              "trial_duration_s": 30.0, "trials": trials}
+    text = "\n".join(exp_game.table_lines(result))
+    assert "The cube fell in 10 of 100 trials; it tipped past 45° without falling in 10." in text
+    for t in trials:
+        del t["tipped"]  # a result from before tipped trials were counted
+    assert "The cube fell in 10 of 100 trials." in "\n".join(exp_game.table_lines(result))
+
+
 def test_params_file_keeps_types(tmp_path: Path):
     import yaml
 

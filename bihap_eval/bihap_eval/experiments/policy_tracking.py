@@ -336,7 +336,7 @@ ActFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 @dataclass
 class TrackRun:
     """One test's time series: t (s), goal and object yaw (rad), dropped flag, and whether the
-    cube tipped (tilted past :data:`TIP_TILT_RAD` at some step without falling: its yaw then
+    cube tipped (tilted past :data:`bihap_eval.metrics.TIP_TILT_RAD` at some step without falling: its yaw then
     says little, and the drop test, the cube's height, does not see it)."""
 
     t: np.ndarray
@@ -345,9 +345,6 @@ class TrackRun:
     dropped: bool
     tipped: bool = False
 
-
-TIP_TILT_RAD = math.radians(45.0)
-"""Tilt (rad) past which a test counts as ``tipped``: the cube's top face turned half way to a side."""
 
 
 def align_branch(goal: np.ndarray, yaw: np.ndarray) -> np.ndarray:
@@ -380,7 +377,7 @@ def run_tracking_test(sim: Any, act: ActFn, waveform: str, amplitude: float, ome
         st = sim.step(a)
         dropped |= st.dropped
         w, x, y, z = st.observation[57:61]  # the cube's quaternion, MuJoCo order
-        tipped |= tilt_from_quaternion(x, y, z, w) > TIP_TILT_RAD
+        tipped |= tilt_from_quaternion(x, y, z, w) > metrics.TIP_TILT_RAD
         t.append((k + 1) * CONTROL_DT)
         goal.append(sched.yaw(k + 1))
         yaw.append(st.object_yaw)
@@ -602,9 +599,8 @@ def extract_tests(bag: Path, plans: list[TrackingTestPlan], steps: int) -> list[
         if int(o.episode) not in wanted or int(o.step) > steps:
             continue
         ns = stamp_to_ns(o.header.stamp)
-        x, y, z, w = o.object_orientation
-        by_episode.setdefault(int(o.episode), {})[int(o.step)] = (ns, float(o.object_yaw), bool(o.object_dropped),
-                                                                  tilt_from_quaternion(x, y, z, w) > TIP_TILT_RAD)
+        tip = tilt_from_quaternion(*o.object_orientation) > metrics.TIP_TILT_RAD  # ROS order (x, y, z, w)
+        by_episode.setdefault(int(o.episode), {})[int(o.step)] = (ns, float(o.object_yaw), bool(o.object_dropped), tip)
     out = []
     for p in plans:
         obs = by_episode.get(p.episode, {})

@@ -370,6 +370,12 @@ def table_lines(result: dict) -> list[str]:
                          f"{_frac(r)} | {_steps(r)} |")
     lines += ["", "Fit counts compare only between trials of equal length: the paper does not state its "
               "trial length, so no ours / paper ratio is shown (the JSON's ratio_mean assumes equal lengths).", ""]
+    trials = result.get("trials") or []
+    if trials and "dropped" in trials[0]:
+        fell = sum(bool(t.get("dropped")) for t in trials)
+        tipped = (f"; it tipped past 45° without falling in {sum(bool(t.get('tipped')) for t in trials)}"
+                  if "tipped" in trials[0] else "")
+        lines += [f"The cube fell in {fell} of {len(trials)} trials{tipped}.", ""]
     m = result["model"]
     f = m["feedback"]
     if m.get("error"):

@@ -105,7 +105,7 @@ from typing import Any
 
 import numpy as np
 
-from bihap_common.angles import yaw_from_quaternion
+from bihap_common.angles import tilt_from_quaternion, yaw_from_quaternion
 from bihap_common.graph_match import reaches_wanted_reader
 from bihap_common.qos import recorded_stream_qos
 from bihap_common.serialized_stamped import StampedTailReader
@@ -117,6 +117,7 @@ from bihap_eval.game.game import yaw_of
 from bihap_eval.game.rules import GameConfig, play, wrap_angle
 from bihap_eval.graph.client import EventsNode
 from bihap_eval.graph.runner import Graph, GraphClient, NodeSpec, Progress, wait_on_condition
+from bihap_eval.metrics import TIP_TILT_RAD
 from bihap_sim.hand_sim import CONTROL_DT
 
 #: Log lines of a step that waited out a timeout instead of its answer (each node throttles them
@@ -168,6 +169,7 @@ class TrialPlan:
     t_end_ns: int = -1
     node_fit_count: int = -1
     dropped: bool = False
+    tipped: bool = False  #: tilted past metrics.TIP_TILT_RAD at some step without falling
     wall_s: float = 0.0
     steps: int = 0
 
@@ -218,6 +220,7 @@ class GameConductor:
         self.obs_count = 0
         self.released = 0
         self.dropped_episodes: set[int] = set()
+        self.tipped_episodes: set[int] = set()
         self.step_wall: list[float] = []
         self._ef_reader = StampedTailReader(7)
         self._last_release: tuple[int, float, float] | None = None  # (stamp ns, yaw, monotonic s) of the last EF_t
@@ -278,6 +281,8 @@ class GameConductor:
             self.obs_count += 1
             if msg.object_dropped:
                 self.dropped_episodes.add(int(msg.episode))
+            elif tilt_from_quaternion(*msg.object_orientation) > TIP_TILT_RAD:
+                self.tipped_episodes.add(int(msg.episode))
             self.b.pending = self.last_obs
             self.b.pending_since = now = time.monotonic()
             if self.b.released_at is not None:  # policy + sim: the release to this observation
@@ -561,6 +566,7 @@ def run_graph(opts: Options, plans: list[TrialPlan], duration: float | None, war
                     plan.node_fit_count = cond.b.score_fit
                     plan.steps = cond.released - r0 + 1
                 plan.dropped = plan.episode in cond.dropped_episodes
+                plan.tipped = plan.episode in cond.tipped_episodes and not plan.dropped
                 plan.wall_s = round(time.monotonic() - t_trial, 2)
                 tick()
             run_s = time.monotonic() - t_run
@@ -678,7 +684,7 @@ def trials_from_bag(bag: Path, plans: list[TrialPlan], duration: float | None, w
             "scene": p.scene, "subject": p.subject, "feedback": "on" if p.feedback else "off", "trial": p.rep,
             "seed": p.seed, "episode": p.episode, "t0_s": r.pop("t0_s"), "t0_is_reset_observation": t0 == p.t0_ns,
             "reset_observation_s": p.t0_ns * 1e-9 if p.t0_ns >= 0 else None,
-            **r, "dropped": p.dropped, "wall_s": p.wall_s,
+            **r, "dropped": p.dropped, "tipped": p.tipped, "wall_s": p.wall_s,
             "source": "simulated operator, ROS graph in lockstep (MuJoCo hand + policy), from the bag",
         })
     return rows
