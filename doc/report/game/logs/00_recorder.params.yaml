@@ -142,7 +142,7 @@
       \"off\", \"trial\": 3, \"seed\": 3}, {\"index\": 99, \"scene\": \"continuous\",
       \"subject\": \"E\", \"feedback\": \"off\", \"trial\": 4, \"seed\": 4}]", "bihap.game.config":
       "{\"trial_duration\": 30.0, \"warmup\": null}"}'
-    output: /work/main/out/report24/bags/game
+    output: /work/main/out/report24c/bags/game
     poll_period: 0.1
     topics:
     - /bihap/object/pose

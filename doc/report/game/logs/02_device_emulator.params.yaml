@@ -2,7 +2,7 @@
   ros__parameters:
     clock: lockstep
     imu_rate: 25.0
-    pty_link: /work/main/out/report24/game/device.pty
+    pty_link: /work/main/out/report24c/game/device.pty
     seed: 0
     torque_sensor_rate: 25.0
     transport: pty
