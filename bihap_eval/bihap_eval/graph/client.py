@@ -114,6 +114,7 @@ class GraphClient:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._logs: dict[str, MessageLog] = {}
+        self._closing = False
         self._thread = threading.Thread(target=self._spin, name=f"{name}-spin", daemon=True)
         self._thread.start()
 
@@ -125,9 +126,10 @@ class GraphClient:
         except ExternalShutdownException:
             pass
         except Exception:
-            if self.context.ok():
+            if self.context.ok() and not self._closing:
                 raise  # a failing callback, not a shutdown race
-            # (after close(): handles destroyed under the executor)
+            # (after close() began: executor.shutdown destroys its guard condition under a running
+            # handler, InvalidHandle, seen once in a fresh-clone suite run; or handles destroyed)
 
     def _poll(self, condition: Callable[[], Any], timeout: float, what: str) -> Any:
         """Re-check a graph condition at 20 Hz until true; ``error`` after ``timeout`` s."""
@@ -252,6 +254,7 @@ class GraphClient:
         waits for running callbacks, not for the spin thread to leave its wait set, and a node
         destroyed under that wait is a segfault of this process (seen once in a stressed suite
         run, in the wait's exit)."""
+        self._closing = True
         try:
             self.executor.shutdown(timeout_sec=5.0)
             self._thread.join(timeout=5.0)  # (spin() returns once the executor is shut down)
