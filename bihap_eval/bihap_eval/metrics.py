@@ -43,10 +43,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize_scalar
 
+from bihap_common.angles import tilt_from_quaternion
+
 __all__ = [
     'FIT_TOLERANCE_RAD',
     'HOLD_TIME_S',
     'TIP_TILT_RAD',
+    'is_tipped',
     'PhaseLag',
     'Step',
     'count_completions',
@@ -531,6 +534,12 @@ def fit_count(error: ArrayLike, tolerance: float = FIT_TOLERANCE_RAD) -> int:
     if not (tol >= 0.0 and math.isfinite(tol)):
         raise ValueError(f'tolerance must be finite and >= 0, got {tolerance}')
     return int(np.count_nonzero(np.abs(e) <= tol))
+
+
+def is_tipped(x: float, y: float, z: float, w: float) -> bool:
+    """True when the cube's orientation (quaternion, ROS order x, y, z, w) is tilted past
+    :data:`TIP_TILT_RAD` from upright (``bihap_common.angles.tilt_from_quaternion``)."""
+    return tilt_from_quaternion(x, y, z, w) > TIP_TILT_RAD
 
 
 #: Slack on the hold-time comparison (s): k * 0.04 s sums are not exact in floating point.

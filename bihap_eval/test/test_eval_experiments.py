@@ -81,6 +81,18 @@ def test_tracking_table_lines_show_ours_paper_and_ratio():
     assert "| 0.25 | 0.1 | 0.0975 | 0.0650 | 1.50 |" in text
 
 
+def test_is_tipped_past_45_degrees_of_roll_or_pitch_never_for_yaw():
+    from bihap_eval.metrics import is_tipped
+
+    def roll(deg):
+        h = math.radians(deg) / 2
+        return (math.sin(h), 0.0, 0.0, math.cos(h))
+
+    assert not is_tipped(*roll(44.0)) and is_tipped(*roll(46.0)) and is_tipped(0.0, math.sin(0.8), 0.0, math.cos(0.8))
+    assert not is_tipped(0.0, 0.0, math.sin(1.5), math.cos(1.5))  # a turn of 3 rad about z
+    assert not is_tipped(math.nan, 0.0, 0.0, 1.0)  # unknown is not tipped
+
+
 def test_a_row_counts_tipped_tests_apart_from_dropped_ones():
     t = np.arange(51) * 0.04
     goal = 0.25 * np.sin(0.1 * np.arange(51))

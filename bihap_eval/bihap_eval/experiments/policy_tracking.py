@@ -50,7 +50,6 @@ from typing import Any
 
 import numpy as np
 
-from bihap_common.angles import tilt_from_quaternion
 from bihap_common.qos import recorded_stream_qos
 from bihap_common.stamps import stamp_to_ns
 from bihap_eval import metrics, paper
@@ -346,7 +345,6 @@ class TrackRun:
     tipped: bool = False
 
 
-
 def align_branch(goal: np.ndarray, yaw: np.ndarray) -> np.ndarray:
     """``goal`` (rad) unwrapped and shifted by the multiple of 2π that puts it on ``yaw``'s branch.
 
@@ -376,8 +374,8 @@ def run_tracking_test(sim: Any, act: ActFn, waveform: str, amplitude: float, ome
         sim.set_goal_yaw(sched.yaw(k + 1), near_object=True)
         st = sim.step(a)
         dropped |= st.dropped
-        w, x, y, z = st.observation[57:61]  # the cube's quaternion, MuJoCo order
-        tipped |= tilt_from_quaternion(x, y, z, w) > metrics.TIP_TILT_RAD
+        w, x, y, z = st.achieved_goal[3:]  # the cube's quaternion, MuJoCo order
+        tipped |= metrics.is_tipped(x, y, z, w)
         t.append((k + 1) * CONTROL_DT)
         goal.append(sched.yaw(k + 1))
         yaw.append(st.object_yaw)
@@ -599,7 +597,7 @@ def extract_tests(bag: Path, plans: list[TrackingTestPlan], steps: int) -> list[
         if int(o.episode) not in wanted or int(o.step) > steps:
             continue
         ns = stamp_to_ns(o.header.stamp)
-        tip = tilt_from_quaternion(*o.object_orientation) > metrics.TIP_TILT_RAD  # ROS order (x, y, z, w)
+        tip = metrics.is_tipped(*o.object_orientation)  # ROS order (x, y, z, w)
         by_episode.setdefault(int(o.episode), {})[int(o.step)] = (ns, float(o.object_yaw), bool(o.object_dropped), tip)
     out = []
     for p in plans:
@@ -785,8 +783,8 @@ def table_lines(result: dict) -> list[str]:
             lines.append(f"| {r['amplitude']:g} | {r['omega']:g} | " + " | ".join(cells)
                          + f" | {r['tests']} | {r['ours'].get('drops', '')} | {r['ours'].get('tipped', '–')} |")
         lines.append("")
-    lines += ["tipped: tests in which the cube tilted past 45° without falling (its yaw then says little; "
-              "the drop test, the cube's height, does not count them).", ""]
+    lines += [f"tipped: tests in which the cube tilted past {math.degrees(metrics.TIP_TILT_RAD):g}° without "
+              "falling (its yaw then says little; the drop test, the cube's height, does not count them).", ""]
     return lines
 
 

@@ -55,6 +55,7 @@ from bihap_eval.experiments.game.in_process import HandSimPlant, LoopConfig, run
 from bihap_eval.game.game import yaw_of
 from bihap_eval.game.rules import GameConfig
 from bihap_eval.graph.runner import Progress
+from bihap_eval.metrics import TIP_TILT_RAD
 
 NAME = "game"
 SUBJECTS = "ABCDE"
@@ -373,7 +374,8 @@ def table_lines(result: dict) -> list[str]:
     trials = result.get("trials") or []
     if trials and "dropped" in trials[0]:
         fell = sum(bool(t.get("dropped")) for t in trials)
-        tipped = (f"; it tipped past 45° without falling in {sum(bool(t.get('tipped')) for t in trials)}"
+        tipped = (f"; it tipped past {math.degrees(TIP_TILT_RAD):g}° without falling in "
+                  f"{sum(bool(t.get('tipped')) for t in trials)}"
                   if "tipped" in trials[0] else "")
         lines += [f"The cube fell in {fell} of {len(trials)} trials{tipped}.", ""]
     m = result["model"]

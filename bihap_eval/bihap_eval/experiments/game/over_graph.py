@@ -105,7 +105,7 @@ from typing import Any
 
 import numpy as np
 
-from bihap_common.angles import tilt_from_quaternion, yaw_from_quaternion
+from bihap_common.angles import yaw_from_quaternion
 from bihap_common.graph_match import reaches_wanted_reader
 from bihap_common.qos import recorded_stream_qos
 from bihap_common.serialized_stamped import StampedTailReader
@@ -117,7 +117,7 @@ from bihap_eval.game.game import yaw_of
 from bihap_eval.game.rules import GameConfig, play, wrap_angle
 from bihap_eval.graph.client import EventsNode
 from bihap_eval.graph.runner import Graph, GraphClient, NodeSpec, Progress, wait_on_condition
-from bihap_eval.metrics import TIP_TILT_RAD
+from bihap_eval.metrics import is_tipped
 from bihap_sim.hand_sim import CONTROL_DT
 
 #: Log lines of a step that waited out a timeout instead of its answer (each node throttles them
@@ -281,7 +281,7 @@ class GameConductor:
             self.obs_count += 1
             if msg.object_dropped:
                 self.dropped_episodes.add(int(msg.episode))
-            elif tilt_from_quaternion(*msg.object_orientation) > TIP_TILT_RAD:
+            elif is_tipped(*msg.object_orientation):
                 self.tipped_episodes.add(int(msg.episode))
             self.b.pending = self.last_obs
             self.b.pending_since = now = time.monotonic()
