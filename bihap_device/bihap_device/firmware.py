@@ -21,11 +21,16 @@ Per loop iteration (``dt`` ~ 1 ms):
    * ``MODE_VELOCITY_PID`` (the paper): Uq = PID_velocity(w_t - w_f) exactly as SimpleFOC
      (P 0.2, I 20, D 0, Tustin integral clamped to the voltage limit, output clamp,
      1000 V/s output ramp).
-   * ``MODE_FEEDFORWARD`` (ours): Uq = R/Kt (J a_t + tau_f(w_t)) + Ke w_t (the voltage that
-     gives the wanted wheel acceleration a_t in the firmware's motor model, back-EMF
-     and friction compensated) + PID_velocity(LPF(w_t) - w_f). The PID corrects model
-     error only: its reference goes through the same low-pass filter as the
-     measurement, so the filter lag of the measured speed is not mistaken for an error.
+   * ``MODE_FEEDFORWARD`` (ours): Uq = R/Kt (J a_t + tau_f(w_m)) + Ke w_m + PID_velocity(LPF(w_m) - w_f):
+     the voltage that gives the wanted wheel acceleration a_t in the firmware's motor model,
+     back-EMF and friction compensated. w_m is the speed the wheel will have under that
+     voltage: the current lags a voltage step by the winding's L/R, so the wheel's speed is
+     the speed target w_t through a first-order lag of the believed L/R (:class:`CurrentLagModel`).
+     Compensating the back-EMF of w_t itself (the wheel is not there yet) would feed the
+     lag back as extra current: a zero in the torque response and ~40 % overshoot on a
+     torque step even with an exact model. The PID corrects model error only: its
+     reference goes through the same low-pass filter as the measurement, so the filter lag
+     of the measured speed is not mistaken for an error.
 6. **Vibration.** Uq += A V_vib sin(2 pi f t): a voltage carrier superposed on the wheel
    command (above the velocity loop's bandwidth, so the loop does not fight it).
 7. Uq clamped to +-voltage_limit (SimpleFOC ``move()``), applied to the motor.
@@ -54,7 +59,9 @@ from .simplefoc import LowPassFilter, PIDController, constrain
 
 DEFAULT_GAINS: dict[int, tuple[float, float, float]] = {
     p.MODE_VELOCITY_PID: (0.2, 20.0, 0.0),  # the paper (SimpleFOC velocity example)
-    p.MODE_FEEDFORWARD: (0.2, 2.0, 0.0),  # correction loop only: I/P = 10 rad/s, well damped
+    # correction loop only (I/P = 10 rad/s): a stiffer one (0.2, 2.0) rings with the speed filter's
+    # 10 ms lag and doubles the torque-step overshoot on the paper-calibrated device
+    p.MODE_FEEDFORWARD: (0.05, 0.5, 0.0),
 }
 """Velocity-PID gains (P V/(rad/s), I V/rad, D V*s/rad) per rendering mode."""
 
@@ -210,6 +217,28 @@ def speed_target_step(speed_target: float, torque: float, dt: float, *, inertia:
     return SpeedStep(target, accel, tau, limited)
 
 
+@dataclass
+class CurrentLagModel:
+    """The wheel speed a feed-forward voltage produces (rad/s): the speed target through the
+    current's first-order lag behind a voltage step, time constant ``tau`` = L/R of the believed
+    motor (s), discretised exactly for a target held over each loop step."""
+
+    tau: float
+    speed: float = 0.0
+
+    def __call__(self, target: float, dt: float) -> float:
+        """The modelled wheel speed after ``dt`` seconds towards ``target`` (rad/s)."""
+        if self.tau <= 0.0 or dt <= 0.0:
+            self.speed = target
+        else:
+            self.speed += (1.0 - math.exp(-dt / self.tau)) * (target - self.speed)
+        return self.speed
+
+    def reset(self, speed: float) -> None:
+        """Set the modelled speed (rad/s)."""
+        self.speed = speed
+
+
 @dataclass(frozen=True)
 class FirmwareConstants:
     """Fixed firmware constants (not changeable over the link).
@@ -267,6 +296,7 @@ class Firmware:
     _pid: PIDController = field(init=False, repr=False)
     _lpf: LowPassFilter = field(init=False, repr=False)
     _lpf_ref: LowPassFilter = field(init=False, repr=False)
+    _wheel_model: CurrentLagModel = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.config.validate(self.model.supply_voltage, self.limits)
@@ -279,6 +309,9 @@ class Firmware:
         self._lpf_ref = LowPassFilter(c.lpf_tf)
         self._lpf.reset(self.speed_filtered)
         self._lpf_ref.reset(self.speed_target)
+        m = self.model
+        self._wheel_model = CurrentLagModel(m.inductance / m.resistance if m.resistance > 0.0 else 0.0,
+                                            self.speed_target)
 
     # ------------------------------------------------------------------ host frames
 
@@ -373,8 +406,9 @@ class Firmware:
         self.speed_filtered = self._lpf(raw_velocity, dt)
         # 5. rendering mode
         if c.mode == p.MODE_FEEDFORWARD:
-            ff = m.resistance / m.kt * (m.inertia * accel + m.friction(target)) + m.ke * target
-            uq = ff + self._pid(self._lpf_ref(target, dt) - self.speed_filtered, dt)
+            wheel = self._wheel_model(target, dt)  # where the wheel will be, not the target itself
+            ff = m.resistance / m.kt * (m.inertia * accel + m.friction(wheel)) + m.ke * wheel
+            uq = ff + self._pid(self._lpf_ref(wheel, dt) - self.speed_filtered, dt)
         else:
             uq = self._pid(target - self.speed_filtered, dt)
         # 6. vibration

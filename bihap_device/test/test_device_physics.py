@@ -7,7 +7,7 @@ import pytest
 
 from bihap_device import protocol as p
 from bihap_device.emulator import DeviceEmulator, EmulatorOptions
-from bihap_device.firmware import FirmwareConfig
+from bihap_device.firmware import DEFAULT_GAINS, FirmwareConfig, f32
 from bihap_device.physics import FlywheelMotor, MotorParams
 
 
@@ -151,7 +151,7 @@ def test_config_switches_rendering_mode_and_is_acknowledged():
     emu.receive(p.encode(FirmwareConfig.for_mode(p.MODE_FEEDFORWARD).to_message()))
     status = [m for m in emu.pop_messages() if isinstance(m, p.Status)]
     assert status and status[-1].mode == p.MODE_FEEDFORWARD
-    assert emu.firmware.config.vel_i == 2.0
+    assert emu.firmware.config.vel_i == f32(DEFAULT_GAINS[p.MODE_FEEDFORWARD][1]) != f32(DEFAULT_GAINS[p.MODE_VELOCITY_PID][1])
 
 
 def test_vibration_shows_at_its_frequency():
