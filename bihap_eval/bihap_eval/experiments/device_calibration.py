@@ -211,6 +211,41 @@ def fit(start: PlantFit = START, *, max_evals: int = 300, progress: bool = True)
             "fit_s": round(time.monotonic() - t0, 1)}
 
 
+def _z_bounds() -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of the fit space (:func:`_to_z`)."""
+    lo = [BOUNDS[k][0] / 0.01 if k == "link_delay_s" else math.log(BOUNDS[k][0]) for k in PARAMS]
+    hi = [BOUNDS[k][1] / 0.01 if k == "link_delay_s" else math.log(BOUNDS[k][1]) for k in PARAMS]
+    return np.array(lo), np.array(hi)
+
+
+def global_search(samples: int, *, seed: int = 0, progress: bool = True) -> dict:
+    """Scrambled Sobol points over the whole fit space (:data:`BOUNDS`, log-uniform; the link delay
+    uniform), each scored by :func:`cost` on the fit seed: whether another basin than the local
+    fit's exists. ``samples`` is rounded up to a power of two (Sobol balance). The record: every
+    point, the best, the cost quantiles."""
+    from scipy.stats import qmc  # noqa: PLC0415 - lazy: scipy is slow to import
+
+    m = max(0, math.ceil(math.log2(max(samples, 1))))
+    lo, hi = _z_bounds()
+    points = qmc.scale(qmc.Sobol(len(PARAMS), scramble=True, seed=seed).random_base2(m), lo, hi)
+    history: list[dict] = []
+    t0 = time.monotonic()
+    for k, z in enumerate(points):
+        cand = _from_z(z)
+        history.append({"params": dataclasses.asdict(cand), "cost": cost(residuals(measure(cand)))})
+        if progress and ((k + 1) % 16 == 0 or k + 1 == len(points)):
+            best = min(history, key=lambda h: h["cost"])
+            print(f"[calibrate] global {k + 1}/{len(points)}: best cost {best['cost']:.2f} ("
+                  + ", ".join(f"{n} {v:.4g}" for n, v in best["params"].items())
+                  + f"), {time.monotonic() - t0:.0f} s", file=sys.stderr, flush=True)
+    costs = np.array([h["cost"] for h in history])
+    best = min(history, key=lambda h: h["cost"])
+    return {"sampler": "scipy.stats.qmc.Sobol (scrambled), log-uniform within BOUNDS", "seed": seed,
+            "samples": len(points), "best": best,
+            "cost_quantiles": {q: float(np.quantile(costs, float(q))) for q in ("0", "0.01", "0.1", "0.5")},
+            "history": history, "search_s": round(time.monotonic() - t0, 1)}
+
+
 def sensitivity(fitted: PlantFit, *, step: float = 0.10) -> list[dict]:
     """Each parameter ±``step`` (relative; link delay ±2 ms): the relative change of every metric."""
     base = measure(fitted)
@@ -245,12 +280,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--start", nargs=len(PARAMS), type=float, metavar=tuple(p.upper() for p in PARAMS),
                     help="start point (default START)")
     ap.add_argument("--no-sensitivity", action="store_true")
+    ap.add_argument("--global-samples", type=int, default=0, metavar="N",
+                    help="first score N Sobol points over the whole fit space (rounded up to a power of two) "
+                         "and start the local fit from the best of them and --start, whichever costs less")
     a = ap.parse_args(argv)
     start = PlantFit.from_vector(a.start) if a.start else START
     command = " ".join(["./bihap python -m bihap_eval.experiments.device_calibration", *(argv or sys.argv[1:])])
     began = {"command": command, "code": code_state(Path(__file__).resolve().parent),
              "date": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}
-    rec = {"provenance": began, **fit(start, max_evals=a.max_evals)}
+    searched = {}
+    if a.global_samples > 0:
+        searched = global_search(a.global_samples)
+        start_cost = cost(residuals(measure(start)))
+        searched["start_cost"] = start_cost
+        if searched["best"]["cost"] < start_cost:
+            start = PlantFit(**searched["best"]["params"])
+        searched["local_fit_from"] = dataclasses.asdict(start)
+    rec = {"provenance": began, **({"global": searched} if searched else {}), **fit(start, max_evals=a.max_evals)}
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(rec, indent=1))  # the fit itself first: validation and sensitivity follow
     fitted = PlantFit(**rec["fitted"])
