@@ -31,3 +31,14 @@ def test_global_search_covers_the_bounds_and_reports_the_cheapest_point(monkeypa
     # the resistance range is covered, not a corner: points below 2 and above 20 ohm
     rs = [h["params"]["resistance"] for h in rec["history"]]
     assert min(rs) < 2.0 and max(rs) > 20.0
+
+
+def test_a_device_with_an_undefined_metric_gets_a_finite_cost_above_every_defined_one(monkeypatch):
+    monkeypatch.setattr(dc, "measure", lambda fit, **_: fit)
+    monkeypatch.setattr(dc, "residuals", lambda fit: [{"relative_error": math.nan if fit.resistance > 10.0 else 0.5,
+                                                       "tolerance": 0.25}])
+    assert dc.score(dc.START) == math.log1p(4.0)
+    assert dc.score(dc.START.__class__(**{**dc.START.__dict__, "resistance": 20.0})) == dc.UNDEFINED_COST
+    rec = dc.global_search(64, progress=False)
+    assert rec["best"]["params"]["resistance"] <= 10.0 and rec["best"]["cost"] == math.log1p(4.0)
+    assert 0 < rec["undefined"] < 64

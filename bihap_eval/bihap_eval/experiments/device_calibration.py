@@ -166,6 +166,18 @@ def cost(rows: list[dict]) -> float:
     return float(sum(math.log1p((r["relative_error"] / r["tolerance"]) ** 2) for r in rows))
 
 
+UNDEFINED_COST = 1000.0
+"""The cost of a device on which a metric is undefined (a step never reached: no rise time, a NaN
+relative error): finite, so that the optimiser and the JSON record stay well-defined, and far
+above any defined cost (the committed fit's is ~12)."""
+
+
+def score(fit: PlantFit) -> float:
+    """:func:`cost` of ``fit`` on the fit seed, :data:`UNDEFINED_COST` where a metric is undefined."""
+    c = cost(residuals(measure(fit)))
+    return c if math.isfinite(c) else UNDEFINED_COST
+
+
 def _to_z(fit: PlantFit) -> np.ndarray:
     """Fit space: log of each parameter within its bounds (link delay: linear, in 10 ms units)."""
     z = []
@@ -192,7 +204,7 @@ def fit(start: PlantFit = START, *, max_evals: int = 300, progress: bool = True)
 
     def f(z: np.ndarray) -> float:
         cand = _from_z(z)
-        c = cost(residuals(measure(cand)))
+        c = score(cand)
         history.append({"params": dataclasses.asdict(cand), "cost": c})
         best = min(h["cost"] for h in history)
         if progress and (len(history) % 5 == 0 or len(history) == 1):
@@ -232,7 +244,7 @@ def global_search(samples: int, *, seed: int = 0, progress: bool = True) -> dict
     t0 = time.monotonic()
     for k, z in enumerate(points):
         cand = _from_z(z)
-        history.append({"params": dataclasses.asdict(cand), "cost": cost(residuals(measure(cand)))})
+        history.append({"params": dataclasses.asdict(cand), "cost": score(cand)})
         if progress and ((k + 1) % 16 == 0 or k + 1 == len(points)):
             best = min(history, key=lambda h: h["cost"])
             print(f"[calibrate] global {k + 1}/{len(points)}: best cost {best['cost']:.2f} ("
@@ -243,6 +255,7 @@ def global_search(samples: int, *, seed: int = 0, progress: bool = True) -> dict
     return {"sampler": "scipy.stats.qmc.Sobol (scrambled), log-uniform within BOUNDS", "seed": seed,
             "samples": len(points), "best": best,
             "cost_quantiles": {q: float(np.quantile(costs, float(q))) for q in ("0", "0.01", "0.1", "0.5")},
+            "undefined": int(np.sum(costs >= UNDEFINED_COST)),
             "history": history, "search_s": round(time.monotonic() - t0, 1)}
 
 
@@ -291,7 +304,7 @@ def main(argv: list[str] | None = None) -> int:
     searched = {}
     if a.global_samples > 0:
         searched = global_search(a.global_samples)
-        start_cost = cost(residuals(measure(start)))
+        start_cost = score(start)
         searched["start_cost"] = start_cost
         if searched["best"]["cost"] < start_cost:
             start = PlantFit(**searched["best"]["params"])
