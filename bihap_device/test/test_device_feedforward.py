@@ -10,6 +10,7 @@ from bihap_device import calibration
 from bihap_device import protocol as p
 from bihap_device.emulator import DeviceEmulator
 from bihap_device.firmware import DEFAULT_GAINS, CurrentLagModel
+from bihap_device.physics import MotorParams
 
 STEP = 0.01  # N*m
 
@@ -33,17 +34,21 @@ def _torque_step_peak(options) -> tuple[float, float]:
     return peak, sum(tail) / len(tail)
 
 
-def _paper_device(exact_model: bool, gains: tuple[float, float]):
-    o = calibration.paper_emulator_options(p.MODE_FEEDFORWARD)
-    o = dataclasses.replace(o, config=dataclasses.replace(o.config, vel_p=gains[0], vel_i=gains[1]),
-                            torque_sensor_params=dataclasses.replace(o.torque_sensor_params, noise=0.0))
+#: a low-resistance motor on which the winding's L/R (2 ms) matters: R 1 ohm, KV ~103 rpm/V (the
+#: slew calibration of doc/calibration/device_calibration_slew_1fb10e3.json), 12 V, no slew
+LOW_R_MOTOR = dataclasses.replace(MotorParams(), resistance=1.0, kt=0.0927, ke=0.0927, coulomb=1.06e-3)
+
+
+def _device(exact_model: bool, gains: tuple[float, float]):
+    o = calibration.device_options(LOW_R_MOTOR, 12.0, 0.0, p.MODE_FEEDFORWARD, sensor_noise=0.0)
+    o = dataclasses.replace(o, config=dataclasses.replace(o.config, vel_p=gains[0], vel_i=gains[1]))
     return dataclasses.replace(o, firmware_model=o.plant) if exact_model else o
 
 
 def test_a_torque_step_does_not_overshoot_with_an_exact_model():
     # the pure feed-forward path (no correction loop): compensating the target's back-EMF gave a
-    # peak of 1.41 x the step on this device; the wheel's own (lagged) speed gives 1.12 x
-    peak, settled = _torque_step_peak(_paper_device(True, (0.0, 0.0)))
+    # peak of 1.41 x the step on this motor; the wheel's own (lagged) speed gives 1.12 x
+    peak, settled = _torque_step_peak(_device(True, (0.0, 0.0)))
     assert settled == pytest.approx(-STEP, rel=0.03)
     assert peak < 1.2 * STEP
 
@@ -51,7 +56,7 @@ def test_a_torque_step_does_not_overshoot_with_an_exact_model():
 def test_the_default_correction_loop_keeps_the_step_overshoot_small_with_the_usual_model_error():
     # R +10 %, Kt -5 % (believed_model) and the mode's default gains: 1.32 x; the target's back-EMF
     # with the former gains (0.2, 2.0) peaked at 1.95 x
-    peak, settled = _torque_step_peak(_paper_device(False, DEFAULT_GAINS[p.MODE_FEEDFORWARD][:2]))
+    peak, settled = _torque_step_peak(_device(False, DEFAULT_GAINS[p.MODE_FEEDFORWARD][:2]))
     assert settled == pytest.approx(-STEP, rel=0.1)
     assert peak < 1.4 * STEP
 
