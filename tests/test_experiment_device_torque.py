@@ -52,26 +52,25 @@ def test_device_torque_quick_over_the_graph_from_the_bags(tmp_path: Path):
         assert row["ratio"]["rmse"] == pytest.approx(o["rmse"] / row["paper"]["rmse"])
         if row["signal"] == "sine":
             # the device renders the command: better than a motionless wheel (RMSE A/sqrt 2) where it can
-            # (our mode; the paper's where the sine's slope A ω stays within its torque slew: all four
-            # rows on the calibrated device), and never inverted (RMSE sqrt 2 A) even where a slew flattens it
+            # (our mode; the paper's where the sine's slope A ω stays within its torque slew), and never
+            # inverted (RMSE sqrt 2 A) even where the slew flattens the sine
             unslewed = row["mode"] == "feedforward" or a * row["omega"] <= calibration.PAPER_TORQUE_SLEW
             assert 0.0 < o["rmse"] < (a / math.sqrt(2) if unslewed else math.sqrt(2) * a), row
             if key not in stalled:  # (a window stalled in all three attempts measures the host)
                 assert 0.0 < o["latency"] < 0.15, row
-                plant = calibration.PAPER_PLANT  # back-EMF at the sine's speed extremes, V:
-                back_emf = plant.ke * a / (plant.inertia * row["omega"])
-                if row["mode"] == "feedforward" and back_emf < 0.9 * calibration.PAPER_VOLTAGE_LIMIT:
-                    # the emulated Wi-Fi link delays every sign change (where the wheel stays within its
-                    # voltage: the A 0.03, omega 8 sine needs 18.6 V, its clipped waveform has no
-                    # meaningful crossing delay)
+                if row["mode"] == "feedforward":  # the emulated Wi-Fi link delays every sign change
                     assert calibration.WIFI_DELAY_S <= o["crossing_delay"] < 0.05, row
         else:
             assert 0.0 < o["rmse"] < 2 * a and math.isfinite(o["rise_time"]), row
-    # on the paper-calibrated device the rise time grows with the step in the paper's mode (the wheel's
-    # back-EMF meets the 12 V limit within the square's speed swing, bihap_device/README.md): 0.097 /
-    # 0.217 s in-process; a device that rendered the step at once would rise in the same ~20 ms at both
-    sq = [("velocity_pid", "square", a, 5.0) for a in (0.01, 0.02)]
+    # the paper's mode slews its torque (rise time in proportion to the step); ours does not. (Not on
+    # the A = 0.02 square for ours: that swing uses the calibrated device's whole 12 V at its extremes,
+    # so a few rad/s of re-centring error or command jitter decide whether an edge saturates.)
+    sq = [(m, "square", a, 5.0) for m in ("velocity_pid", "feedforward") for a in (0.01, 0.02)]
     if not stalled & set(sq):
         pid = [by[("velocity_pid", "square", a, 5.0)]["rise_time"] for a in (0.01, 0.02)]
-        assert pid[1] > 1.5 * pid[0], pid
+        ff = by[("feedforward", "square", 0.01, 5.0)]["rise_time"]
+        # (a feed-forward path that slewed like the paper's mode would rise in about pid[0]: 0.8 of the
+        # 2 A step at 0.172 N*m/s is 0.093 s, 0.11 s measured; ours is ~0.02 s on an idle machine,
+        # 0.06 s seen loaded: 0.75 pid[0] ~ 0.08 s keeps both sides' margins)
+        assert pid[1] > 1.5 * pid[0] and ff < 0.75 * pid[0], (pid, ff)
     assert json.loads((tmp_path / "device_torque.json").read_text())["rows"][0]["ours"] == r["rows"][0]["ours"]

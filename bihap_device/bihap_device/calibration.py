@@ -9,15 +9,18 @@ residuals, validation on a disjoint seed block and the sensitivity, is
 ``doc/calibration/device_calibration.json``; ``bihap_device/README.md`` summarises it).
 
 - :data:`PAPER_PLANT`: R, Kt = Ke and the bearing friction of the BLDC (the rest as
-  :class:`~bihap_device.physics.MotorParams`): a low-KV, gimbal-class motor (KV ≈ 40 rpm/V,
-  3.5 Ω) whose back-EMF meets the 12 V limit inside the tests' speed swings, so Table V's rise
-  time grows with the step because the wheel runs out of voltage, not because of a slew.
-- :data:`PAPER_VOLTAGE_LIMIT` (V), :data:`PAPER_TORQUE_SLEW` (N·m/s, a slew of the commanded
-  torque in the paper's velocity-PID mode only; the fit left it at ~39 N·m/s, inactive at these
-  commands: a 0.04 N·m edge passes in 1 ms. An earlier fit, a local one from R 1 Ω, chose a
-  0.17 N·m/s slew on a KV-103 motor instead: ``doc/calibration/device_calibration_slew_1fb10e3.json``),
-  the firmware's speed limit at its hard limit and no momentum washout.
+  :class:`~bihap_device.physics.MotorParams`).
+- :data:`PAPER_VOLTAGE_LIMIT` (V), :data:`PAPER_TORQUE_SLEW` (N·m/s, the slew of the commanded
+  torque before it becomes the wheel's acceleration, in the paper's velocity-PID mode only: Table
+  V's rise time grows in proportion to the step; our feed-forward mode is another firmware path
+  and has none), the firmware's speed limit at its hard limit and no momentum washout.
 - :data:`PAPER_SENSOR_NOISE` (N·m rms): the rig torque sensor's noise (Eq. 9 takes the raw peak).
+- A global search over the same parameters (``doc/calibration/device_calibration_global_2789174.json``)
+  found a cheaper fit, a KV-40 gimbal-class motor at its 12 V limit without a slew (cost 6.83 against
+  11.87, Table IV 4 of 8 values within tolerance): it is not used, because its square response
+  contradicts the paper's description of its Fig. 8(b) ("rounded edges at transitions", a brief
+  overshoot after each step): at the voltage limit it renders no torque for 80–200 ms after each
+  edge and then jumps to the full step (``bihap_device/README.md``).
 - :data:`WIFI_MEAN_DELAY_S`, the mean one-way host -> device delay of the paper's link (fitted
   as a constant delay), emulated as :data:`WIFI_DELAY_S` + an exponential jitter of mean
   :data:`WIFI_JITTER_S` (an assumption: a quarter of the mean; the paper reports no spread).
@@ -33,13 +36,13 @@ from .physics import MotorParams
 from .sensors import TorqueSensorParams
 
 # fitted (doc/calibration/device_calibration.json, "fitted"); test_calibration checks they agree
-PAPER_RESISTANCE = 3.5339139479832524
-PAPER_KT = 0.23847977683834276
-PAPER_COULOMB = 1e-05
+PAPER_RESISTANCE = 0.9999888248954568
+PAPER_KT = 0.09265601174532047
+PAPER_COULOMB = 0.0010573743206571506
 PAPER_VOLTAGE_LIMIT = 12.0
-PAPER_TORQUE_SLEW = 38.867113127740744
-WIFI_MEAN_DELAY_S = 0.019487179178467283
-PAPER_SENSOR_NOISE = 7.98385490075206e-05
+PAPER_TORQUE_SLEW = 0.1716784779907787
+WIFI_MEAN_DELAY_S = 0.01013622232628084
+PAPER_SENSOR_NOISE = 0.0006402046590405975
 
 WIFI_JITTER_S = WIFI_MEAN_DELAY_S / 4.0
 """s: mean of the link's exponential extra delay (an assumption: the paper reports no spread)."""

@@ -35,7 +35,7 @@ def _torque_step_peak(options) -> tuple[float, float]:
 
 
 #: a low-resistance motor on which the winding's L/R (2 ms) matters: R 1 ohm, KV ~103 rpm/V (the
-#: slew calibration of doc/calibration/device_calibration_slew_1fb10e3.json), 12 V, no slew
+#: paper-calibrated device's motor, bihap_device.calibration), 12 V, no slew
 LOW_R_MOTOR = dataclasses.replace(MotorParams(), resistance=1.0, kt=0.0927, ke=0.0927, coulomb=1.06e-3)
 
 
