@@ -1,6 +1,6 @@
 /**:
   ros__parameters:
-    output: /tmp/w16/out/report21/bags/device_torque_velocity_pid
+    output: /work/main/out/report25c/bags/device_torque_velocity_pid
     poll_period: 0.1
     topics:
     - /bihap/feedback/command

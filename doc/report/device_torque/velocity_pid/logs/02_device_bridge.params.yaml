@@ -5,6 +5,6 @@
     speed_limit: 250.0
     state_rate: 100.0
     torque_rate_limit: 1000.0
-    url: /tmp/w16/out/report21/device_torque/velocity_pid/device.pty
+    url: /work/main/out/report25c/device_torque/velocity_pid/device.pty
     voltage_limit: 12.0
     washout_deadband: 250.0
