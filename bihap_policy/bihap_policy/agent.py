@@ -105,7 +105,13 @@ class DDPGAgent:
         }
 
     def load_state_dict(self, d: dict) -> None:
-        """Restore :meth:`state_dict` output; a state with other inputs is a ``ValueError``."""
+        """Restore :meth:`state_dict` output; a state with other inputs is a ``ValueError``.
+
+        The optimisers take their moments from ``d`` and their learning rates from this agent's
+        config (``cfg.actor_lr``, ``cfg.critic_lr``): ``torch.optim.Optimizer.load_state_dict``
+        would restore the saved run's rates too, so a warm start or a resume with ``--set
+        actor_lr=...`` trained at the old rate (before session 25).
+        """
         saved_relative = bool(d["inputs"].get("relative_quat", False))
         if saved_relative != self.inputs.relative_quat:
             raise ValueError(f"checkpoint inputs have relative_quat={saved_relative}, this run "
@@ -118,6 +124,9 @@ class DDPGAgent:
             c.load_state_dict(s)
         self.actor_opt.load_state_dict(d["actor_opt"])
         self.critic_opt.load_state_dict(d["critic_opt"])
+        for opt, lr in ((self.actor_opt, self.cfg.actor_lr), (self.critic_opt, self.cfg.critic_lr)):
+            for group in opt.param_groups:
+                group["lr"] = lr
         self.inputs.load_state_dict(d["inputs"])
         self.updates = int(d["updates"])
 

@@ -284,3 +284,34 @@ def test_a_drop_penalty_run_clips_its_td_target_to_the_wider_range(tmp_path) -> 
     cfg = TrainConfig(drop_penalty=2.0, reward_type="sparse", gamma=0.98)
     trainer = Trainer(tmp_path / "run", cfg, quiet=True)
     assert trainer.agent.q_low == pytest.approx(-3.0 / 0.02) and trainer.agent.q_high == 0.0
+
+
+def test_a_loaded_agent_trains_at_its_own_config_s_learning_rates() -> None:
+    """A warm start (or a resume with --set actor_lr=...) takes the optimisers' moments from the
+    checkpoint and the learning rates from its own config: torch's Optimizer.load_state_dict would
+    restore the saved rates, and a fine-tune at lr 0 moved the actor's weights by 0.24 (session 25)."""
+    rng = np.random.default_rng(2)
+    n = 64
+    batch = Batch(rng.normal(size=(n, 61)).astype(np.float32), rng.normal(size=(n, 7)).astype(np.float32),
+                  rng.uniform(-1, 1, (n, 20)).astype(np.float32), -rng.uniform(0, 3, n).astype(np.float32),
+                  rng.normal(size=(n, 61)).astype(np.float32))
+    torch.manual_seed(0)
+    source = DDPGAgent(TrainConfig(), (-100.0, 1.0))  # lr 1e-3, a few steps so the moments are not empty
+    source.inputs.update(batch.obs, batch.g)
+    for _ in range(3):
+        source.update(batch)
+    state = source.state_dict()
+    frozen = DDPGAgent(TrainConfig(actor_lr=0.0, critic_lr=0.0), (-100.0, 1.0))
+    frozen.load_state_dict(state)
+    assert [g["lr"] for g in frozen.actor_opt.param_groups] == [0.0]
+    assert [g["lr"] for g in frozen.critic_opt.param_groups] == [0.0]
+    before = torch.cat([p.detach().flatten().clone() for p in frozen.actor.parameters()])
+    for _ in range(4):  # policy_delay 2: the actor steps twice
+        frozen.update(batch)
+    after = torch.cat([p.detach().flatten() for p in frozen.actor.parameters()])
+    assert torch.equal(before, after)
+    slow = DDPGAgent(TrainConfig(actor_lr=1e-4, critic_lr=2e-4), (-100.0, 1.0))
+    slow.load_state_dict(state)
+    assert slow.actor_opt.param_groups[0]["lr"] == 1e-4 and slow.critic_opt.param_groups[0]["lr"] == 2e-4
+    # the moments came with the checkpoint
+    assert slow.actor_opt.state_dict()["state"][0]["step"] == source.actor_opt.state_dict()["state"][0]["step"]
