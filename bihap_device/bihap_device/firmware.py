@@ -234,10 +234,6 @@ class CurrentLagModel:
             self.speed += (1.0 - math.exp(-dt / self.tau)) * (target - self.speed)
         return self.speed
 
-    def reset(self, speed: float) -> None:
-        """Set the modelled speed (rad/s)."""
-        self.speed = speed
-
 
 @dataclass(frozen=True)
 class FirmwareConstants:
