@@ -224,15 +224,14 @@ def fit(start: PlantFit = START, *, max_evals: int = 300, progress: bool = True)
 
 
 def _z_bounds() -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bounds of the fit space (:func:`_to_z`)."""
-    lo = [BOUNDS[k][0] / 0.01 if k == "link_delay_s" else math.log(BOUNDS[k][0]) for k in PARAMS]
-    hi = [BOUNDS[k][1] / 0.01 if k == "link_delay_s" else math.log(BOUNDS[k][1]) for k in PARAMS]
-    return np.array(lo), np.array(hi)
+    """Lower and upper bounds of the fit space (:func:`_to_z` of :data:`BOUNDS`' ends)."""
+    return (_to_z(PlantFit(**{k: b[0] for k, b in BOUNDS.items()})),
+            _to_z(PlantFit(**{k: b[1] for k, b in BOUNDS.items()})))
 
 
 def global_search(samples: int, *, seed: int = 0, progress: bool = True) -> dict:
     """Scrambled Sobol points over the whole fit space (:data:`BOUNDS`, log-uniform; the link delay
-    uniform), each scored by :func:`cost` on the fit seed: whether another basin than the local
+    uniform), each scored by :func:`score` on the fit seed: whether another basin than the local
     fit's exists. ``samples`` is rounded up to a power of two (Sobol balance). The record: every
     point, the best, the cost quantiles."""
     from scipy.stats import qmc  # noqa: PLC0415 - lazy: scipy is slow to import
