@@ -31,7 +31,7 @@ def edge_response(fit: dc.PlantFit, amplitude: float, *, seed: int = dc.VALIDATI
                          link_delay_s=fit.link_delay_s, options=fit.options(p.MODE_VELOCITY_PID),
                          start_speed=te.swing_centre("square", amplitude, 5.0))
     edge = int(np.flatnonzero(np.diff(np.sign(trial.desired)) != 0)[0]) + 1
-    smooth = te._zero_phase_lowpass(trial.t, trial.measured)  # noqa: SLF001 - the tables' own filter
+    smooth = te.zero_phase_lowpass(trial.t, trial.measured)  # the tables' own filter
     t_edge = trial.t[edge]
     times = np.arange(-0.02, span_s, every_s)
     idx = [int(np.argmin(np.abs(trial.t - (t_edge + x)))) for x in times]

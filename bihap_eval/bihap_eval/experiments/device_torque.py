@@ -750,18 +750,18 @@ def trial_metrics(kind: str, amplitude: float, trial: TrialResult) -> dict[str, 
         "latency": metrics.latency(trial.t, trial.measured, trial.desired),
     }
     if kind == "sine":  # the pure delay beside Eq. 8's phase lag, on the 50 Hz zero-phase low-passed signal
-        out["crossing_delay"] = metrics.crossing_delay(trial.t, _zero_phase_lowpass(trial.t, trial.measured),
+        out["crossing_delay"] = metrics.crossing_delay(trial.t, zero_phase_lowpass(trial.t, trial.measured),
                                                        trial.desired)
     if kind == "square":
         out["overshoot"] = metrics.overshoot(trial.measured, amplitude)
         out["step_overshoot"] = metrics.step_overshoot(trial.measured, trial.desired)
         out["rise_time"] = metrics.rise_time(trial.t, trial.measured, trial.desired)
         out.update(metrics.edge_delays(trial.t, trial.measured, trial.desired))  # pure delay, beside Eq. 8
-        out["overshoot_filtered"] = metrics.overshoot(_zero_phase_lowpass(trial.t, trial.measured), amplitude)
+        out["overshoot_filtered"] = metrics.overshoot(zero_phase_lowpass(trial.t, trial.measured), amplitude)
     return out
 
 
-def _zero_phase_lowpass(t: np.ndarray, x: np.ndarray, cutoff_hz: float = 50.0) -> np.ndarray:
+def zero_phase_lowpass(t: np.ndarray, x: np.ndarray, cutoff_hz: float = 50.0) -> np.ndarray:
     """4th-order Butterworth low-pass applied forward and backward (no delay)."""
     from scipy.signal import butter, sosfiltfilt  # noqa: PLC0415 - lazy: scipy is slow to import
 
